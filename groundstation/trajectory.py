@@ -1,0 +1,175 @@
+"""Plans and trajectories: piecewise-constant acceleration, exact integration and exact sampling.
+
+A trajectory has K + 1 samples ``t_k = k h``. The acceleration ``a_k`` is held constant on
+``[t_k, t_k+1)``; positions and velocities are its exact integrals (the seed report's eqs. 1-2)::
+
+    v[k+1] = v[k] + h a[k]
+    p[k+1] = p[k] + h v[k] + h^2 / 2 a[k]
+
+so between samples the path is the quadratic ``p(t_k + tau) = p_k + v_k tau + a_k tau^2 / 2``,
+``0 <= tau < h``, and can be sampled (or checked) exactly at any time. ``a[K]`` is stored as zero:
+the vehicle hovers at its goal from ``t_K`` on.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+PLAN_FORMAT = "groundstation.plan.v1"
+
+
+def integrate(start_m: np.ndarray, velocity0_mps: np.ndarray, acceleration_mps2: np.ndarray,
+              step_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact double-integrator rollout (eqs. 1-2).
+
+    ``acceleration_mps2`` is (K, 3): one acceleration per interval. Returns positions and
+    velocities, each (K + 1, 3). Uses cumulative sums, so it is exact up to float rounding.
+    """
+    a = np.asarray(acceleration_mps2, dtype=float)
+    h = float(step_s)
+    v = np.empty((a.shape[0] + 1, 3))
+    v[0] = velocity0_mps
+    v[1:] = velocity0_mps + h * np.cumsum(a, axis=0)
+    p = np.empty_like(v)
+    p[0] = start_m
+    p[1:] = start_m + np.cumsum(h * v[:-1] + 0.5 * h * h * a, axis=0)
+    return p, v
+
+
+@dataclass
+class Trajectory:
+    """One vehicle's plan: samples at ``t_k = k * step_s``, ``k = 0..K`` (DESIGN.md plan schema)."""
+
+    vehicle_id: str
+    step_s: float
+    position_m: np.ndarray  # (K+1, 3) ENU
+    velocity_mps: np.ndarray  # (K+1, 3)
+    acceleration_mps2: np.ndarray  # (K+1, 3); row k held on [t_k, t_k+1), last row zero
+
+    @property
+    def num_steps(self) -> int:
+        return self.position_m.shape[0] - 1
+
+    @property
+    def duration_s(self) -> float:
+        return self.num_steps * self.step_s
+
+    @property
+    def t_s(self) -> np.ndarray:
+        return np.arange(self.num_steps + 1) * self.step_s
+
+    @classmethod
+    def from_accelerations(cls, vehicle_id: str, start_m, acceleration_mps2, step_s: float,
+                           velocity0_mps=(0.0, 0.0, 0.0)) -> "Trajectory":
+        """Build a trajectory from K interval accelerations by exact integration."""
+        a = np.asarray(acceleration_mps2, dtype=float).reshape(-1, 3)
+        p, v = integrate(np.asarray(start_m, float), np.asarray(velocity0_mps, float), a, step_s)
+        acc = np.vstack([a, np.zeros((1, 3))])
+        return cls(vehicle_id, float(step_s), p, v, acc)
+
+    def sample(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Exact position, velocity and acceleration at time(s) ``t_s``.
+
+        Within ``[t_k, t_k+1)``: ``p = p_k + v_k tau + a_k tau^2 / 2``, ``v = v_k + a_k tau``,
+        ``a = a_k``. Before 0 the vehicle rests at its start, after ``T`` at its goal.
+        Scalar ``t_s`` gives (3,) arrays; an array of n times gives (n, 3) arrays.
+        """
+        t = np.asarray(t_s, dtype=float)
+        scalar = t.ndim == 0
+        t = np.atleast_1d(t)
+        h = self.step_s
+        K = self.num_steps
+        k = np.clip(np.floor(t / h + 1e-12).astype(int), 0, K)
+        tau = np.clip(t - k * h, 0.0, h)[:, None]
+        tau[t < 0] = 0.0
+        tau[k == K] = 0.0
+        a = self.acceleration_mps2[k]
+        v0 = self.velocity_mps[k]
+        p = self.position_m[k] + v0 * tau + 0.5 * a * tau * tau
+        v = v0 + a * tau
+        a = a.copy()
+        a[k == K] = 0.0
+        if scalar:
+            return p[0], v[0], a[0]
+        return p, v, a
+
+
+@dataclass
+class Plan:
+    """A fleet plan: one trajectory per mission vehicle, in mission order, plus how it was found.
+
+    ``mission`` is a ``groundstation.mission.Mission``. ``stats`` holds solver statistics
+    (``iterations`` is a list of per-SCP-iteration dicts with ``iteration``, ``objective``,
+    ``max_violation_m``, ``trust_region_m``, ``time_s``). ``assignment[i]`` is the index of the
+    mission goal vehicle ``i`` flies to (identity unless the mission has ``assign_goals``).
+    """
+
+    mission: object
+    trajectories: list[Trajectory]
+    stats: dict = field(default_factory=dict)
+    assignment: list[int] | None = None
+
+    @property
+    def step_s(self) -> float:
+        return self.trajectories[0].step_s
+
+    @property
+    def duration_s(self) -> float:
+        return self.trajectories[0].duration_s
+
+    @property
+    def ids(self) -> list[str]:
+        return [tr.vehicle_id for tr in self.trajectories]
+
+    def positions_m(self) -> np.ndarray:
+        """All sample positions, (N, K+1, 3)."""
+        return np.stack([tr.position_m for tr in self.trajectories])
+
+    def velocities_mps(self) -> np.ndarray:
+        return np.stack([tr.velocity_mps for tr in self.trajectories])
+
+    def accelerations_mps2(self) -> np.ndarray:
+        return np.stack([tr.acceleration_mps2 for tr in self.trajectories])
+
+    def effort(self) -> float:
+        """Control effort ``sum_i sum_k ||a_i[k]||^2 * h`` (the integral of ``||a||^2`` over time)."""
+        a = self.accelerations_mps2()[:, :-1]
+        return float(np.sum(a * a) * self.step_s)
+
+    def to_json(self) -> dict:
+        """The ``groundstation.plan.v1`` export (DESIGN.md)."""
+        t = [round(x, 9) for x in self.trajectories[0].t_s.tolist()]
+        return {
+            "format": PLAN_FORMAT,
+            "mission": getattr(self.mission, "name", ""),
+            "frame": "ENU",
+            "step_s": self.step_s,
+            "duration_s": self.duration_s,
+            "vehicles": [
+                {
+                    "id": tr.vehicle_id,
+                    "t_s": t,
+                    "position_m": tr.position_m.tolist(),
+                    "velocity_mps": tr.velocity_mps.tolist(),
+                    "acceleration_mps2": tr.acceleration_mps2.tolist(),
+                }
+                for tr in self.trajectories
+            ],
+        }
+
+
+def trajectories_from_json(data: dict) -> list[Trajectory]:
+    """Trajectories from a ``groundstation.plan.v1`` mapping (inverse of ``Plan.to_json``)."""
+    step = float(data["step_s"])
+    return [
+        Trajectory(
+            vehicle_id=str(v["id"]),
+            step_s=step,
+            position_m=np.asarray(v["position_m"], dtype=float).reshape(-1, 3),
+            velocity_mps=np.asarray(v["velocity_mps"], dtype=float).reshape(-1, 3),
+            acceleration_mps2=np.asarray(v["acceleration_mps2"], dtype=float).reshape(-1, 3),
+        )
+        for v in data["vehicles"]
+    ]
