@@ -1,0 +1,271 @@
+"""ArduPilot vs PX4: the one place where the two autopilot dialects differ.
+
+An ``Autopilot`` is chosen from a vehicle's HEARTBEAT (``autopilot_from_heartbeat``) and answers
+every dialect question the flight asks: how a mode is encoded and named, what arms, what takes off
+(and what ``param7`` of MAV_CMD_NAV_TAKEOFF means), how to enter the mode that follows external
+setpoints (ArduCopter GUIDED, PX4 OFFBOARD), which setpoint message and ``type_mask`` to stream,
+how to hold and how to land. Nothing else in ``groundstation`` tests which autopilot it talks to.
+
+Commands are returned as plain ``Command`` values (a MAV_CMD and its seven parameters, plus the
+mode the heartbeat must show once it has worked); ``groundstation.mavlink.fleet`` sends them as
+COMMAND_LONG, retries them until acknowledged and waits for the heartbeat to confirm.
+
+References (read, not guessed):
+
+* ArduCopter: custom_mode is the Copter mode number (GUIDED 4, LAND 9, BRAKE 17 ...), set with
+  MAV_CMD_DO_SET_MODE (param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = mode). Taking off is
+  GUIDED + arm + MAV_CMD_NAV_TAKEOFF with param7 = altitude *above home* in metres. In GUIDED,
+  SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED (offsets from the EKF origin) accepts
+  position + velocity + acceleration together ("When providing Pos, Vel and/or Accel all 3 axis
+  must be provided"); the last position target is held indefinitely.
+  https://ardupilot.org/dev/docs/copter-commands-in-guided-mode.html
+* PX4: custom_mode packs ``main_mode << 16 | sub_mode << 24`` (OFFBOARD = main 6; AUTO = main 4
+  with sub LOITER 3, TAKEOFF 2, LAND 6); MAV_CMD_DO_SET_MODE takes param2 = main, param3 = sub.
+  MAV_CMD_NAV_TAKEOFF's param7 is an *AMSL* altitude. OFFBOARD may only be entered once setpoints
+  have been streaming (> 2 Hz, PX4 wants about a second of them) and is left when they stop for
+  COM_OF_LOSS_T; position + velocity + acceleration in MAV_FRAME_LOCAL_NED is a supported
+  combination (velocity and acceleration are feed-forward).
+  https://docs.px4.io/main/en/flight_modes/offboard.html
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+
+from groundstation.errors import FlightAborted  # noqa: E402
+
+NAN = float("nan")
+
+#: SET_POSITION_TARGET_*: ignore nothing but the yaw rate (position, velocity, acceleration, yaw).
+TYPE_MASK_PVA_YAW = mavlink2.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+#: ... and the yaw too, when the vehicle's heading is unknown.
+TYPE_MASK_PVA = TYPE_MASK_PVA_YAW | mavlink2.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+
+
+@dataclass(frozen=True)
+class Command:
+    """A MAV_CMD to send as COMMAND_LONG, and the mode the heartbeat shows once it has worked."""
+
+    name: str
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    expect_mode: str | None = None
+
+    def __str__(self) -> str:
+        return self.name
+
+
+#: Telemetry every vehicle is asked for (MAV_CMD_SET_MESSAGE_INTERVAL), message id -> rate.
+TELEMETRY_RATES_HZ: dict[int, float] = {
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 20.0,
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
+    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    mavlink2.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.5,
+}
+
+#: Messages also asked for once (MAV_CMD_REQUEST_MESSAGE) until they arrive: they change rarely.
+ONE_SHOT_MESSAGES = (mavlink2.MAVLINK_MSG_ID_HOME_POSITION, mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+
+
+def _cmd(name: str, command: int, *params: float, expect_mode: str | None = None) -> Command:
+    p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+    return Command(name, command, p, expect_mode)  # type: ignore[arg-type]
+
+
+class Autopilot:
+    """What every dialect shares; subclasses fill in modes, arming, takeoff, offboard and landing."""
+
+    name = "generic"
+    #: The mode in which the vehicle follows SET_POSITION_TARGET_* setpoints.
+    offboard_mode = ""
+    #: How long setpoints must already be streaming before ``enter_offboard`` is sent.
+    offboard_lead_s = 0.0
+
+    # --- modes ------------------------------------------------------------------------------
+    def mode_name(self, base_mode: int, custom_mode: int) -> str:
+        raise NotImplementedError
+
+    def set_mode(self, mode: str) -> Command:
+        raise NotImplementedError
+
+    # --- the flight -------------------------------------------------------------------------
+    def before_arm(self) -> list[Command]:
+        """Commands that must precede arming (e.g. the mode arming and takeoff happen in)."""
+        return []
+
+    def arm(self) -> Command:
+        return _cmd("arm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0)
+
+    def disarm(self) -> Command:
+        return _cmd("disarm", mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0)
+
+    def takeoff(self, climb_m: float, home_amsl_m: float) -> Command:
+        """Take off and climb ``climb_m`` above home (``home_amsl_m``: home's AMSL altitude)."""
+        raise NotImplementedError
+
+    def enter_offboard(self) -> Command:
+        """Switch to the setpoint-following mode (send after ``offboard_lead_s`` of setpoints)."""
+        return self.set_mode(self.offboard_mode)
+
+    def land(self) -> Command:
+        raise NotImplementedError
+
+    def hold(self) -> Command | None:
+        """The autopilot's own hold, to leave a braked vehicle in when we stop streaming."""
+        return None
+
+    def is_offboard(self, mode: str) -> bool:
+        return mode == self.offboard_mode
+
+    # --- setpoints --------------------------------------------------------------------------
+    def setpoint(self, mav: "mavlink2.MAVLink", target_system: int, target_component: int,
+                 time_boot_ms: int, p_ned, v_ned, a_ned, yaw_rad: float | None):
+        """SET_POSITION_TARGET_LOCAL_NED: position + velocity + acceleration in MAV_FRAME_LOCAL_NED.
+
+        ``p_ned`` is metres from the vehicle's EKF origin (its local NED), ``v_ned``/``a_ned`` m/s,
+        m/s^2; ``yaw_rad`` a fixed heading (None: let the autopilot keep its own).
+        """
+        mask = TYPE_MASK_PVA if yaw_rad is None else TYPE_MASK_PVA_YAW
+        return mav.set_position_target_local_ned_encode(
+            time_boot_ms & 0xFFFFFFFF, target_system, target_component,
+            mavlink2.MAV_FRAME_LOCAL_NED, mask,
+            float(p_ned[0]), float(p_ned[1]), float(p_ned[2]),
+            float(v_ned[0]), float(v_ned[1]), float(v_ned[2]),
+            float(a_ned[0]), float(a_ned[1]), float(a_ned[2]),
+            0.0 if yaw_rad is None else float(yaw_rad), 0.0)
+
+    def __repr__(self) -> str:
+        return f"<Autopilot {self.name}>"
+
+
+class ArduCopter(Autopilot):
+    """ArduPilot Copter: GUIDED for setpoints, takeoff altitude relative to home, LAND mode."""
+
+    name = "ArduPilot"
+    offboard_mode = "GUIDED"
+
+    def mode_name(self, base_mode: int, custom_mode: int) -> str:
+        return _ACM_MODES.get(int(custom_mode), f"MODE{int(custom_mode)}")
+
+    def set_mode(self, mode: str) -> Command:
+        try:
+            number = _ACM_NUMBERS[mode]
+        except KeyError:
+            raise ValueError(f"ArduCopter has no mode {mode!r}") from None
+        return _cmd(f"mode {mode}", mavlink2.MAV_CMD_DO_SET_MODE,
+                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number, expect_mode=mode)
+
+    def before_arm(self) -> list[Command]:
+        # ArduCopter takes off only in GUIDED (or AUTO): be in GUIDED before arming.
+        return [self.set_mode("GUIDED")]
+
+    def takeoff(self, climb_m: float, home_amsl_m: float) -> Command:
+        # param7: altitude above home, metres (ArduCopter GUIDED takeoff).
+        return _cmd("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, climb_m)
+
+    def enter_offboard(self) -> Command:
+        return self.set_mode("GUIDED")  # already GUIDED since before arming; harmless to repeat
+
+    def land(self) -> Command:
+        return self.set_mode("LAND")
+
+    def hold(self) -> Command | None:
+        return None  # GUIDED keeps flying to the last position target (the brake point) for ever
+
+
+class PX4(Autopilot):
+    """PX4 multicopter: AUTO.TAKEOFF to an AMSL altitude, OFFBOARD for setpoints, AUTO.LAND."""
+
+    name = "PX4"
+    offboard_mode = "OFFBOARD"
+    offboard_lead_s = 1.0
+
+    def mode_name(self, base_mode: int, custom_mode: int) -> str:
+        main = (int(custom_mode) >> 16) & 0xFF
+        sub = (int(custom_mode) >> 24) & 0xFF
+        if main == _PX4_MAIN["AUTO"]:
+            return "AUTO." + _PX4_AUTO_SUB_NAMES.get(sub, str(sub))
+        return _PX4_MAIN_NAMES.get(main, f"MAIN{main}")
+
+    def set_mode(self, mode: str) -> Command:
+        if mode.startswith("AUTO."):
+            main, sub = _PX4_MAIN["AUTO"], _PX4_AUTO_SUB.get(mode[5:])
+        else:
+            main, sub = _PX4_MAIN.get(mode), 0
+        if main is None or sub is None:
+            raise ValueError(f"PX4 has no mode {mode!r}")
+        return _cmd(f"mode {mode}", mavlink2.MAV_CMD_DO_SET_MODE,
+                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, expect_mode=mode)
+
+    def takeoff(self, climb_m: float, home_amsl_m: float) -> Command:
+        # param7: AMSL altitude; lat/lon/yaw NaN = here, current heading (PX4 MAV_CMD_NAV_TAKEOFF).
+        return _cmd("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN,
+                    home_amsl_m + climb_m, expect_mode=None)
+
+    def land(self) -> Command:
+        # Land where it is: lat/lon NaN. PX4 switches to AUTO.LAND.
+        return _cmd("land", mavlink2.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, 0,
+                    expect_mode="AUTO.LAND")
+
+    def hold(self) -> Command | None:
+        return self.set_mode("AUTO.LOITER")  # PX4 "Hold"; OFFBOARD would fail-safe once we stop
+
+
+_ACM_MODES: dict[int, str] = {
+    0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
+    7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD",
+    17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL",
+    22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL",
+}
+_ACM_NUMBERS = {v: k for k, v in _ACM_MODES.items()}
+_PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6,
+             "STABILIZED": 7, "RATTITUDE": 8}
+_PX4_MAIN_NAMES = {v: k for k, v in _PX4_MAIN.items()}
+_PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6,
+                 "RTGS": 7, "FOLLOW_TARGET": 8, "PRECLAND": 9}
+_PX4_AUTO_SUB_NAMES = {v: k for k, v in _PX4_AUTO_SUB.items()}
+
+
+def autopilot_from_heartbeat(heartbeat) -> Autopilot:
+    """The dialect for the vehicle that sent ``heartbeat`` (its ``autopilot`` field).
+
+    Raises ``FlightAborted`` for an autopilot we cannot fly (the flight has not started yet, so
+    nothing is left without a command).
+    """
+    kind = int(heartbeat.autopilot)
+    if kind == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return ArduCopter()
+    if kind == mavlink2.MAV_AUTOPILOT_PX4:
+        return PX4()
+    names = mavlink2.enums["MAV_AUTOPILOT"]
+    label = names[kind].name if kind in names else str(kind)
+    raise FlightAborted(f"system {heartbeat.get_srcSystem()} reports autopilot {label}: "
+                        "only ArduPilot and PX4 can be flown")
+
+
+def is_vehicle_heartbeat(heartbeat) -> bool:
+    """A flight controller's heartbeat (not a GCS, camera, gimbal or onboard computer)."""
+    return (int(heartbeat.autopilot) != mavlink2.MAV_AUTOPILOT_INVALID
+            and int(heartbeat.type) not in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_GIMBAL,
+                                            mavlink2.MAV_TYPE_CAMERA,
+                                            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER))
+
+
+def is_armed(base_mode: int) -> bool:
+    return bool(int(base_mode) & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+
+
+def yaw_from_heading_cdeg(hdg: int) -> float | None:
+    """GLOBAL_POSITION_INT.hdg (centidegrees, 65535 unknown) -> yaw radians (NED) or None."""
+    if hdg is None or int(hdg) == 65535:
+        return None
+    return math.radians(int(hdg) / 100.0)
