@@ -571,7 +571,8 @@ class _Scan:
                 except StopIteration:
                     break
                 except Exception as e:  # truncated or corrupt: anything can fail; stop at the damage
-                    self.damage = f"unreadable record after byte {self.bytes_read}: {type(e).__name__}: {e}"
+                    self.damage = (f"cut off or damaged after byte {self.bytes_read} of {self.bytes_total} "
+                                   f"({type(e).__name__}: {e})")
                     break
                 self.bytes_read = f.tell()
                 for r in inner:
@@ -586,7 +587,7 @@ class _Scan:
                 self.bytes_read = self.bytes_total
 
     def where(self) -> str:
-        return "" if self.damage is None else f" (the file is damaged: {self.damage})"
+        return "" if self.damage is None else f"; the file is {self.damage}"
 
 
 def _loads(path, topic: str, data: bytes):
