@@ -543,7 +543,8 @@ def _vehicles(r: _Reader, value) -> list[Vehicle]:
 
 
 def _check_point(r: _Reader, path: str, p: np.ndarray, limits: Limits, obstacles) -> None:
-    """``p`` lies inside the position box (bounds inclusive) and not inside any obstacle."""
+    """``p`` lies inside the position box (bounds inclusive) and not strictly inside any obstacle
+    (on its surface is allowed, to a relative tolerance of 1e-9)."""
     for axis in range(3):
         if p[axis] < limits.position_min_m[axis]:
             r.fail(path, f"{_fmt_vec(p)} is outside the position box: {'xyz'[axis]} {_fmt(p[axis])} "
@@ -553,10 +554,10 @@ def _check_point(r: _Reader, path: str, p: np.ndarray, limits: Limits, obstacles
                    f"> limits.position_max_m {_fmt(limits.position_max_m[axis])}")
     for j, ob in enumerate(obstacles):
         if isinstance(ob, Sphere):
-            inside = np.linalg.norm(p - ob.center_m) < ob.radius_m
+            inside = np.linalg.norm(p - ob.center_m) < ob.radius_m * (1 - _REL_TOL)
             what = f"sphere at {_fmt_vec(ob.center_m)}, radius {_fmt(ob.radius_m)} m"
         else:
-            inside = (np.linalg.norm(p[:2] - ob.center_m) < ob.radius_m
+            inside = (np.linalg.norm(p[:2] - ob.center_m) < ob.radius_m * (1 - _REL_TOL)
                       and ob.z_min_m <= p[2] <= ob.z_max_m)
             what = f"cylinder at {_fmt_vec(ob.center_m)}, radius {_fmt(ob.radius_m)} m"
         if inside:

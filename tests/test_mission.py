@@ -1,0 +1,526 @@
+"""Mission files: what a user gets for good and bad input.
+
+A bad mission stops with one ``MissionError`` that names the field path and the YAML line (exit 2);
+every mission shipped in missions/ loads; a mission survives the dict round trip used by plan files;
+the reachability bound names the vehicle that cannot make it in time.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from groundstation.errors import MissionError
+from groundstation.mission import (
+    DEFAULT_ACCELERATION_MAX_MPS2,
+    DEFAULT_JERK_MAX_MPS3,
+    DEFAULT_STEP_S,
+    DEFAULT_VELOCITY_MAX_MPS,
+    Cylinder,
+    Mission,
+    Sphere,
+    load_mission,
+    mission_from_dict,
+    mission_to_dict,
+)
+from groundstation.planning.feasibility import max_rest_to_rest_distance_m, reachability_problems
+
+REPO = Path(__file__).resolve().parents[1]
+MISSIONS = sorted((REPO / "missions").glob("*.yaml"))
+
+# A valid mission; the bad cases below each change one thing in it.
+BASE = """\
+# a valid mission
+name: base
+duration_s: 8.0
+step_s: 0.1
+avoidance:
+  radius_m: 0.5
+  vertical_scale: 1.0
+limits:
+  position_min_m: [-5, -5, 0.3]
+  position_max_m: [5, 5, 4]
+  velocity_max_mps: 3.0
+  acceleration_max_mps2: [5, 5, 4]
+  jerk_max_mps3: 40.0
+obstacles:
+  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}
+  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}
+origin: {lat_deg: 47.3977, lon_deg: 8.5456, alt_m: 488.0}
+assign_goals: false
+vehicles:
+  - id: uav1
+    start_m: [-3, 0, 1.5]
+    goal_m: [3, 0, 1.5]
+    connection: udpin:127.0.0.1:14540
+  - id: uav2
+    start_m: [0, -3, 1.5]
+    goal_m: [0, -2, 2.5]
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "mission.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def line_of(text: str, snippet: str, occurrence: int = 1) -> int:
+    """1-based line of the ``occurrence``-th line containing ``snippet`` (computed from the text,
+    independently of the loader)."""
+    hits = [i + 1 for i, line in enumerate(text.splitlines()) if snippet in line]
+    assert len(hits) >= occurrence, f"{snippet!r} not in the test YAML"
+    return hits[occurrence - 1]
+
+
+def variant(old: str, new: str, base: str = BASE) -> str:
+    assert base.count(old) == 1, f"{old!r} must occur once in the base mission"
+    return base.replace(old, new)
+
+
+def load_error(tmp_path: Path, text: str) -> MissionError:
+    with pytest.raises(MissionError) as info:
+        load_mission(write(tmp_path, text))
+    return info.value
+
+
+def test_base_mission_loads_with_every_field(tmp_path):
+    m = load_mission(write(tmp_path, BASE))
+    assert m.name == "base" and m.num_steps == 80 and m.ids == ["uav1", "uav2"]
+    assert m.radius_m == 0.5 and m.vertical_scale == 1.0 and m.assign_goals is False
+    np.testing.assert_array_equal(m.limits.velocity_max_mps, [3, 3, 3])
+    np.testing.assert_array_equal(m.limits.acceleration_max_mps2, [5, 5, 4])
+    np.testing.assert_array_equal(m.limits.position_min_m, [-5, -5, 0.3])
+    assert isinstance(m.obstacles[0], Sphere) and m.obstacles[0].radius_m == 0.8
+    assert isinstance(m.obstacles[1], Cylinder) and m.obstacles[1].z_max_m == 3
+    np.testing.assert_array_equal(m.obstacles[1].center_m, [3, 3])
+    assert m.origin.lat_deg == 47.3977 and m.origin.alt_m == 488.0
+    assert m.vehicles[0].connection == "udpin:127.0.0.1:14540" and m.vehicles[1].connection is None
+    np.testing.assert_array_equal(m.goals_m, [[3, 0, 1.5], [0, -2, 2.5]])
+
+
+def test_omitted_optional_keys_take_documented_defaults(tmp_path):
+    text = """\
+name: minimal
+duration_s: 2.0
+avoidance: {radius_m: 0.5}
+vehicles:
+  - {id: a, start_m: [0, 0, 1], goal_m: [1, 0, 1]}
+"""
+    m = load_mission(write(tmp_path, text))
+    assert m.step_s == DEFAULT_STEP_S and m.num_steps == 20
+    assert m.vertical_scale == 1.0 and m.obstacles == () and m.origin is None
+    assert not m.limits.has_workspace
+    assert np.all(np.isinf(m.limits.position_min_m)) and np.all(m.limits.position_min_m < 0)
+    assert np.all(np.isinf(m.limits.position_max_m)) and np.all(m.limits.position_max_m > 0)
+    np.testing.assert_array_equal(m.limits.velocity_max_mps, [DEFAULT_VELOCITY_MAX_MPS] * 3)
+    np.testing.assert_array_equal(m.limits.acceleration_max_mps2, [DEFAULT_ACCELERATION_MAX_MPS2] * 3)
+    np.testing.assert_array_equal(m.limits.jerk_max_mps3, [DEFAULT_JERK_MAX_MPS3] * 3)
+
+
+# (what is changed: old text -> new text, expected field path, snippet on the expected line,
+#  a phrase the message must contain)
+BAD_CASES = [
+    # unknown keys, at every level, with a suggestion when misspelt
+    ("duration_s: 8.0", "durration_s: 8.0", "durration_s", "durration_s", "did you mean 'duration_s'"),
+    ("step_s: 0.1", "step_s: 0.1\ncolour: red", "colour", "colour", "allowed keys: name, duration_s"),
+    ("  vertical_scale: 1.0", "  vertical_scal: 1.0", "avoidance.vertical_scal", "vertical_scal",
+     "did you mean 'vertical_scale'"),
+    ("  jerk_max_mps3: 40.0", "  jerk_max: 40.0", "limits.jerk_max", "jerk_max", "jerk_max_mps3"),
+    ("{center_m: [0, 3, 2], radius_m: 0.8}", "{centre_m: [0, 3, 2], radius_m: 0.8}",
+     "obstacles[0].sphere.centre_m", "sphere:", "did you mean 'center_m'"),
+    ("alt_m: 488.0}", "altitude_m: 488.0}", "origin.altitude_m", "origin:", "alt_m"),
+    ("    goal_m: [0, -2, 2.5]", "    gaol_m: [0, -2, 2.5]", "vehicles[1].gaol_m", "gaol_m",
+     "did you mean 'goal_m'"),
+    # missing required keys: the line is that of the enclosing mapping
+    ("name: base\n", "", "name", "duration_s: 8.0", "required key is missing"),
+    ("  radius_m: 0.5\n", "", "avoidance.radius_m", "avoidance:", "required key is missing"),
+    ("    goal_m: [0, -2, 2.5]\n", "", "vehicles[1].goal_m", "- id: uav2", "required key is missing"),
+    ("    start_m: [-3, 0, 1.5]\n", "", "vehicles[0].start_m", "- id: uav1", "required key is missing"),
+    # wrong types (a boolean is not a number)
+    ("duration_s: 8.0", "duration_s: true", "duration_s", "duration_s", "expected a number, got a boolean"),
+    ("name: base", "name: 12", "name", "name:", "expected a string"),
+    ("name: base", 'name: "  "', "name", "name:", "must not be empty"),
+    ("  radius_m: 0.5", "  radius_m: big", "avoidance.radius_m", "radius_m: big", "expected a number"),
+    ("  radius_m: 0.5", "  radius_m: 1e3", "avoidance.radius_m", "radius_m: 1e3", "1.0e+3"),
+    ("    start_m: [-3, 0, 1.5]", "    start_m: [-3, no, 1.5]", "vehicles[0].start_m[1]", "start_m",
+     "got a boolean"),
+    ("    start_m: [-3, 0, 1.5]", "    start_m: 3", "vehicles[0].start_m", "start_m", "expected 3 numbers"),
+    ("    goal_m: [0, -2, 2.5]", "    goal_m: [0, -2]", "vehicles[1].goal_m", "goal_m: [0, -2]",
+     "expected 3 numbers, got 2"),
+    ("assign_goals: false", "assign_goals: 1", "assign_goals", "assign_goals", "expected true or false"),
+    ("    connection: udpin:127.0.0.1:14540", '    connection: ""', "vehicles[0].connection", "connection",
+     "must not be empty"),
+    ("    connection: udpin:127.0.0.1:14540", "    connection: 14540", "vehicles[0].connection",
+     "connection", "expected a string"),
+    ("avoidance:\n  radius_m: 0.5\n  vertical_scale: 1.0", "avoidance: 0.5", "avoidance", "avoidance:",
+     "expected a mapping"),
+    # ids
+    ("  - id: uav2", "  - id: uav1", "vehicles[1].id", ("- id: uav1", 2), "vehicles[0] and vehicles[1]"),
+    ("  - id: uav2", '  - id: ""', "vehicles[1].id", 'id: ""', "must not be empty"),
+    ("  - id: uav2", "  - id: 2", "vehicles[1].id", "id: 2", "expected a string"),
+    # NaN / inf anywhere
+    ("    start_m: [-3, 0, 1.5]", "    start_m: [.nan, 0, 1.5]", "vehicles[0].start_m[0]", "start_m",
+     "must be finite"),
+    ("duration_s: 8.0", "duration_s: .inf", "duration_s", "duration_s", "must be finite"),
+    ("  velocity_max_mps: 3.0", "  velocity_max_mps: .inf", "limits.velocity_max_mps", "velocity_max",
+     "must be finite"),
+    ("alt_m: 488.0}", "alt_m: .nan}", "origin.alt_m", "origin:", "must be finite"),
+    ("z_max_m: 3}", "z_max_m: -.inf}", "obstacles[1].cylinder.z_max_m", "cylinder:", "must be finite"),
+    # positive durations, steps, radii; vertical scale; K
+    ("duration_s: 8.0", "duration_s: 0", "duration_s", "duration_s", "must be > 0"),
+    ("step_s: 0.1", "step_s: -0.1", "step_s", "step_s", "must be > 0"),
+    ("  radius_m: 0.5", "  radius_m: 0.0", "avoidance.radius_m", "radius_m: 0.0", "must be > 0"),
+    ("  vertical_scale: 1.0", "  vertical_scale: 0.5", "avoidance.vertical_scale", "vertical_scale",
+     "must be >= 1"),
+    ("duration_s: 8.0", "duration_s: 8.05", "duration_s", "duration_s", "would not be whole"),
+    ("duration_s: 8.0", "duration_s: 0.2", "duration_s", "duration_s", "at least 3"),
+    # limits
+    ("  velocity_max_mps: 3.0", "  velocity_max_mps: -3.0", "limits.velocity_max_mps", "velocity_max",
+     "must be > 0"),
+    ("  acceleration_max_mps2: [5, 5, 4]", "  acceleration_max_mps2: [5, 0, 4]",
+     "limits.acceleration_max_mps2[1]", "acceleration_max", "must be > 0"),
+    ("  acceleration_max_mps2: [5, 5, 4]", "  acceleration_max_mps2: [5, 5]",
+     "limits.acceleration_max_mps2", "acceleration_max", "expected 3 numbers, got 2"),
+    ("  jerk_max_mps3: 40.0", "  jerk_max_mps3: fast", "limits.jerk_max_mps3", "jerk_max",
+     "expected a number or [x, y, z]"),
+    ("  position_max_m: [5, 5, 4]", "  position_max_m: [5, 5, 0.3]", "limits.position_max_m",
+     "position_max_m", "on z"),
+    ("  position_min_m: [-5, -5, 0.3]", "  position_min_m: [-5, -5]", "limits.position_min_m",
+     "position_min_m", "expected 3 numbers, got 2"),
+    # obstacles
+    ("  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}",
+     "  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}\n    cylinder: {center_m: [1, 1], radius_m: 1}",
+     "obstacles[0]", "- sphere:", "exactly one of 'sphere' or 'cylinder'"),
+    ("  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}", "  - box: {center_m: [0, 3, 2]}",
+     "obstacles[0].box", "- box:", "allowed keys: sphere, cylinder"),
+    ("{center_m: [0, 3, 2], radius_m: 0.8}", "{center_m: [0, 3], radius_m: 0.8}",
+     "obstacles[0].sphere.center_m", "sphere:", "expected 3 numbers, got 2"),
+    ("{center_m: [3, 3], radius_m: 0.5,", "{center_m: [3, 3, 0], radius_m: 0.5,",
+     "obstacles[1].cylinder.center_m", "cylinder:", "expected 2 numbers, got 3"),
+    ("radius_m: 0.8}", "radius_m: -0.8}", "obstacles[0].sphere.radius_m", "sphere:", "must be > 0"),
+    ("z_min_m: 0, z_max_m: 3}", "z_min_m: 3, z_max_m: 3}", "obstacles[1].cylinder.z_max_m", "cylinder:",
+     "z_min_m must be < z_max_m"),
+    ("  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}", "  - [0, 3, 2]", "obstacles[0]", "- [0, 3, 2]",
+     "exactly one of"),
+    # origin
+    ("lat_deg: 47.3977", "lat_deg: 91", "origin.lat_deg", "origin:", "[-90, 90]"),
+    ("lon_deg: 8.5456", "lon_deg: -180.5", "origin.lon_deg", "origin:", "[-180, 180]"),
+    # starts / goals: box and obstacles
+    ("    start_m: [-3, 0, 1.5]", "    start_m: [-3, 0, 4.5]", "vehicles[0].start_m", "start_m: [-3, 0, 4.5]",
+     "outside the position box: z 4.5 > limits.position_max_m 4"),
+    ("    goal_m: [3, 0, 1.5]", "    goal_m: [-6, 0, 1.5]", "vehicles[0].goal_m", "goal_m: [-6, 0, 1.5]",
+     "x -6 < limits.position_min_m -5"),
+    ("    goal_m: [3, 0, 1.5]", "    goal_m: [0.2, 3, 2.3]", "vehicles[0].goal_m", "goal_m: [0.2, 3",
+     "inside obstacles[0] (sphere"),
+    ("    start_m: [0, -3, 1.5]", "    start_m: [3.2, 3.2, 1.0]", "vehicles[1].start_m", "start_m: [3.2",
+     "inside obstacles[1] (cylinder"),
+    # starts / goals closer than R
+    ("    start_m: [0, -3, 1.5]", "    start_m: [-3, 0.3, 1.7]", "vehicles[1].start_m", "start_m: [-3, 0.3",
+     "starts of uav1 (vehicles[0]) and uav2 (vehicles[1]) are 0.360555 m apart"),
+    ("    goal_m: [0, -2, 2.5]", "    goal_m: [3, 0.1, 1.5]", "vehicles[1].goal_m", "goal_m: [3, 0.1",
+     "goals of uav1 (vehicles[0]) and uav2 (vehicles[1])"),
+    # vehicles list
+    ("vehicles:\n  - id: uav1", "vehicles: []\nold:\n  - id: uav1", "vehicles", "vehicles: []",
+     "at least one vehicle"),
+]
+
+
+@pytest.mark.parametrize("old,new,field,line_snippet,phrase", BAD_CASES,
+                         ids=[f"{c[2]}:{c[4][:24]}" for c in BAD_CASES])
+def test_bad_mission_names_field_and_line(tmp_path, old, new, field, line_snippet, phrase):
+    if field == "vehicles" and "at least one" in phrase:
+        text = BASE[:BASE.index("vehicles:")] + "vehicles: []\n"
+    else:
+        text = variant(old, new)
+    err = load_error(tmp_path, text)
+    assert err.field == field, str(err)
+    snippet, occurrence = line_snippet if isinstance(line_snippet, tuple) else (line_snippet, 1)
+    assert err.line == line_of(text, snippet, occurrence), str(err)
+    assert phrase in err.message, str(err)
+    assert str(err) == f"{field}: {err.message} (line {err.line})"
+
+
+def test_missing_vehicles_is_reported(tmp_path):
+    text = BASE[:BASE.index("vehicles:")]
+    err = load_error(tmp_path, text)
+    assert err.field == "vehicles" and "required key is missing" in err.message
+    assert err.line == line_of(text, "name: base")
+
+
+def test_starts_exactly_R_apart_are_allowed(tmp_path):
+    # 0.3-0.4-0.5 triangle: exactly R = 0.5 apart
+    text = variant("    start_m: [0, -3, 1.5]", "    start_m: [-2.7, 0.4, 1.5]")
+    m = load_mission(write(tmp_path, text))
+    assert math.isclose(np.linalg.norm(m.starts_m[0] - m.starts_m[1]), 0.5)
+
+
+def test_vertical_scale_shrinks_vertical_distance(tmp_path):
+    # 0.8 m apart vertically: fine with s = 1, but 0.8 / 2 = 0.4 < R with s = 2
+    close_above = variant("    start_m: [0, -3, 1.5]", "    start_m: [-3, 0, 2.3]")
+    load_mission(write(tmp_path, close_above))
+    text = variant("  vertical_scale: 1.0", "  vertical_scale: 2.0", close_above)
+    err = load_error(tmp_path, text)
+    assert err.field == "vehicles[1].start_m" and "0.4 m apart" in err.message
+    assert "dz/2" in err.message
+
+
+def test_point_on_obstacle_boundary_or_above_cylinder_is_allowed(tmp_path):
+    on_sphere = variant("    goal_m: [3, 0, 1.5]", "    goal_m: [0, 3, 2.8]")  # exactly radius 0.8
+    load_mission(write(tmp_path, on_sphere))
+    above_cylinder = variant("    goal_m: [3, 0, 1.5]", "    goal_m: [3, 3, 3.5]")  # z_max_m is 3
+    load_mission(write(tmp_path, above_cylinder))
+
+
+def test_duplicate_yaml_key_is_an_error(tmp_path):
+    text = variant("step_s: 0.1", "step_s: 0.1\nstep_s: 0.2")
+    err = load_error(tmp_path, text)
+    assert err.field == "step_s" and "duplicate key" in err.message
+    assert err.line == line_of(text, "step_s: 0.2")
+
+
+def test_file_not_found(tmp_path):
+    with pytest.raises(MissionError) as info:
+        load_mission(tmp_path / "nope.yaml")
+    assert info.value.field.endswith("nope.yaml") and "not found" in info.value.message
+
+
+def test_yaml_syntax_error_gives_file_and_line(tmp_path):
+    text = variant("    goal_m: [3, 0, 1.5]", "    goal_m: [3, 0, 1.5")
+    path = write(tmp_path, text)
+    with pytest.raises(MissionError) as info:
+        load_mission(path)
+    assert info.value.field == str(path) and "not valid YAML" in info.value.message
+    assert info.value.line is not None and info.value.line >= line_of(text, "goal_m: [3, 0, 1.5")
+
+
+@pytest.mark.parametrize("text,phrase", [("", "empty file"), ("- a\n- b\n", "expected a mapping"),
+                                         ("just words\n", "expected a mapping")])
+def test_not_a_mission_mapping(tmp_path, text, phrase):
+    path = write(tmp_path, text)
+    with pytest.raises(MissionError) as info:
+        load_mission(path)
+    assert info.value.field == str(path) and phrase in info.value.message
+
+
+def test_binary_file_is_rejected(tmp_path):
+    path = tmp_path / "m.yaml"
+    path.write_bytes(b"\xff\xfe\x00\x81")
+    with pytest.raises(MissionError) as info:
+        load_mission(path)
+    assert "not a text file" in info.value.message
+
+
+def test_mission_from_dict_without_lines_reports_the_field():
+    d = mission_to_dict(mission_from_dict({"name": "x", "duration_s": 1.0, "avoidance": {"radius_m": 1},
+                                           "vehicles": [{"id": "a", "start_m": [0, 0, 0],
+                                                         "goal_m": [1, 0, 0]}]}))
+    d["vehicles"][0]["goal_m"] = [1, 0]
+    with pytest.raises(MissionError) as info:
+        mission_from_dict(d)
+    assert info.value.field == "vehicles[0].goal_m" and info.value.line is None
+    assert str(info.value) == "vehicles[0].goal_m: expected 3 numbers, got 2"
+
+
+@settings(max_examples=200, deadline=None)
+@given(k=st.integers(3, 5000), h=st.sampled_from([0.01, 0.02, 0.05, 0.1, 0.2, 0.25, 0.3, 0.7]))
+def test_any_whole_number_of_steps_is_accepted(k, h):
+    """``duration_s = K * step_s`` computed in floating point (0.1 * 3 = 0.30000000000000004) is whole."""
+    m = mission_from_dict({"name": "k", "duration_s": k * h, "step_s": h, "avoidance": {"radius_m": 1},
+                           "vehicles": [{"id": "a", "start_m": [0, 0, 0], "goal_m": [0, 0, 0]}]})
+    assert m.num_steps == k
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI: exit code 2, the field in one message, no traceback
+# ---------------------------------------------------------------------------------------------
+
+def _plan_is_wired() -> bool:
+    try:
+        return hasattr(importlib.import_module("groundstation.commands"), "plan_command")
+    except Exception:
+        return False
+
+
+@pytest.mark.xfail(not _plan_is_wired(), strict=False,
+                   reason="gs plan is not wired yet (groundstation.commands.plan_command missing)")
+def test_gs_plan_bad_mission_exits_2_with_field_and_no_traceback(tmp_path):
+    path = write(tmp_path, variant("    goal_m: [0, -2, 2.5]", "    goal_m: [0, -2]"))
+    proc = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(path),
+                           "-o", str(tmp_path / "out.mcap")],
+                          capture_output=True, text=True, cwd=tmp_path, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 2, proc.stderr
+    assert "vehicles[1].goal_m" in proc.stderr and "line" in proc.stderr
+    assert "Traceback" not in proc.stderr + proc.stdout
+
+
+# ---------------------------------------------------------------------------------------------
+# The shipped missions
+# ---------------------------------------------------------------------------------------------
+
+def test_the_missions_folder_has_every_experiment():
+    names = {p.name for p in MISSIONS}
+    expected = {"exp1_perpendicular_3.yaml", "exp2_perpendicular_diagonal_4.yaml",
+                "exp3_plane_crossing_4.yaml", "exp4_planar_crossing_4.yaml", "exp5_formation.yaml",
+                "radius_0.5.yaml", "radius_1.5.yaml", "radius_2.5.yaml", "non_intersecting.yaml",
+                "swap_16.yaml", "swap_64.yaml", "random_32.yaml", "demo.yaml"}
+    assert expected <= names
+
+
+@pytest.mark.parametrize("path", MISSIONS, ids=[p.name for p in MISSIONS])
+def test_every_shipped_mission_loads_and_is_reachable(path):
+    m = load_mission(path)
+    assert reachability_problems(m) == []
+    assert m.limits.has_workspace  # every shipped mission states its box
+    round_trip = mission_from_dict(json.loads(json.dumps(mission_to_dict(m))))
+    assert_same_mission(round_trip, m)
+
+
+def test_demo_mission_is_as_documented():
+    m = load_mission(REPO / "missions" / "demo.yaml")
+    assert len(m.vehicles) == 5 and m.radius_m == 0.6 and m.duration_s == 8.0 and m.step_s == 0.1
+    assert all(v.connection is None for v in m.vehicles)
+    assert (m.origin.lat_deg, m.origin.lon_deg, m.origin.alt_m) == (47.3977, 8.5456, 488.0)
+    margin = 0.5
+    pts = np.vstack([m.starts_m, m.goals_m])
+    assert np.all(pts >= m.limits.position_min_m + margin) and np.all(pts <= m.limits.position_max_m - margin)
+
+
+@pytest.mark.parametrize("n,radius", [(16, 4.0), (64, 8.0)])
+def test_swaps_are_exact_antipodal_circles(n, radius):
+    m = load_mission(REPO / "missions" / f"swap_{n}.yaml")
+    assert len(m.vehicles) == n and m.radius_m == 0.5
+    np.testing.assert_array_equal(m.goals_m[:, :2], -m.starts_m[:, :2])
+    np.testing.assert_allclose(np.linalg.norm(m.starts_m[:, :2], axis=1), radius, atol=1e-5)
+    np.testing.assert_array_equal(m.starts_m[:, 2], 2.0)
+
+
+def test_random_32_keeps_starts_and_goals_1_5_R_apart():
+    m = load_mission(REPO / "missions" / "random_32.yaml")
+    assert len(m.vehicles) == 32
+    for pts in (m.starts_m, m.goals_m):
+        d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(32) * 1e9
+        assert d.min() >= 1.5 * m.radius_m
+
+
+def test_radius_study_differs_only_in_R():
+    ms = [load_mission(REPO / "missions" / f"radius_{r}.yaml") for r in ("0.5", "1.5", "2.5")]
+    assert [m.radius_m for m in ms] == [0.5, 1.5, 2.5]
+    for m in ms[1:]:
+        np.testing.assert_array_equal(m.starts_m, ms[0].starts_m)
+        np.testing.assert_array_equal(m.goals_m, ms[0].goals_m)
+
+
+def test_non_intersecting_baselines_stay_R_apart():
+    m = load_mission(REPO / "missions" / "non_intersecting.yaml")
+    s = np.linspace(0, 1, 401)[:, None]
+    lines = [v.start_m + s * (v.goal_m - v.start_m) for v in m.vehicles]
+    for i in range(len(lines)):
+        for j in range(i + 1, len(lines)):
+            gap = np.linalg.norm(lines[i][:, None] - lines[j][None], axis=2).min()
+            assert gap > m.radius_m
+
+
+def test_generator_script_reproduces_the_generated_missions():
+    spec = importlib.util.spec_from_file_location("make_missions", REPO / "scripts" / "make_missions.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    for filename, text in module.generate().items():
+        assert (REPO / "missions" / filename).read_text(encoding="utf-8") == text, filename
+
+
+# ---------------------------------------------------------------------------------------------
+# Round trip through the plan file's mission dict
+# ---------------------------------------------------------------------------------------------
+
+def assert_same_mission(a: Mission, b: Mission) -> None:
+    assert (a.name, a.duration_s, a.step_s, a.radius_m, a.vertical_scale, a.assign_goals) == \
+           (b.name, b.duration_s, b.step_s, b.radius_m, b.vertical_scale, b.assign_goals)
+    for f in ("position_min_m", "position_max_m", "velocity_max_mps", "acceleration_max_mps2", "jerk_max_mps3"):
+        np.testing.assert_array_equal(getattr(a.limits, f), getattr(b.limits, f))
+    assert a.origin == b.origin
+    assert len(a.obstacles) == len(b.obstacles)
+    for oa, ob in zip(a.obstacles, b.obstacles):
+        assert type(oa) is type(ob) and oa.radius_m == ob.radius_m
+        np.testing.assert_array_equal(oa.center_m, ob.center_m)
+        if isinstance(oa, Cylinder):
+            assert (oa.z_min_m, oa.z_max_m) == (ob.z_min_m, ob.z_max_m)
+    assert [(v.id, v.connection) for v in a.vehicles] == [(v.id, v.connection) for v in b.vehicles]
+    np.testing.assert_array_equal(a.starts_m, b.starts_m)
+    np.testing.assert_array_equal(a.goals_m, b.goals_m)
+
+
+def test_round_trip_keeps_every_field(tmp_path):
+    text = variant("assign_goals: false", "assign_goals: true")
+    text = variant("  vertical_scale: 1.0", "  vertical_scale: 1.5", text)
+    text = variant("  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}",
+                   "  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}\n"
+                   "  - cylinder: {center_m: [-3, 3], radius_m: 0.4}", text)
+    m = load_mission(write(tmp_path, text))
+    assert m.assign_goals and m.vertical_scale == 1.5 and m.obstacles[2].z_max_m == math.inf
+    d = mission_to_dict(m)
+    back = mission_from_dict(json.loads(json.dumps(d)))
+    assert_same_mission(back, m)
+    assert mission_to_dict(back) == d
+
+
+def test_round_trip_of_an_unbounded_mission():
+    m = mission_from_dict({"name": "open", "duration_s": 3.0, "avoidance": {"radius_m": 0.5},
+                           "vehicles": [{"id": "a", "start_m": [0, 0, 0], "goal_m": [1, 2, 3]}]})
+    back = mission_from_dict(mission_to_dict(m))
+    assert_same_mission(back, m)
+    assert not back.limits.has_workspace
+
+
+# ---------------------------------------------------------------------------------------------
+# Reachability
+# ---------------------------------------------------------------------------------------------
+
+def _one_vehicle(move_m, duration_s, step_s=0.1, vmax=3.0, amax=5.0, vid="uav2"):
+    return mission_from_dict({
+        "name": "reach", "duration_s": duration_s, "step_s": step_s, "avoidance": {"radius_m": 0.5},
+        "limits": {"velocity_max_mps": vmax, "acceleration_max_mps2": amax},
+        "vehicles": [{"id": "uav1", "start_m": [0, 0, 0], "goal_m": [0, 0, 0]},
+                     {"id": vid, "start_m": [5, 0, 0], "goal_m": [5 + move_m[0], move_m[1], move_m[2]]}]})
+
+
+def test_a_20_m_move_in_2_s_is_reported_with_vehicle_distance_and_bound():
+    problems = reachability_problems(_one_vehicle((20, 0, 0), 2.0))
+    # T' = 2 - 0.1 = 1.9 s > 2 vmax / amax = 1.2 s, so the bound is vmax (T' - vmax/amax) = 3.9 m
+    assert problems == ["vehicle uav2 must travel 20.0 m along x in 2.0 s but can cover at most 3.9 m "
+                        "(velocity_max_mps 3.0, acceleration_max_mps2 5.0)"]
+
+
+def test_a_feasible_mission_has_no_reachability_problems():
+    assert reachability_problems(_one_vehicle((3.8, -3.8, 3.8), 2.0)) == []
+
+
+def test_reachability_reports_each_axis_and_vehicle():
+    problems = reachability_problems(_one_vehicle((0, 0, 12.0), 4.1, vid="tall"))
+    assert len(problems) == 1 and "vehicle tall" in problems[0] and "along z" in problems[0]
+
+
+def test_triangle_profile_bound_when_vmax_is_never_reached():
+    # vmax 10, amax 2, T' = 3.9 s <= 2 vmax / amax: bound amax T'^2 / 4 = 7.605 m
+    assert math.isclose(max_rest_to_rest_distance_m(3.9, 10, 2), 7.605)
+    assert reachability_problems(_one_vehicle((7.6, 0, 0), 4.0, vmax=10, amax=2)) == []
+    problems = reachability_problems(_one_vehicle((7.7, 0, 0), 4.0, vmax=10, amax=2))
+    assert len(problems) == 1 and "at most 7.605 m" in problems[0]
+
+
+def test_the_first_interval_is_not_usable():
+    # In T = 2 s with h = 0.5, only 1.5 s can be used: bound 3 (1.5 - 0.6) = 2.7 m, not 4.2 m.
+    assert reachability_problems(_one_vehicle((2.7, 0, 0), 2.0, step_s=0.5)) == []
+    assert len(reachability_problems(_one_vehicle((3.0, 0, 0), 2.0, step_s=0.5))) == 1
