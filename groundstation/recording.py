@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from mcap.exceptions import RecordLengthLimitExceeded
 from mcap.records import Channel, Chunk, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
@@ -571,8 +572,12 @@ class _Scan:
                 except StopIteration:
                     break
                 except Exception as e:  # truncated or corrupt: anything can fail; stop at the damage
-                    self.damage = (f"cut off or damaged after byte {self.bytes_read} of {self.bytes_total} "
-                                   f"({type(e).__name__}: {e})")
+                    if f.tell() >= self.bytes_total or isinstance(e, RecordLengthLimitExceeded):
+                        self.damage = (f"cut off after byte {self.bytes_read} of {self.bytes_total} "
+                                       f"(it ends early, without a footer)")
+                    else:
+                        self.damage = (f"damaged after byte {self.bytes_read} of {self.bytes_total} "
+                                       f"({type(e).__name__}: {e})")
                     break
                 self.bytes_read = f.tell()
                 for r in inner:
@@ -760,7 +765,9 @@ class FlightRecorder:
                 self._sync()
 
     def _flush_loop(self, interval_s: float) -> None:
-        while not self._stop.wait(interval_s):
+        deadline = time.monotonic() + interval_s
+        while not self._stop.wait(max(0.0, deadline - time.monotonic())):
+            deadline += interval_s  # a fixed cadence: a slow fsync does not stretch the period
             self.flush()
 
     def close(self) -> None:
