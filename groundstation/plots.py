@@ -58,7 +58,7 @@ def min_pairwise_distance(plan: Plan, subsamples: int = 10):
     return t, d_min, pair
 
 
-def _per_axis_label(values: np.ndarray, unit: str) -> list[tuple[float, str]]:
+def _per_axis_label(values: np.ndarray) -> list[tuple[float, str]]:
     """Distinct per-axis limit values with the axes they bound: [(3.0, 'x, y, z'), ...]."""
     out: dict[float, list[str]] = {}
     for axis, v in zip("xyz", np.asarray(values, float)):
@@ -105,7 +105,7 @@ def _equal_3d_limits(ax, points: np.ndarray, min_fraction: float = 0.3) -> None:
     ax.set_xlim(mid[0] - span[0] / 2, mid[0] + span[0] / 2)
     ax.set_ylim(mid[1] - span[1] / 2, mid[1] + span[1] / 2)
     ax.set_zlim(mid[2] - span[2] / 2, mid[2] + span[2] / 2)
-    ax.set_box_aspect(tuple(span), zoom=1.05)
+    ax.set_box_aspect(tuple(span), zoom=0.95)
 
 
 def _draw_paths(ax, plan: Plan, colors) -> None:
@@ -180,7 +180,7 @@ def _draw_speed(ax, plan: Plan, colors) -> None:
         speed = np.linalg.norm(tr.sample(t)[1], axis=1)
         top = max(top, float(speed.max()))
         ax.plot(t, speed, color=c, linewidth=1.3)
-    for value, axes in _per_axis_label(plan.mission.limits.velocity_max_mps, "m/s"):
+    for value, axes in _per_axis_label(plan.mission.limits.velocity_max_mps):
         ax.axhline(value, label=f"per-axis limit |v_{axes.replace(', ', '|,|v_')}| ≤ {value:g} m/s", **LIMIT_STYLE)
     ax.plot([], [], color="0.3", label="speed ‖v‖ per vehicle (the norm may exceed a per-axis limit)")
     ax.set_title("(c) speed", loc="left", fontsize=11)
@@ -198,7 +198,7 @@ def _draw_acceleration(ax, plan: Plan, colors) -> None:
         a = np.abs(tr.acceleration_mps2).max(axis=1)
         worst = max(worst, float(a.max()))
         ax.step(t, a, where="post", color=c, linewidth=1.2)
-    for value, axes in _per_axis_label(plan.mission.limits.acceleration_max_mps2, "m/s²"):
+    for value, axes in _per_axis_label(plan.mission.limits.acceleration_max_mps2):
         ax.axhline(value, label=f"limit on {axes}: {value:g} m/s²", **LIMIT_STYLE)
     ax.plot([], [], color="0.3", label="max(|ax|, |ay|, |az|) per vehicle (held over each step)")
     ax.set_title(f"(d) acceleration (largest axis; worst {worst:.2f} m/s²)", loc="left", fontsize=11)
@@ -275,6 +275,7 @@ def plot_plan(plan: Plan, path_png, dpi: int = 110) -> Path:
     """Draw ``plan`` (panels in the module docstring) into the PNG ``path_png``; returns its path."""
     colors = vehicle_colors(len(plan.trajectories))
     fig = Figure(figsize=(19, 10), dpi=dpi, layout="constrained")
+    fig.get_layout_engine().set(wspace=0.05)  # room for the 3D panel's z label
     grid = fig.add_gridspec(2, 3, width_ratios=[1.45, 1, 1])
     _draw_paths(fig.add_subplot(grid[:, 0], projection="3d"), plan, colors)
     _draw_separation(fig.add_subplot(grid[0, 1]), plan)

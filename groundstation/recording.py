@@ -42,6 +42,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from groundstation.errors import InputError, MissionError
+from groundstation.mission import Sphere, mission_from_dict, mission_to_dict
 from groundstation.trajectory import PLAN_FORMAT, Plan, trajectories_from_json
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -438,8 +439,6 @@ def _label(p, text: str, dz_m: float = 0.25) -> dict:
 def _obstacle_entity(plan: Plan, t_ns: int) -> dict:
     """Obstacles as grey translucent spheres and vertical cylinders (unbounded ones clipped to
     the workspace box, or to the paths' height range plus a metre)."""
-    from groundstation.mission import Sphere
-
     mission = plan.mission
     z = plan.positions_m()[:, :, 2]
     z_lo = mission.limits.position_min_m[2] if np.isfinite(mission.limits.position_min_m[2]) else z.min() - 1
@@ -476,8 +475,6 @@ def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> dict:
 
 def _write_plan_topics(out: _Out, plan: Plan, t_ns: int) -> None:
     """``/mission``, ``/plan``, ``/plan/stats`` and ``/plan/paths``, all at log time ``t_ns``."""
-    from groundstation.mission import mission_to_dict
-
     doc = plan.to_json()
     doc["assignment"] = None if plan.assignment is None else [int(i) for i in plan.assignment]
     out.json("/mission", "groundstation.mission.v1", mission_to_dict(plan.mission), t_ns)
@@ -604,8 +601,6 @@ def _loads(path, topic: str, data: bytes):
 
 def _plan_from_messages(path, mission_doc, plan_doc, stats) -> Plan:
     """Rebuild a ``Plan`` from the ``/mission``, ``/plan`` and ``/plan/stats`` messages."""
-    from groundstation.mission import mission_from_dict
-
     try:
         mission = mission_from_dict(mission_doc)
     except MissionError as e:
