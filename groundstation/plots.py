@@ -229,20 +229,16 @@ def _draw_convergence(ax, stats: dict) -> None:
     k = np.where(np.isnan(k), np.arange(len(iterations)), k)
     violation, trust, objective = series("max_violation_m"), series("trust_region_m"), series("objective")
     handles = []
-    positive = lambda x: np.where(x > 0, x, np.nan)  # noqa: E731  (log axis: zero violation not drawn)
-    if np.isfinite(positive(violation)).any():
-        handles += ax.plot(k, positive(violation), "o-", color="#c0392b", markersize=4,
-                           label="worst violation [m]")
-    if np.isfinite(positive(trust)).any():
-        handles += ax.plot(k, positive(trust), "s-", color="#2980b9", markersize=4,
-                           label="trust-region radius [m]")
-    if handles:
-        ax.set_yscale("log")
+    if np.isfinite(violation).any():
+        handles += ax.plot(k, violation, "o-", color="#c0392b", markersize=4, label="worst violation [m]")
+    if np.isfinite(trust).any():
+        handles += ax.plot(k, trust, "s-", color="#2980b9", markersize=4, label="trust-region radius [m]")
+    # Log scale for metres, but zero violations (the usual end state) must stay visible: symlog,
+    # linear below 0.1 mm.
+    ax.set_yscale("symlog", linthresh=1e-4)
+    ax.set_ylim(bottom=0)
     ax.set_xlabel("SCP iteration")
-    ax.set_ylabel("metres (log)")
-    if np.any(violation == 0):
-        ax.text(0.02, 0.03, "iterations with zero violation are not drawn (log axis)",
-                transform=ax.transAxes, fontsize=7, color="0.4")
+    ax.set_ylabel("metres (log above 0.1 mm)")
     if np.isfinite(objective).any():
         ax2 = ax.twinx()
         handles += ax2.plot(k, objective, "^-", color="#27ae60", markersize=4, label="objective")
@@ -251,7 +247,8 @@ def _draw_convergence(ax, stats: dict) -> None:
             ax2.set_yscale("log")
         ax2.set_ylabel("objective", color="#27ae60")
     ax.xaxis.get_major_locator().set_params(integer=True)
-    ax.legend(handles=handles, loc="upper right", fontsize=8)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8,
+              frameon=False)
 
 
 # ---------------------------------------------------------------------------------------------
