@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 from mcap.exceptions import RecordLengthLimitExceeded
-from mcap.records import Channel, Chunk, Footer, Message, Schema
+from mcap.records import Channel, Chunk, Footer, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
@@ -854,7 +854,7 @@ def _track(vehicle_id: str, states: list, fixes: list, start_ns: int) -> Vehicle
 def read_flight(path) -> Flight:
     """Read a flight recording, tolerating a truncated or damaged end (see ``Flight``).
 
-    Raises ``InputError`` when the file is missing or not MCAP.
+    Raises ``InputError`` when the file is missing or not MCAP, or the plan it holds is invalid.
     """
     scan = _Scan(Path(path))
     counts: dict[str, int] = {}
