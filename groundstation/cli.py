@@ -98,3 +98,86 @@ def show(plan_file: str, output: str | None) -> None:
 # ---------------------------------------------------------------------------------------------
 # Flying: gs sim / gs upload / gs replay / gs demo   (filled in by issue 3)
 # ---------------------------------------------------------------------------------------------
+
+
+@cli.command()
+@click.argument("plan_file", type=click.Path(dir_okay=False))
+@click.option("--connect", "connect", multiple=True, metavar="ID=URL",
+              help="MAVLink URL of a vehicle (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT); repeatable. "
+                   "Default: the mission's `connection`, else the loopback/SITL port of its instance.")
+@click.option("--sysid", "sysid", multiple=True, metavar="ID=N",
+              help="System id a vehicle answers with (default: instance + 1); repeatable.")
+@click.option("--autopilot-ports", type=click.Choice(["auto", "px4", "ardupilot"]), default="auto",
+              show_default=True, help="Default ports: PX4 udpin 14540+n, ArduPilot tcp 5760+10n; "
+                                      "auto uses the ArduPilot TCP port when something listens there.")
+@click.option("--instance-base", type=int, default=0, show_default=True,
+              help="Instance number n of the first vehicle (ports and system ids).")
+@click.option("--rate", "rate_hz", type=float, default=20.0, show_default=True, help="Setpoint rate (Hz).")
+@click.option("--record", type=click.Path(dir_okay=False), default=None, help="Flight MCAP to write.")
+@click.option("--on-finish", type=click.Choice(["hold", "land"]), default="land", show_default=True)
+@click.option("--abort", "abort_action", type=click.Choice(["hold", "land"]), default="land", show_default=True,
+              help="What the other vehicles do after braking when the flight aborts.")
+@click.option("--dry-run", is_flag=True, help="Connect and run the preflight checks only.")
+@click.option("--backend", type=click.Choice(["pymavlink", "mavsdk"]), default="pymavlink", show_default=True)
+@click.option("--signing-key", type=click.Path(dir_okay=False), default=None,
+              help="MAVLink 2 signing key file (32 bytes, 64 hex digits, or a passphrase).")
+@click.option("--link-timeout", type=float, default=1.5, show_default=True,
+              help="Abort when a vehicle is silent this long (s).")
+@click.option("--max-tracking-error", type=float, default=1.5, show_default=True,
+              help="Abort when a vehicle is this far from its setpoint (m).")
+@click.option("--heartbeat-timeout", type=float, default=10.0, show_default=True, help="(s)")
+@click.option("--ready-timeout", type=float, default=90.0, show_default=True,
+              help="How long to wait for position estimates and pre-arm checks (s).")
+@click.option("--ground-tolerance", type=float, default=1.0, show_default=True,
+              help="Preflight: max horizontal distance from below the plan start (m).")
+@click.option("--start-tolerance", type=float, default=0.3, show_default=True,
+              help="In the air: max distance from the plan start before starting (m).")
+@click.option("--status", type=click.Choice(["auto", "live", "lines", "off"]), default="auto", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
+def upload(plan_file, connect, sysid, autopilot_ports, instance_base, rate_hz, record, on_finish,
+           abort_action, dry_run, backend, signing_key, link_timeout, max_tracking_error,
+           heartbeat_timeout, ready_timeout, ground_tolerance, start_tolerance, status, as_json) -> None:
+    """Fly PLAN_FILE: connect, preflight, arm, take off, start together, stream, land; report."""
+    from groundstation.mavlink.fleet import FlightOptions, upload_command
+
+    options = FlightOptions(rate_hz=rate_hz, on_finish=on_finish, abort=abort_action,
+                            link_timeout_s=link_timeout, max_tracking_error_m=max_tracking_error,
+                            heartbeat_timeout_s=heartbeat_timeout, ready_timeout_s=ready_timeout,
+                            ground_tolerance_m=ground_tolerance, start_tolerance_m=start_tolerance,
+                            dry_run=dry_run, status=status)
+    sys.exit(upload_command(plan_file, connect=connect, sysid=sysid, autopilot_ports=autopilot_ports,
+                            instance_base=instance_base, record=record, backend=backend,
+                            signing_key_file=signing_key, as_json=as_json, options=options))
+
+
+@cli.command()
+@click.argument("flight_file", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
+@click.option("--plot", "plot_file", type=click.Path(dir_okay=False), default=None,
+              help="PNG of planned vs flown.")
+@click.option("--to", "to_url", default=None, metavar="URL",
+              help="Re-send the recorded vehicle frames to URL (e.g. udpout:127.0.0.1:14550).")
+@click.option("--speed", type=float, default=1.0, show_default=True, help="Replay speed factor for --to.")
+def replay(flight_file, as_json, plot_file, to_url, speed) -> None:
+    """Summarise a flight recording against its plan; plot it; re-send it to a viewer."""
+    from groundstation.replay import replay_command
+
+    sys.exit(replay_command(flight_file, as_json=as_json, plot_file=plot_file, to_url=to_url, speed=speed))
+
+
+@cli.command()
+@click.option("-o", "--output-dir", "output_dir", type=click.Path(file_okay=False), default=".",
+              show_default=True, help="Directory for plan.mcap and flight.mcap.")
+@click.option("--autopilot", type=click.Choice(["px4", "ardupilot"]), default="px4", show_default=True,
+              help="Dialect of the loopback simulator.")
+@click.option("--mission", "mission_file", type=click.Path(dir_okay=False), default=None,
+              help="Mission to fly instead of missions/demo.yaml.")
+@click.option("--instance-base", type=int, default=0, show_default=True,
+              help="Instance number of the first simulated vehicle (ports, system ids).")
+@click.option("--json", "as_json", is_flag=True, help="Print the replay summary as JSON on stdout.")
+def demo(output_dir, autopilot, mission_file, instance_base, as_json) -> None:
+    """Plan missions/demo.yaml, fly it in the loopback simulator with recording, print the replay."""
+    from groundstation.demo import demo_command
+
+    sys.exit(demo_command(output_dir, autopilot=autopilot, mission_file=mission_file,
+                          instance_base=instance_base, as_json=as_json))
