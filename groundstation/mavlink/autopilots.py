@@ -187,7 +187,7 @@ class PX4(Autopilot):
 
     name = "PX4"
     offboard_mode = "OFFBOARD"
-    offboard_lead_s = 1.0
+    offboard_lead_s = 1.5
 
     def mode_name(self, base_mode: int, custom_mode: int) -> str:
         main = (int(custom_mode) >> 16) & 0xFF

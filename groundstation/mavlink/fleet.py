@@ -214,8 +214,9 @@ class FleetSampler:
     """``Trajectory.sample`` for every vehicle of a plan at one time, in one numpy operation.
 
     Same arithmetic as ``Trajectory.sample`` (``p = p_k + v_k tau + a_k tau^2 / 2``, ``v = v_k +
-    a_k tau``, ``a = a_k``; at rest at the start before 0 and at the goal after ``T``), so the
-    results are identical to the per-vehicle call; the fleet call costs what one call does.
+    a_k tau``, ``a = a_k``; at the goal after ``T``), so the results are identical to the
+    per-vehicle call; the fleet call costs what one call does. Before 0 the vehicle is at rest at
+    its start and the acceleration is zero too (plans have ``a_0 = 0`` anyway, DESIGN.md).
     """
 
     def __init__(self, plan: Plan):
@@ -237,6 +238,8 @@ class FleetSampler:
         v0 = self.V[rows, k]
         p = self.P[rows, k] + v0 * tau + 0.5 * a * tau * tau
         v = v0 + a * tau
+        if t_s < 0:  # at rest at the start: no feed-forward before the plan begins
+            return p, v, np.zeros_like(a)
         return p, v, a.copy()
 
 

@@ -350,7 +350,9 @@ class LinkLoop:
     def __init__(self, links: list[Link], on_frames: Callable[[Link, list, int], None]):
         self.links = list(links)
         self.on_frames = on_frames
-        self._sel = selectors.DefaultSelector()
+        # select(2) takes a microsecond timeout, epoll a millisecond one (Python rounds up): the
+        # deadlines need the former; beyond select's descriptor limit, epoll it is.
+        self._sel = selectors.SelectSelector() if len(self.links) < 900 else selectors.DefaultSelector()
         for link in self.links:
             self._sel.register(link.sock, selectors.EVENT_READ, link)
         self._wake_r, self._wake_w = socket.socketpair()

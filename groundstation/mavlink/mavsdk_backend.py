@@ -1,0 +1,321 @@
+"""``gs upload --backend mavsdk``: the same flight steps, flown through MAVSDK (PX4 only).
+
+MAVSDK >= 4.1's native API (``mavsdk.Mavsdk``, ctypes over libcmavsdk). ONE ``Mavsdk`` instance
+for the fleet, configured as a ground station, with ``add_any_connection`` per vehicle URL
+(``udpin://0.0.0.0:14540+n`` for PX4 SITL and ``gs sim``); systems are matched to plan vehicles
+by system id. Per vehicle: ``Telemetry`` (position/velocity NED, global position, heading, armed,
+flight mode, landed state, battery, home, health, status text, GPS global origin), ``Action``
+(arm, takeoff via MIS_TAKEOFF_ALT, land, hold) and ``Offboard`` (``start`` and
+``set_position_velocity_acceleration_ned``: position + velocity + acceleration setpoints, NED).
+
+Everything else is ``fleet.Fleet``'s: ``fly`` runs the same steps, the same scheduler streams the
+plan sampled exactly at absolute deadlines, the same watchdog and abort policy apply. Only the
+transport is swapped: ``MavsdkFleet`` overrides how vehicles are found, how telemetry arrives,
+how commands are sent (``send_command`` maps each ``Command`` onto the matching MAVSDK call and
+turns its result into an acknowledgement) and how a setpoint is handed over.
+
+Not available with this backend (MAVSDK owns the sockets): MAVLink signing, ArduPilot vehicles,
+and the raw ``/mavlink/<id>/rx|tx`` frames in the recording (decoded positions, fixes and events
+are recorded as usual).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402
+
+from groundstation.errors import FlightAborted, InputError  # noqa: E402
+from groundstation.mavlink.autopilots import PX4, Command  # noqa: E402
+from groundstation.mavlink.fleet import (  # noqa: E402
+    Fleet, FlightOptions, FlightReport, GeoPoint, VehicleLink, VehicleState, fly)
+from groundstation.mavlink.link import LinkLoop, parse_url  # noqa: E402
+
+_MODE_NAMES = {  # mavsdk.telemetry.FlightMode -> the PX4 names autopilots.PX4 uses
+    "READY": "AUTO.READY", "TAKEOFF": "AUTO.TAKEOFF", "HOLD": "AUTO.LOITER", "MISSION": "AUTO.MISSION",
+    "RETURN_TO_LAUNCH": "AUTO.RTL", "LAND": "AUTO.LAND", "OFFBOARD": "OFFBOARD", "FOLLOW_ME": "AUTO.FOLLOW_TARGET",
+    "MANUAL": "MANUAL", "ALTCTL": "ALTCTL", "POSCTL": "POSCTL", "ACRO": "ACRO", "STABILIZED": "STABILIZED",
+    "RATTITUDE": "RATTITUDE", "UNKNOWN": "?",
+}
+
+
+class MavsdkFleet(Fleet):
+    """``Fleet`` with MAVSDK as the transport (see the module docstring)."""
+
+    def _open_transport(self, links: list[VehicleLink], signing_key: bytes | None) -> LinkLoop:
+        if signing_key is not None:
+            raise InputError("--signing-key is not supported with --backend mavsdk "
+                             "(use --backend pymavlink)")
+        from mavsdk import ComponentType, Configuration, LogLevel, Mavsdk, log_subscribe
+
+        def on_log(level, message, file, line):  # MAVSDK's own log: warnings into the recording
+            if level >= LogLevel.WARN:
+                self.rec.event(time.time_ns(), "info", None, f"MAVSDK: {message}", level=level.name)
+            return True  # nothing on stdout/stderr
+
+        log_subscribe(on_log)
+        config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        self._mavsdk = Mavsdk(config)
+        self._config = config
+        self._plugins: dict[VehicleState, tuple] = {}
+        added = set()
+        for i, l in enumerate(links):
+            url = parse_url(l.url).mavsdk_url()
+            if url not in added:
+                result = self._mavsdk.add_any_connection(url)
+                if result.name != "SUCCESS":
+                    raise FlightAborted(f"{l.vehicle_id}: MAVSDK cannot open {url}: {result.name}")
+                added.add(url)
+            self.vehicles.append(VehicleState(i, l.vehicle_id, None, l.system_id, url))
+        return LinkLoop([], lambda *a: None)
+
+    def start(self) -> None:
+        super().start()
+        self.loop.every(0.2, self._discover, name="discover")
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            mavsdk, self._mavsdk = getattr(self, "_mavsdk", None), None
+            if mavsdk is not None:
+                from mavsdk import log_unsubscribe
+
+                mavsdk.destroy()
+                log_unsubscribe()
+
+    # --- discovery and telemetry (MAVSDK callback threads) ------------------------------------
+    def _discover(self, deadline: float) -> None:
+        missing = {v.system_id: v for v in self.vehicles if v not in self._plugins}
+        if not missing or self._mavsdk is None:
+            return
+        if self._mavsdk.system_count() == len(self._plugins):
+            return
+        for system in self._mavsdk.get_systems():
+            sysid = system.get_system_id()
+            v = missing.get(sysid)
+            if v is None or not system.has_autopilot():
+                system.destroy()
+                continue
+            self._attach(v, system)
+
+    def _attach(self, v: VehicleState, system) -> None:
+        from mavsdk import Autopilot as Kind
+        from mavsdk.plugins.action import Action
+        from mavsdk.plugins.offboard import Offboard
+        from mavsdk.plugins.telemetry import Telemetry
+
+        kind = system.autopilot_type()
+        if kind in (Kind.UNKNOWN, Kind.GENERIC):
+            system.destroy()  # its heartbeat has not been seen yet: look again next time
+            return
+        if kind != Kind.PX4:
+            self._wrong_autopilot = f"{v.id} (system {v.system_id}) is {kind.name}: the mavsdk backend flies " \
+                                    "PX4 only (use --backend pymavlink)"
+        telemetry, action, offboard = Telemetry(system), Action(system), Offboard(system)
+        self._plugins[v] = (system, telemetry, action, offboard)
+        v.autopilot = PX4()
+        v.component_id = M.MAV_COMP_ID_AUTOPILOT1
+
+        def seen():
+            now = time.monotonic()
+            v.last_rx = now
+            if v.last_heartbeat is None:
+                v.last_heartbeat = now
+
+        def on_pv(pv, _):
+            seen()
+            p, vel = pv.position, pv.velocity
+            self.update_position(v, np.array([p.north_m, p.east_m, p.down_m]),
+                                 np.array([vel.north_m_s, vel.east_m_s, vel.down_m_s]),
+                                 time.monotonic(), time.time_ns())
+
+        def on_position(pos, _):
+            seen()
+            v.global_position = GeoPoint(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
+            self.rec.fix(v.id, time.time_ns(), pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
+
+        def on_heading(h, _):
+            v.heading_rad = math.radians(h.heading_deg) if math.isfinite(h.heading_deg) else None
+
+        def on_armed(armed, _):
+            seen()
+            if armed != v.armed and v.mode != "?":
+                self.rec.event(time.time_ns(), "arm" if armed else "disarm", v.id,
+                               f"{v.id}: {'armed' if armed else 'disarmed'}")
+            v.armed = bool(armed)
+
+        def on_mode(mode, _):
+            seen()
+            name = _MODE_NAMES.get(mode.name, mode.name)
+            if name != v.mode and v.mode != "?":
+                self.rec.event(time.time_ns(), "mode", v.id, f"{v.id}: mode {v.mode} -> {name}", mode=name)
+            v.mode = name
+
+        def on_landed(state, _):
+            v.landed_state = int(state)  # same numbering as MAV_LANDED_STATE
+
+        def on_battery(b, _):
+            if math.isfinite(b.remaining_percent):
+                v.battery_pct = float(b.remaining_percent)
+            if math.isfinite(b.voltage_v):
+                v.battery_v = float(b.voltage_v)
+
+        def on_home(pos, _):
+            v.home = GeoPoint(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
+
+        def on_health(h, _):
+            v.health = h
+
+        def on_text(st, _):
+            v.last_text = st.text
+            self.rec.event(time.time_ns(), "info", v.id, f"{v.id}: {st.text}")
+
+        telemetry.subscribe_position_velocity_ned(on_pv)
+        telemetry.subscribe_position(on_position)
+        telemetry.subscribe_heading(on_heading)
+        telemetry.subscribe_armed(on_armed)
+        telemetry.subscribe_flight_mode(on_mode)
+        telemetry.subscribe_landed_state(on_landed)
+        telemetry.subscribe_battery(on_battery)
+        telemetry.subscribe_home(on_home)
+        telemetry.subscribe_health(on_health)
+        telemetry.subscribe_status_text(on_text)
+
+    def _ask_origin(self, v: VehicleState) -> None:
+        plugins = self._plugins.get(v)
+        if plugins is None:
+            return
+
+        def on_origin(result, origin, _):
+            if result.name == "SUCCESS" and math.isfinite(origin.latitude_deg):
+                g = GeoPoint(origin.latitude_deg, origin.longitude_deg, float(origin.altitude_m))
+
+                class _Msg:  # the shape Fleet._on_origin reads (degE7, mm)
+                    latitude = int(round(g.lat_deg * 1e7))
+                    longitude = int(round(g.lon_deg * 1e7))
+                    altitude = int(round(g.alt_m * 1e3))
+
+                self._on_origin(v, _Msg, time.monotonic(), time.time_ns())
+
+        plugins[1].get_gps_global_origin_async(on_origin)
+
+    # --- the flight steps that differ ---------------------------------------------------------
+    def wait_for_heartbeats(self) -> None:
+        super().wait_for_heartbeats()
+        wrong = getattr(self, "_wrong_autopilot", None)
+        if wrong:
+            raise FlightAborted(wrong)
+
+    def _why_silent(self, v: VehicleState) -> str:
+        return f"{v.id} (system {v.system_id} on {v.url}, MAVSDK)"
+
+    def request_telemetry(self) -> None:
+        noop = lambda *a: None  # noqa: E731
+        for v, (_system, telemetry, _action, _offboard) in self._plugins.items():
+            telemetry.set_rate_position_velocity_ned_async(20.0, noop)
+            telemetry.set_rate_position_async(4.0, noop)
+            telemetry.set_rate_battery_async(1.0, noop)
+            telemetry.set_rate_landed_state_async(2.0, noop)
+            telemetry.set_rate_home_async(0.5, noop)
+            if v.ekf_origin is None:
+                self._ask_origin(v)
+
+    def readiness(self, v: VehicleState) -> list[str]:
+        problems = super().readiness(v)
+        health = getattr(v, "health", None)
+        if health is None:
+            problems.append("no health report")
+        elif not health.is_armable:
+            problems.append("not armable (MAVSDK health)")
+        return problems
+
+    def _send_heartbeats(self, deadline: float) -> None:
+        pass  # MAVSDK sends the ground station's heartbeat itself
+
+    def send_command(self, v: VehicleState, cmd: Command, confirmation: int = 0) -> None:
+        """Run ``cmd`` through the matching MAVSDK call; its result becomes ``v.acks[cmd.command]``."""
+        plugins = self._plugins.get(v)
+        v.acks.pop(cmd.command, None)
+        if plugins is None:
+            return
+        _system, telemetry, action, offboard = plugins
+
+        def answer(result, _=None):
+            ok = result.name == "SUCCESS"
+            v.acks[cmd.command] = (M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED, time.monotonic())
+            if not ok:
+                v.last_text = f"MAVSDK {cmd.name}: {result.name}"
+
+        c = cmd.command
+        if c == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            (action.arm_async if cmd.params[0] == 1 else action.disarm_async)(answer)
+        elif c == M.MAV_CMD_NAV_TAKEOFF:
+            home = v.home.alt_m if v.home is not None else 0.0
+            climb = float(cmd.params[6]) - home
+
+            def then_take_off(result, _=None):
+                if result.name != "SUCCESS":
+                    answer(result)
+                else:
+                    action.takeoff_async(answer)
+
+            action.set_takeoff_altitude_async(climb, then_take_off)
+        elif c == M.MAV_CMD_NAV_LAND:
+            action.land_async(answer)
+        elif c == M.MAV_CMD_DO_SET_MODE and cmd.expect_mode == "OFFBOARD":
+            offboard.start_async(answer)
+        elif c == M.MAV_CMD_DO_SET_MODE and cmd.expect_mode == "AUTO.LOITER":
+            action.hold_async(answer)
+        elif c == M.MAV_CMD_DO_SET_MODE and cmd.expect_mode == "AUTO.LAND":
+            action.land_async(answer)
+        elif c in (M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE):
+            pass  # request_telemetry does this through the Telemetry plugin
+        else:
+            v.acks[c] = (M.MAV_RESULT_UNSUPPORTED, time.monotonic())
+
+    def _stream_tick(self, deadline: float) -> None:
+        """Hand each vehicle its setpoint for ``deadline`` (MAVSDK also repeats it at 20 Hz)."""
+        from mavsdk.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
+
+        targets = self.targets(deadline)
+        first = last = None
+        for v, p, vel, acc in targets:
+            plugins = self._plugins.get(v)
+            if plugins is None:
+                continue
+            yaw = math.degrees(v.yaw_rad) if v.yaw_rad is not None else 0.0
+            try:
+                plugins[3].set_position_velocity_acceleration_ned(
+                    PositionNedYaw(float(p[0]), float(p[1]), float(p[2]), yaw),
+                    VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw),
+                    AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])))
+            except Exception:  # noqa: BLE001 - counted; the watchdog decides
+                self.stats.send_failures += 1
+                continue
+            last = time.monotonic()
+            first = first if first is not None else last
+            self.stats.setpoints_sent += 1
+        if first is not None:
+            self.stats.first_error_s.append(first - deadline)
+            self.stats.last_error_s.append(last - deadline)
+            self.stats.ticks += 1
+        if self._stream_job is not None:
+            self.stats.missed = self._stream_job.missed
+        if self.watch_tracking:
+            self._closest_approach()
+
+    def _restream(self) -> None:
+        self._generation += 1
+
+
+def fly_mavsdk(plan, links: list[VehicleLink], options: FlightOptions, recorder=None,
+               signing_key: bytes | None = None, out=None) -> FlightReport:
+    """``fleet.fly`` with MAVSDK as the transport."""
+    return fly(plan, links, options, recorder=recorder, signing_key=signing_key, out=out,
+               fleet_class=MavsdkFleet)
