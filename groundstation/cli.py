@@ -132,11 +132,15 @@ def show(plan_file: str, output: str | None) -> None:
               help="Preflight: max horizontal distance from below the plan start (m).")
 @click.option("--start-tolerance", type=float, default=0.3, show_default=True,
               help="In the air: max distance from the plan start before starting (m).")
-@click.option("--status", type=click.Choice(["auto", "live", "lines", "off"]), default="auto", show_default=True)
+@click.option("--start-lead", type=float, default=3.0, show_default=True,
+              help="The synchronised start is this far ahead of the moment all are at their starts (s).")
+@click.option("--status", type=click.Choice(["auto", "live", "lines", "off"]), default="auto", show_default=True,
+              help="Live table (TTY), progress lines, or nothing, on stderr.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def upload(plan_file, connect, sysid, autopilot_ports, instance_base, rate_hz, record, on_finish,
            abort_action, dry_run, backend, signing_key, link_timeout, max_tracking_error,
-           heartbeat_timeout, ready_timeout, ground_tolerance, start_tolerance, status, as_json) -> None:
+           heartbeat_timeout, ready_timeout, ground_tolerance, start_tolerance, start_lead, status,
+           as_json) -> None:
     """Fly PLAN_FILE: connect, preflight, arm, take off, start together, stream, land; report."""
     from groundstation.mavlink.fleet import FlightOptions, upload_command
 
@@ -144,7 +148,7 @@ def upload(plan_file, connect, sysid, autopilot_ports, instance_base, rate_hz, r
                             link_timeout_s=link_timeout, max_tracking_error_m=max_tracking_error,
                             heartbeat_timeout_s=heartbeat_timeout, ready_timeout_s=ready_timeout,
                             ground_tolerance_m=ground_tolerance, start_tolerance_m=start_tolerance,
-                            dry_run=dry_run, status=status)
+                            start_lead_s=start_lead, dry_run=dry_run, status=status)
     sys.exit(upload_command(plan_file, connect=connect, sysid=sysid, autopilot_ports=autopilot_ports,
                             instance_base=instance_base, record=record, backend=backend,
                             signing_key_file=signing_key, as_json=as_json, options=options))

@@ -1,0 +1,77 @@
+"""``gs demo``: plan the demo mission, fly it in the loopback simulator with recording, replay it.
+
+One command shows the whole product: ``plan_mission`` on missions/demo.yaml (five vehicles
+crossing a pentagon), ``write_plan_mcap`` to ``DIR/plan.mcap``, the loopback simulator started
+in-process (``SimFleet``, PX4 dialect unless ``--autopilot ardupilot``), ``fly`` with a
+``FlightRecorder`` on ``DIR/flight.mcap`` exactly as ``gs upload`` would, then the ``gs replay``
+summary of that recording. Takes about 25 s.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from groundstation.errors import FlightAborted, InputError
+
+DEMO_MISSION = Path(__file__).resolve().parent.parent / "missions" / "demo.yaml"
+
+
+def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: str | None = None,
+                 instance_base: int = 0, as_json: bool = False, out=None) -> int:
+    """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4)."""
+    from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
+    from groundstation.mavlink.sim import SimFleet
+    from groundstation.mission import load_mission
+    from groundstation.planning import plan_mission
+    from groundstation.recording import FlightRecorder, write_plan_mcap
+    from groundstation.replay import replay_file
+
+    err = out if out is not None else sys.stderr
+
+    def say(text: str) -> None:
+        print(f"[gs demo] {text}", file=err, flush=True)
+
+    mission_path = Path(mission_file) if mission_file else DEMO_MISSION
+    if not mission_path.is_file():
+        raise InputError(f"{mission_path}: no such mission file (pass --mission FILE)")
+    directory = Path(output_dir)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{directory}: cannot create the output directory: {e.strerror or e}") from None
+    plan_path, flight_path = directory / "plan.mcap", directory / "flight.mcap"
+
+    t_start = time.monotonic()
+    mission = load_mission(mission_path)
+    say(f"planning {mission.name}: {len(mission.vehicles)} vehicles, T = {mission.duration_s:g} s")
+    plan = plan_mission(mission)
+    write_plan_mcap(plan_path, plan)
+    say(f"planned in {time.monotonic() - t_start:.1f} s -> {plan_path}")
+
+    say(f"starting the loopback simulator ({autopilot}, {len(plan.ids)} vehicles)")
+    sim = SimFleet(mission, autopilot=autopilot, instance_base=instance_base)
+    sim.start()
+    try:
+        links = resolve_links(plan, autopilot_ports=autopilot, instance_base=instance_base)
+        with FlightRecorder(flight_path, plan) as recorder:
+            report = fly(plan, links, FlightOptions(status="lines" if not _tty(err) else "auto"),
+                         recorder=recorder, out=err)
+    finally:
+        sim.stop()
+    say(f"flown in {report.duration_s:.1f} s -> {flight_path}")
+    say(report.format())
+
+    _, summary = replay_file(flight_path)
+    print(json.dumps(summary.to_json(), indent=2) if as_json else summary.format(), flush=True)
+    if summary.aborts:
+        raise FlightAborted(summary.aborts[0].reason)
+    say(f"done in {time.monotonic() - t_start:.1f} s: open {flight_path} in Foxglove, or run "
+        f"`gs replay {flight_path} --plot flight.png`")
+    return 0
+
+
+def _tty(stream) -> bool:
+    return hasattr(stream, "isatty") and stream.isatty()
