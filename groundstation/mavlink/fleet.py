@@ -324,6 +324,9 @@ class Check:
     ok: bool
     detail: str
 
+    def __post_init__(self) -> None:
+        self.ok = bool(self.ok)
+
     def __str__(self) -> str:
         who = f"{self.vehicle_id}: " if self.vehicle_id else ""
         return f"{'ok  ' if self.ok else 'FAIL'} {who}{self.name}: {self.detail}"
@@ -383,7 +386,7 @@ class FlightReport:
                           "max_tracking_error_m": num(v.max_tracking_error_m),
                           "rms_tracking_error_m": num(v.rms_tracking_error_m),
                           "closest_approach_m": num(v.closest_approach_m), "closest_to": v.closest_to,
-                          "final_mode": v.final_mode, "landed": v.landed} for v in self.vehicles],
+                          "final_mode": v.final_mode, "landed": bool(v.landed)} for v in self.vehicles],
             "stream": {"ticks": self.stream.ticks, "missed_deadlines": self.stream.missed,
                        "setpoints_sent": self.stream.setpoints_sent,
                        "send_failures": self.stream.send_failures,
@@ -753,7 +756,9 @@ class Fleet:
         flying = [v for v in self.vehicles if v.position_enu is not None and not v.lost]
         if len(flying) < 2:
             return
-        p = np.array([v.position_enu for v in flying])
+        # everyone at the same instant: each estimate moved on by its velocity since it arrived
+        now = time.monotonic()
+        p = np.array([v.position_enu + v.velocity_enu * (now - v.position_t) for v in flying])
         d = p[:, None, :] - p[None, :, :]
         d[..., 2] /= self.vscale
         dist = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
@@ -786,7 +791,7 @@ class Fleet:
         self.abort_reason = reason
         self.watch_tracking = False
         for v in self.vehicles:
-            if v.stream is not None or (v.armed and not v.landed):
+            if v.stream is not None or (v.armed and not v.landed and not v.land_sent):
                 if v.position_ned is not None:
                     v.hold_ned = v.position_ned.copy()
                     v.stream = "hold"
