@@ -108,10 +108,13 @@ def test_mission_enu_to_vehicle_ned_is_exact_on_wgs84():
 # Whole flights
 # ---------------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("autopilot, base", [("px4", 100), ("ardupilot", 110)])
-def test_four_vehicles_reach_their_goals_and_keep_apart(tmp_path, autopilot, base):
+@pytest.mark.parametrize("autopilot, base, ekf_origin", [("px4", 100, "mission"), ("ardupilot", 110, "home")])
+def test_four_vehicles_reach_their_goals_and_keep_apart(tmp_path, autopilot, base, ekf_origin):
+    """ArduPilot flies with every vehicle's EKF origin at its own home, like separate SITLs: the
+    setpoints must be converted into each vehicle's own local NED through WGS-84."""
     plan = lanes_plan()
-    with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, ekf_delay_s=0.5) as sim:
+    with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, ekf_delay_s=0.5,
+                  ekf_origin=ekf_origin) as sim:
         links = resolve_links(plan, autopilot_ports=autopilot, instance_base=base)
         with FlightRecorder(tmp_path / "flight.mcap", plan) as rec:
             report = fly(plan, links, FlightOptions(**FAST), recorder=rec)

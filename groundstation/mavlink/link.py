@@ -117,6 +117,7 @@ class LinkStats:
     tx_frames: int = 0
     tx_no_peer: int = 0
     tx_errors: int = 0
+    peer_changes: int = 0
 
 
 class Link:
@@ -164,7 +165,8 @@ class Link:
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
                 if ep.scheme == "udpin":
-                    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                    # no SO_REUSEADDR: on Linux it would let two ground stations share the port and
+                    # silently split the vehicle's datagrams; "address in use" is the right answer
                     s.bind((ep.host, ep.port))
                 else:
                     s.bind(("0.0.0.0", 0))
@@ -228,6 +230,8 @@ class Link:
             self.stats.rx_frames += 1
             sysid = m.get_srcSystem()
             if addr is not None and self._peers.get(sysid) != addr:
+                if sysid in self._peers:
+                    self.stats.peer_changes += 1  # a restart, or two systems with one id
                 self._peers[sysid] = addr
             self._default_peer = self._default_peer if self.endpoint.scheme != "udpin" else addr
             out.append((m, bytes(m.get_msgbuf())))
