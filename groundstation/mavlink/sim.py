@@ -12,7 +12,7 @@ hundred vehicles on one core. Use it in-process::
 
 or from the command line (``gs sim``, ``sim_command``), which runs until Ctrl-C or ``--duration``.
 
-Ports and ids (DESIGN.md): vehicle index ``k = first_index + i``; PX4 sends to UDP
+Ports and ids (DESIGN.md): vehicle index ``k = instance_base + i``; PX4 sends to UDP
 127.0.0.1:(14540+k) from 127.0.0.1:(14580+k); ArduPilot listens on TCP 127.0.0.1:(5760+10 k);
 system id ``k + 1``, component 1. docs/sim.md describes what each dialect models.
 """
@@ -33,7 +33,7 @@ import sys
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 
 import numpy as np
@@ -147,7 +147,7 @@ class SimFleet:
     estimate is ready (default PX4 0 s, ArduPilot 3 s); ``ekf_origin`` "mission" (every vehicle's
     EKF origin is the mission origin, so LOCAL_POSITION_NED is the mission ENU frame in NED) or
     "home" (each vehicle's origin is its own home, like separate real SITLs); ``params``
-    firmware parameter overrides by name (e.g. ``{"COM_OF_LOSS_T": 0.5}``); ``first_index``
+    firmware parameter overrides by name (e.g. ``{"COM_OF_LOSS_T": 0.5}``); ``instance_base``
     shifts ports and system ids; ``log`` receives one-line event messages (STATUSTEXTs sent,
     faults applied).
     """
@@ -155,7 +155,7 @@ class SimFleet:
     def __init__(self, mission: Mission | None = None, *, autopilot: str = "px4", vehicles: int | None = None,
                  loss: float = 0.0, latency_ms: float = 0.0, silence: Iterable[Silence | str] = (),
                  signing_key: bytes | None = None, seed: int = 0, ekf_delay_s: float | None = None,
-                 ekf_origin: str = "mission", params: dict[str, float] | None = None, first_index: int = 0,
+                 ekf_origin: str = "mission", params: dict[str, float] | None = None, instance_base: int = 0,
                  physics_rate_hz: float = 100.0, gains: ControllerGains = ControllerGains(),
                  host: str = "127.0.0.1", log: Callable[[str], None] | None = None):
         if autopilot not in FIRMWARES:
@@ -172,7 +172,7 @@ class SimFleet:
         self.loss = float(loss)
         self.latency_s = float(latency_ms) / 1000.0
         self.signing_key = signing_key
-        self.first_index = int(first_index)
+        self.instance_base = int(instance_base)
         self.dt = 1.0 / float(physics_rate_hz)
         self.host = host
         self._log = log
@@ -186,6 +186,9 @@ class SimFleet:
 
         ids, starts_enu = _vehicle_layout(mission, vehicles)
         n = len(ids)
+        if self.instance_base < 0 or self.instance_base + n > 255:
+            raise InputError(f"instance_base {self.instance_base} with {n} vehicles: system ids must stay "
+                             f"within 1..255 (instance_base + vehicles <= 255)")
         self.origin = mission.origin if mission is not None and mission.origin is not None else DEFAULT_ORIGIN
         home_enu = starts_enu.copy()
         home_enu[:, 2] = 0.0  # landed, directly below the start point
@@ -228,13 +231,18 @@ class SimFleet:
         self.links: list = []
         try:
             for i in range(n):
-                k = self.first_index + i
+                k = self.instance_base + i
                 v = SimVehicle(fleet=self, row=i, index=k, sysid=k + 1, vehicle_id=ids[i], dyn=self.dyn,
                                ekf_origin=ekf_origins[i], home_geodetic=homes[i], home_ned=home_ned[i],
                                firmware_cls=fw_cls, ekf_delay_s=delay, params=overrides,
                                signing_key=signing_key, now=self._now)
                 if autopilot == "px4":
-                    link = UdpLink(host, PX4_LOCAL_PORT + k, PX4_GCS_PORT + k, v.new_parser)
+                    # PX4 SITL's own port is 14580+k; in fleets past 40 vehicles that is another
+                    # vehicle's ground-station port, so those vehicles send from any free port
+                    local = PX4_LOCAL_PORT + k
+                    if PX4_GCS_PORT + self.instance_base <= local < PX4_GCS_PORT + self.instance_base + n:
+                        local = 0
+                    link = UdpLink(host, local, PX4_GCS_PORT + k, v.new_parser)
                 else:
                     link = TcpServerLink(host, ARDUPILOT_TCP_PORT + 10 * k, v.new_parser)
                 link.attach(self._sel)
@@ -446,11 +454,11 @@ class SimFleet:
             if interval is None:
                 continue
             interval = max(interval, _MIN_INTERVAL_S)
-            if v.emit(msgid, now) or v.link_down or not v.has_peer():
+            if v.emit(msgid, now):
                 nxt = due + interval
                 if nxt <= now:
                     nxt = now + interval
-            else:  # not available yet (e.g. HOME_POSITION before the estimate): retry soon
+            else:  # nobody connected yet, or not available yet (HOME_POSITION before the estimate)
                 nxt = now + min(interval, 0.5)
             self._heap_seq += 1
             heapq.heappush(heap, (nxt, self._heap_seq, row, msgid, gen))
@@ -568,7 +576,7 @@ def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: i
                 loss: float = 0.0, latency_ms: float = 0.0, silence: Sequence[str] = (),
                 signing_key_file: str | None = None, ekf_delay_s: float | None = None,
                 gcs_failsafe_s: float | None = None, ekf_origin: str = "mission", params: Sequence[str] = (),
-                first_index: int = 0, seed: int = 0, duration_s: float | None = None,
+                instance_base: int = 0, seed: int = 0, duration_s: float | None = None,
                 as_json: bool = False) -> int:
     """``gs sim``: run a fleet until Ctrl-C / SIGTERM / ``duration_s``; endpoints go to stdout."""
     import signal
@@ -597,7 +605,7 @@ def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: i
 
     fleet = SimFleet(mission, autopilot=autopilot, vehicles=vehicles, loss=loss, latency_ms=latency_ms,
                      silence=silence, signing_key=key, seed=seed, ekf_delay_s=ekf_delay_s, ekf_origin=ekf_origin,
-                     params=overrides, first_index=first_index, log=log)
+                     params=overrides, instance_base=instance_base, log=log)
     eps = fleet.endpoints()
     if as_json:
         print(json.dumps({"autopilot": autopilot, "vehicles": [
