@@ -185,3 +185,45 @@ def demo(output_dir, autopilot, mission_file, instance_base, as_json) -> None:
 
     sys.exit(demo_command(output_dir, autopilot=autopilot, mission_file=mission_file,
                           instance_base=instance_base, as_json=as_json))
+
+
+@cli.command()
+@click.option("--mission", "mission_file", type=click.Path(dir_okay=False), default=None,
+              help="One vehicle per mission vehicle, landed below its start (limits and origin from it).")
+@click.option("--autopilot", type=click.Choice(["px4", "ardupilot"]), default="px4", show_default=True,
+              help="px4: vehicle i sends UDP to 127.0.0.1:14540+i; ardupilot: serves TCP 127.0.0.1:5760+10i.")
+@click.option("--vehicles", "num_vehicles", type=click.IntRange(min=1), default=None,
+              help="Number of vehicles (default: the mission's; extra ones stand 2 m apart along east).")
+@click.option("--loss", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.0, show_default=True,
+              help="Probability each message, in either direction, is dropped.")
+@click.option("--latency-ms", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+              help="One-way delay added to every message.")
+@click.option("--silence", multiple=True, metavar="ID@S",
+              help="Vehicle ID goes silent (no output, no input) S s after it is first armed; "
+                   "ID@start+S counts from the start. Repeatable.")
+@click.option("--signing-key", "signing_key", type=click.Path(dir_okay=False), default=None,
+              help="MAVLink 2 signing key file: 32 raw bytes, 64 hex digits, or a passphrase (SHA-256).")
+@click.option("--ekf-delay", "ekf_delay", type=click.FloatRange(min=0.0), default=None,
+              help="Seconds until the position estimate is ready (default px4 0, ardupilot 3).")
+@click.option("--gcs-failsafe", "gcs_failsafe", type=click.FloatRange(min=0.0), default=None,
+              help="ardupilot: FS_GCS_TIMEOUT in s (default 5); 0 disables the GCS failsafe.")
+@click.option("--ekf-origin", type=click.Choice(["mission", "home"]), default="mission", show_default=True,
+              help="Every vehicle's EKF origin: the mission origin, or its own home (like separate SITLs).")
+@click.option("--param", "params", multiple=True, metavar="NAME=VALUE",
+              help="Set a firmware parameter the sim models (e.g. COM_OF_LOSS_T=0.5). Repeatable.")
+@click.option("--instance-base", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Instance number of the first vehicle (ports and system ids shift with it).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the loss generator.")
+@click.option("--duration", type=click.FloatRange(min=0.0), default=None,
+              help="Stop after this many seconds (default: run until Ctrl-C).")
+@click.option("--json", "as_json", is_flag=True, help="Print the endpoints as one JSON line on stdout.")
+def sim(mission_file, autopilot, num_vehicles, loss, latency_ms, silence, signing_key, ekf_delay, gcs_failsafe,
+        ekf_origin, params, instance_base, seed, duration, as_json) -> None:
+    """Run loopback vehicles that behave like PX4 or ArduCopter SITLs, landed, until Ctrl-C."""
+    from groundstation.mavlink.sim import sim_command
+
+    sys.exit(sim_command(mission_file, autopilot=autopilot, vehicles=num_vehicles, loss=loss,
+                         latency_ms=latency_ms, silence=silence, signing_key_file=signing_key,
+                         ekf_delay_s=ekf_delay, gcs_failsafe_s=gcs_failsafe, ekf_origin=ekf_origin,
+                         params=params, instance_base=instance_base, seed=seed, duration_s=duration,
+                         as_json=as_json))
