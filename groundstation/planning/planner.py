@@ -1,0 +1,112 @@
+"""From a mission to a verified plan: feasibility bounds, SCP, independent verification."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from groundstation.errors import InfeasibleError, InputError
+from groundstation.mission import Cylinder, Mission, Sphere
+from groundstation.planning.scp import PlanningProblem, SCPSettings, solve_scp
+from groundstation.trajectory import Plan, Trajectory
+
+
+def problem_from_mission(mission: Mission) -> PlanningProblem:
+    lim = mission.limits
+    spheres = tuple((np.asarray(o.center_m, float), float(o.radius_m))
+                    for o in mission.obstacles if isinstance(o, Sphere))
+    cylinders = tuple((np.asarray(o.center_m, float), float(o.radius_m), float(o.z_min_m), float(o.z_max_m))
+                      for o in mission.obstacles if isinstance(o, Cylinder))
+    return PlanningProblem(
+        starts_m=mission.starts_m, goals_m=mission.goals_m, step_s=float(mission.step_s),
+        num_steps=mission.num_steps, radius_m=float(mission.radius_m),
+        vertical_scale=float(mission.vertical_scale),
+        position_min_m=np.asarray(lim.position_min_m, float), position_max_m=np.asarray(lim.position_max_m, float),
+        velocity_max_mps=np.asarray(lim.velocity_max_mps, float),
+        acceleration_max_mps2=np.asarray(lim.acceleration_max_mps2, float),
+        jerk_max_mps3=np.asarray(lim.jerk_max_mps3, float),
+        spheres=spheres, cylinders=cylinders, ids=tuple(mission.ids))
+
+
+METHODS = ("auto", "scp", "split", "decoupled")
+
+#: Above this many vehicles ``auto`` starts with the split (block-diagonal) SCP: the joint QP's
+#: factorisation fills in with the number of interacting pairs (docs/planner.md, performance.md).
+AUTO_JOINT_MAX_VEHICLES = 24
+
+
+def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
+    from dataclasses import replace
+
+    from groundstation.planning.decoupled import solve_decoupled
+
+    if method == "scp":
+        return solve_scp(pb, replace(settings, coupling="joint"), progress=progress)
+    if method == "split":
+        return solve_scp(pb, replace(settings, coupling="split"), progress=progress)
+    if method == "decoupled":
+        return solve_decoupled(pb, settings, progress=progress, sweeps=1)
+    raise InputError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
+
+
+def method_chain(method: str, num_vehicles: int) -> list[str]:
+    """The methods tried, in order: the chosen one, then the others as fallbacks (``auto``)."""
+    if method != "auto":
+        return [method]
+    first = "scp" if num_vehicles <= AUTO_JOINT_MAX_VEHICLES else "split"
+    return [first] + [m for m in ("scp", "split", "decoupled") if m != first]
+
+
+def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
+                 settings: SCPSettings | None = None, method: str = "auto") -> Plan:
+    """Plan ``mission``; returns a Plan verified collision-free in continuous time.
+
+    ``method``: ``scp`` (joint SCP, the seed formulation), ``split`` (SCP with each pair row split
+    between the two vehicles), ``decoupled`` (prioritised SCP), or ``auto`` (``scp`` for small
+    fleets, ``split`` for large ones, the others as fallbacks). Whatever the method, the result is
+    verified independently (``verify.py``) before it is returned; a failing method falls back to
+    the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
+    when the limits make a vehicle's move impossible or no method finds a safe plan.
+    """
+    from dataclasses import replace
+
+    from groundstation.planning.feasibility import reachability_problems
+    from groundstation.planning.verify import verify_plan
+
+    problems = reachability_problems(mission)
+    if problems:
+        raise InfeasibleError("; ".join(problems))
+    t0 = time.perf_counter()
+    settings = replace(settings or SCPSettings(), solver=solver)
+    pb = problem_from_mission(mission)
+    errors = []
+    for name in method_chain(method, len(mission.vehicles)):
+        try:
+            result = _run(name, pb, settings, progress)
+        except InfeasibleError as e:
+            errors.append((name, e))
+            if "limits" in str(e):  # no method can beat an infeasible limit
+                raise
+            continue
+        trajectories = [
+            Trajectory.from_accelerations(v.id, v.start_m, result.accelerations_mps2[n], mission.step_s)
+            for n, v in enumerate(mission.vehicles)
+        ]
+        plan = Plan(mission, trajectories, stats={
+            "solver": solver, "method": name, "iterations": result.iterations,
+            "converged": result.converged, "qp_solves": result.qp_solves,
+            "solve_time_s": time.perf_counter() - t0,
+            "fallbacks": [f"{n}: {e}" for n, e in errors],
+        })
+        report = verify_plan(plan)
+        if not report.ok:  # never hand out an unverified plan
+            errors.append((name, InfeasibleError("failed independent verification: "
+                                                 + "; ".join(report.violations[:3]))))
+            continue
+        plan.stats["min_separation_m"] = report.min_separation_m
+        return plan
+    name, err = errors[0]
+    if len(errors) == 1:
+        raise err
+    raise InfeasibleError(f"{err} (also tried: " + "; ".join(f"{n}: {e}" for n, e in errors[1:]) + ")")

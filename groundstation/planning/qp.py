@@ -1,0 +1,154 @@
+"""One uniform entry point for the convex subproblems: ``solve_qp(problem, solver, warm)``.
+
+Every subproblem of the SCP loop is the QP::
+
+    minimise    1/2 x^T P x + q^T x
+    subject to  l <= A x <= u
+
+``solver="osqp"`` (the default) calls OSQP directly so that both primal and dual iterates and
+the step size ``rho`` carry over from one SCP iteration to the next (qpsolvers' uniform API
+warm-starts primals only). Any other name (``clarabel``, ``cvxopt``, ``qpsolvers:osqp``, ...)
+goes through qpsolvers' ``Problem``/``solve_problem`` after splitting the rows into equalities,
+variable bounds and one-sided inequalities.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from groundstation.errors import InputError
+
+
+@dataclass
+class QPProblem:
+    """``min 1/2 x^T P x + q^T x  s.t.  l <= A x <= u`` (P upper-triangular part is used)."""
+
+    P: sp.csc_matrix
+    q: np.ndarray
+    A: sp.csc_matrix
+    l: np.ndarray
+    u: np.ndarray
+
+
+@dataclass
+class QPResult:
+    x: np.ndarray | None
+    y: np.ndarray | None  # duals of the rows of A (OSQP sign convention), None if unknown
+    status: str  # "solved", "inaccurate", "infeasible", "failed"
+    iterations: int
+    time_s: float
+    rho: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.status in ("solved", "inaccurate") and self.x is not None
+
+
+def available_solvers() -> list[str]:
+    import qpsolvers
+
+    return ["osqp"] + [f"qpsolvers:{s}" if s == "osqp" else s for s in qpsolvers.available_solvers]
+
+
+def solve_qp(problem: QPProblem, solver: str = "osqp", x0: np.ndarray | None = None,
+             y0: np.ndarray | None = None, rho: float | None = None, eps: float = 1e-4,
+             polish: bool = False, max_iter: int = 20000) -> QPResult:
+    """Solve ``problem`` with ``solver``; ``x0``/``y0``/``rho`` warm-start it when the solver can."""
+    if solver == "osqp":
+        return _solve_osqp(problem, x0, y0, rho, eps, polish, max_iter)
+    name = solver.split(":", 1)[1] if solver.startswith("qpsolvers:") else solver
+    return _solve_qpsolvers(problem, name, x0, eps)
+
+
+def _solve_osqp(pb: QPProblem, x0, y0, rho, eps, polish, max_iter) -> QPResult:
+    import osqp
+
+    t0 = time.perf_counter()
+    settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=polish,
+                    warm_starting=True, adaptive_rho=True, check_termination=25,
+                    eps_prim_inf=1e-6, eps_dual_inf=1e-6)
+    if rho is not None and np.isfinite(rho) and 1e-6 < rho < 1e6:
+        settings["rho"] = float(rho)
+    solver = osqp.OSQP()
+    try:
+        solver.setup(sp.triu(pb.P, format="csc"), pb.q, pb.A, pb.l, pb.u, **settings)
+    except TypeError:  # osqp < 1.0 calls it "polish"
+        settings["polish"] = settings.pop("polishing")
+        solver.setup(sp.triu(pb.P, format="csc"), pb.q, pb.A, pb.l, pb.u, **settings)
+    if x0 is not None or y0 is not None:
+        solver.warm_start(x=x0, y=y0)
+    res = solver.solve()
+    status = str(res.info.status).lower()
+    if "inaccurate" in status:
+        st = "inaccurate"
+    elif "solved" in status:
+        st = "solved"
+    elif "infeasible" in status:
+        st = "infeasible"
+    else:
+        st = "failed"
+    x = None if res.x is None or not np.all(np.isfinite(res.x)) else np.asarray(res.x)
+    y = None if res.y is None or not np.all(np.isfinite(res.y)) else np.asarray(res.y)
+    if st == "failed" and x is not None and res.info.iter >= max_iter:
+        st = "inaccurate"  # ran out of iterations; the caller checks the iterate itself
+    rho_est = getattr(res.info, "rho_estimate", None)
+    return QPResult(x, y, st, int(res.info.iter), time.perf_counter() - t0,
+                    float(rho_est) if rho_est is not None else None)
+
+
+def split_rows(pb: QPProblem):
+    """Split ``l <= A x <= u`` into ``G x <= h``, ``A_eq x = b``, ``lb <= x <= ub`` (qpsolvers form).
+
+    Rows with one unit coefficient become variable bounds, rows with ``l == u`` equalities, the
+    rest one-sided inequalities (two-sided rows give two).
+    """
+    A = sp.csr_matrix(pb.A)
+    n = A.shape[1]
+    nnz = np.diff(A.indptr)
+    single = nnz == 1
+    single_rows = np.nonzero(single)[0]
+    cols = A.indices[A.indptr[single_rows]]
+    coef = A.data[A.indptr[single_rows]]
+    lb = np.full(n, -np.inf)
+    ub = np.full(n, np.inf)
+    lo = pb.l[single_rows] / coef
+    hi = pb.u[single_rows] / coef
+    lo, hi = np.where(coef > 0, lo, hi), np.where(coef > 0, hi, lo)
+    np.maximum.at(lb, cols, lo)
+    np.minimum.at(ub, cols, hi)
+    rest = np.nonzero(~single)[0]
+    eq = rest[np.isclose(pb.l[rest], pb.u[rest], rtol=0, atol=0)]
+    ineq = np.setdiff1d(rest, eq)
+    up = ineq[np.isfinite(pb.u[ineq])]
+    lo_rows = ineq[np.isfinite(pb.l[ineq])]
+    G = sp.vstack([A[up], -A[lo_rows]], format="csc")
+    h = np.concatenate([pb.u[up], -pb.l[lo_rows]])
+    return G, h, A[eq].tocsc(), pb.l[eq], lb, ub
+
+
+def _solve_qpsolvers(pb: QPProblem, name: str, x0, eps) -> QPResult:
+    import qpsolvers
+
+    if name not in qpsolvers.available_solvers:
+        raise InputError(f"--solver: unknown or unavailable QP solver {name!r}; "
+                         f"available: {', '.join(available_solvers())}")
+    G, h, Aeq, beq, lb, ub = split_rows(pb)
+    problem = qpsolvers.Problem(pb.P, pb.q, G if G.shape[0] else None, h if h.size else None,
+                                Aeq if Aeq.shape[0] else None, beq if beq.size else None,
+                                np.where(np.isfinite(lb), lb, -1e20), np.where(np.isfinite(ub), ub, 1e20))
+    t0 = time.perf_counter()
+    kwargs = {}
+    if name == "osqp":
+        kwargs = dict(eps_abs=eps, eps_rel=eps)
+    try:
+        sol = qpsolvers.solve_problem(problem, solver=name, initvals=x0, **kwargs)
+    except Exception as e:  # solver-specific failures: report, don't crash the SCP loop
+        return QPResult(None, None, "failed", 0, time.perf_counter() - t0)
+    dt = time.perf_counter() - t0
+    if sol.x is None or not np.all(np.isfinite(sol.x)):
+        return QPResult(None, None, "failed", 0, dt)
+    return QPResult(np.asarray(sol.x), None, "solved" if sol.found else "inaccurate", 0, dt)

@@ -1,0 +1,737 @@
+"""Sequential convex programming for fleet trajectories (Augugliaro, Schoellig & D'Andrea, 2012).
+
+Problem (seed report section 3, in our time convention): for vehicles ``i = 1..N`` and samples
+``k = 0..K``::
+
+    minimise    h sum_i sum_k ||a_i[k]||^2                                   (effort, eq. 8)
+    subject to  double-integrator dynamics, rest-to-rest boundary conditions  (eqs. 1-2, 9-16)
+                per-axis boxes on p, v, a and jerk                            (eqs. 19-26)
+                ||E (p_i(t) - p_j(t))|| >= R   for all t in [0, T], i < j      (collision, eq. 27)
+                obstacle clearances
+
+The collision constraint is non-convex. Around the previous iterate ``x^q`` it is replaced per
+pair and step by the half-space (eq. 28)::
+
+    eta . E (p_i - p_j) >= R,        eta = E d^q / ||E d^q||,   d^q = p_i^q - p_j^q
+
+applied to the three Bezier control points of the step (so the whole quadratic segment, not only
+its samples, is on the safe side); since ``||eta|| = 1`` the half-space implies the original
+constraint (Cauchy-Schwarz). Each pair-step gets one slack ``s >= 0`` paid ``w s`` in the
+objective, so no subproblem is ever infeasible; the final plan must have zero violation.
+
+The loop (seed report Algorithm 1 and 2):
+1. solve the QP without collision rows (each vehicle's own optimum); stop if already safe;
+2. linearise around the iterate, keep only pair-steps that can come within reach (pruning tied to
+   the trust-region radius rho, with pairs added back when an iterate brings them close), solve;
+3. trust-region update on the merit ``J = effort + w * violation``: accept and grow rho by
+   ``beta_s`` when the actual decrease is at least ``alpha`` times the predicted one, else reject
+   and shrink by ``beta_f``;
+4. stop when the objective change is below ``epsilon`` AND the re-integrated plan is collision-free
+   in continuous time. Never on the objective alone.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from groundstation.errors import InfeasibleError
+from groundstation.planning import collisions as col
+from groundstation.planning.dynamics import (Layout, dynamics_rows, effort, effort_hessian,
+                                             jerk_bounds, jerk_rows, project_end_conditions,
+                                             state_bounds)
+from groundstation.planning.qp import QPProblem, solve_qp
+from groundstation.trajectory import integrate
+
+
+@dataclass(frozen=True)
+class SCPSettings:
+    """Tuning of the SCP loop. Defaults follow the seed report (Algorithm 1) where it gives them."""
+
+    solver: str = "osqp"
+    max_iterations: int = 60
+    epsilon: float = 1e-3  # relative change of the effort that counts as converged
+    alpha: float = 0.1  # Algorithm 1: accept when actual >= alpha * predicted decrease
+    beta_success: float = 1.1  # Algorithm 1: grow rho on success
+    beta_failure: float = 0.5  # Algorithm 1: shrink rho on failure
+    trust_region_m: float | None = None  # initial rho; default max(2 R, 1 m)
+    min_trust_region_m: float = 1e-4
+    penalty_weight: float = 10.0  # w, raised only while slack is paid
+    penalty_max: float = 1e3
+    separation_buffer_m: float | None = None  # default 1e-3 R: margin for solver tolerance
+    prune_margin_factor: float = 0.2  # rows for pair-steps closer than R + factor * rho
+    max_add_back_rounds: int = 4
+    #: "joint": pair rows couple both vehicles (one QP whose KKT factor fills in with the number
+    #: of interacting pairs); "split": each pair row is split into two one-vehicle rows that
+    #: each take half of the required separation change (block-diagonal QP, cost linear in N).
+    coupling: str = "joint"
+
+
+@dataclass(frozen=True)
+class PlanningProblem:
+    """The mission as arrays: everything the numerics need, nothing they don't."""
+
+    starts_m: np.ndarray  # (N, 3)
+    goals_m: np.ndarray  # (N, 3)
+    step_s: float
+    num_steps: int
+    radius_m: float
+    vertical_scale: float
+    position_min_m: np.ndarray
+    position_max_m: np.ndarray
+    velocity_max_mps: np.ndarray
+    acceleration_max_mps2: np.ndarray
+    jerk_max_mps3: np.ndarray
+    spheres: tuple = ()  # ((center (3,), radius), ...)
+    cylinders: tuple = ()  # ((center_xy (2,), radius, z_min, z_max), ...)
+    ids: tuple = ()
+    #: Vehicles whose trajectories are fixed (decoupled planning): (p, v, a) arrays of shape
+    #: (M, K+1, 3), (M, K+1, 3), (M, K, 3), and their ids; the planned vehicles must avoid them.
+    others: tuple = ()
+    other_ids: tuple = ()
+
+    @property
+    def num_vehicles(self) -> int:
+        return self.starts_m.shape[0]
+
+    @property
+    def scale(self) -> np.ndarray:
+        return col.metric_scale(self.vertical_scale)
+
+
+@dataclass
+class SCPResult:
+    accelerations_mps2: np.ndarray  # (N, K, 3), exact w.r.t. the end conditions
+    positions_m: np.ndarray  # (N, K+1, 3)
+    velocities_mps: np.ndarray  # (N, K+1, 3)
+    iterations: list[dict] = field(default_factory=list)
+    converged: bool = True
+    solve_time_s: float = 0.0
+    qp_solves: int = 0
+
+
+# ----------------------------------------------------------------------------------------------
+# Iterates: always the exact integral of their accelerations
+# ----------------------------------------------------------------------------------------------
+
+@dataclass
+class Iterate:
+    p: np.ndarray  # (N, K+1, 3)
+    v: np.ndarray  # (N, K+1, 3)
+    a: np.ndarray  # (N, K, 3)
+    effort: float
+    violation: float  # sum over pair-steps of max(0, R - distance): the merit's penalty term
+    max_violation_m: float
+    worst: tuple  # (kind, i, j, t_s, distance_m) of the worst violation, or ()
+
+
+def _reintegrate(pb: PlanningProblem, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Project accelerations onto the end conditions and integrate exactly (eqs. 1-2)."""
+    a = project_end_conditions(a, pb.starts_m, pb.goals_m, pb.step_s)
+    N = a.shape[0]
+    p = np.empty((N, pb.num_steps + 1, 3))
+    v = np.empty_like(p)
+    for i in range(N):
+        p[i], v[i] = integrate(pb.starts_m[i], np.zeros(3), a[i], pb.step_s)
+    return p, v, a
+
+
+def _violations(pb: PlanningProblem, p, v, a):
+    """Every continuous-time violation of the iterate: pairs (i, j, k, dist) and obstacles."""
+    R = pb.radius_m
+    i, j, k = col.candidate_pair_segments(p, v, pb.step_s, R, pb.scale)
+    dist, tau = col.pair_segment_distances(p, v, a, pb.step_s, i, j, k, pb.scale)
+    bad = dist < R
+    pairs = (i[bad], j[bad], k[bad], dist[bad], tau[bad])
+    obst = []
+    for o, (c, r) in enumerate(pb.spheres):
+        clr, tau_o = col.sphere_segment_distance(p, v, a, pb.step_s, np.asarray(c), r)
+        vi, vk = np.nonzero(clr < 0)
+        obst.append((o, vi, vk, clr[vi, vk], tau_o[vi, vk]))
+    for o, (c, r, z0, z1) in enumerate(pb.cylinders):
+        clr, tau_o = col.cylinder_segment_distance(p, v, a, pb.step_s, np.asarray(c), r, z0, z1)
+        vi, vk = np.nonzero(clr < 0)
+        obst.append((len(pb.spheres) + o, vi, vk, clr[vi, vk], tau_o[vi, vk]))
+    if pb.others:
+        i, o, k, dist, tau = _other_segments(pb, p, v, a, R)
+        bad = dist < R
+        obst.append(("other", i[bad], (o[bad], k[bad]), dist[bad] - R, tau[bad]))
+    return pairs, obst
+
+
+def _other_segments(pb: PlanningProblem, p, v, a, radius_m: float):
+    """Segments (i, o, k) of planned vehicle i that may come within ``radius_m`` of fixed vehicle o,
+    with their exact continuous-time distances and times within the step."""
+    op, ov, oa = pb.others
+    e, h = pb.scale, pb.step_s
+    motion = col.segment_motion_bound(p, v, h, e)  # (N, K)
+    omotion = col.segment_motion_bound(op, ov, h, e)  # (M, K)
+    d = (p[:, None, :-1] - op[None, :, :-1]) * e  # (N, M, K, 3)
+    dist0 = np.linalg.norm(d, axis=-1)
+    reach = radius_m + motion[:, None, :] + omotion[None, :, :]
+    i, o, k = np.nonzero(dist0 <= reach)
+    if i.size == 0:
+        z = np.zeros(0, dtype=int)
+        return z, z, z, np.zeros(0), np.zeros(0)
+    dist, tau = col.segment_min_distance(p[i, k] - op[o, k], v[i, k] - ov[o, k], a[i, k] - oa[o, k], h, e)
+    return i, o, k, dist, tau
+
+
+def make_iterate(pb: PlanningProblem, p, v, a) -> Iterate:
+    pairs, obst = _violations(pb, p, v, a)
+    R = pb.radius_m
+    total = float(np.sum(R - pairs[3]))
+    worst_amount, worst = 0.0, ()
+    if pairs[0].size:
+        b = int(np.argmin(pairs[3]))
+        worst_amount = R - float(pairs[3][b])
+        worst = ("pair", int(pairs[0][b]), int(pairs[1][b]),
+                 float(pairs[2][b] * pb.step_s + pairs[4][b]), float(pairs[3][b]))
+    for o, vi, vk, clr, tau in obst:
+        total += float(np.sum(-clr))
+        if vi.size and -float(clr.min()) > worst_amount:
+            b = int(np.argmin(clr))
+            worst_amount = -float(clr[b])
+            if o == "other":
+                oo, kk = vk
+                worst = ("other", int(vi[b]), int(oo[b]), float(kk[b] * pb.step_s + tau[b]),
+                         float(clr[b] + R))
+            else:
+                worst = ("obstacle", int(vi[b]), o, float(vk[b] * pb.step_s + tau[b]), float(clr[b]))
+    return Iterate(p, v, a, effort(a, pb.step_s), total, worst_amount, worst)
+
+
+# ----------------------------------------------------------------------------------------------
+# Linearised separation rows
+# ----------------------------------------------------------------------------------------------
+
+@dataclass
+class SegmentRows:
+    """Linearised constraints, one slack each: ``g . (b_m^i - b_m^j) + s >= rhs`` for the control
+    points ``m`` in ``mask`` of step ``k`` (``j = -1``: an obstacle, no second vehicle)."""
+
+    keys: np.ndarray  # (M,) int64, unique, sorted: identifies the constraint across iterations
+    i: np.ndarray
+    j: np.ndarray
+    k: np.ndarray
+    g: np.ndarray  # (M, 3) coefficient on the relative position
+    rhs: np.ndarray  # (M, 3): right-hand side per control point
+    mask: np.ndarray  # (M, 3) bool: which control points get a row
+
+    @classmethod
+    def empty(cls) -> "SegmentRows":
+        z = np.zeros(0, dtype=np.int64)
+        return cls(z, z, z, z, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3), bool))
+
+    def __len__(self) -> int:
+        return self.keys.size
+
+    def concat(self, other: "SegmentRows") -> "SegmentRows":
+        if len(other) == 0:
+            return self
+        keys = np.concatenate([self.keys, other.keys])
+        order = np.argsort(keys, kind="stable")
+        cat = lambda a, b: np.concatenate([a, b])[order]  # noqa: E731
+        return SegmentRows(keys[order], cat(self.i, other.i), cat(self.j, other.j),
+                           cat(self.k, other.k), cat(self.g, other.g), cat(self.rhs, other.rhs),
+                           cat(self.mask, other.mask))
+
+
+def _control_point_mask(k: np.ndarray, K: int) -> np.ndarray:
+    """Which Bezier control points of step k are decision-dependent.
+
+    Step 0 is fixed (the vehicle rests at its start with ``a_0 = 0``), so are ``b0``, ``b1`` of
+    step 1 (``p_1 = p_0``, ``v_1 = 0``) and ``b2 = p_K`` of the last step. Rows on fixed points would
+    be constants; the linearisation point of those steps is the fixed point itself, so they hold.
+    """
+    mask = np.ones((k.size, 3), dtype=bool)
+    mask[k == 1, 0] = False
+    mask[k == 1, 1] = False
+    mask[k == K - 1, 2] = False
+    return mask
+
+
+def _separation_direction(d: np.ndarray, w: np.ndarray, radius_m: float,
+                          i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Unit vectors ``eta`` (in the scaled metric) for the linearisation of each pair-step.
+
+    ``d`` is the scaled relative position at the linearisation point and ``w`` the scaled relative
+    velocity there. Normally ``eta = d / ||d||`` (eq. 27). Where the pair is in conflict
+    (``||d|| < R``) ``eta`` is tilted towards ``r = z x w`` (pass on the right), by the amount of
+    the conflict: this breaks the symmetry of head-on encounters (antipodal swaps, where ``d``
+    flips sign at the crossing and ``d = 0`` at the centre) deterministically, and vanishes once
+    the pair is separated, so converged plans satisfy the untilted linearisation. If ``w`` is
+    vertical too, ``r`` is the x axis with the sign fixed by the pair order.
+    """
+    n = np.linalg.norm(d, axis=1)
+    dhat = np.where(n[:, None] > 1e-9, d / np.maximum(n, 1e-300)[:, None], 0.0)
+    right = np.stack([w[:, 1], -w[:, 0], np.zeros(len(w))], axis=1)  # z x w
+    rn = np.linalg.norm(right, axis=1)
+    fallback = np.zeros_like(right)
+    fallback[:, 0] = 1.0
+    right = np.where(rn[:, None] > 1e-9, right / np.maximum(rn, 1e-300)[:, None], fallback)
+    kappa = np.clip(1.0 - n / radius_m, 0.0, 1.0)
+    eta = dhat + kappa[:, None] * right
+    en = np.linalg.norm(eta, axis=1)
+    eta = np.where(en[:, None] > 1e-12, eta / np.maximum(en, 1e-300)[:, None], fallback)
+    return eta
+
+
+def pair_rows(pb: PlanningProblem, it: Iterate, i, j, k, radius_eff_m: float) -> SegmentRows:
+    """Linearised pair rows for steps ``k`` of pairs ``(i, j)`` around the iterate ``it``."""
+    if i.size == 0:
+        return SegmentRows.empty()
+    K, h, e = pb.num_steps, pb.step_s, pb.scale
+    _, tau = col.pair_segment_distances(it.p, it.v, it.a, h, i, j, k, e)
+    tau = np.where(k == 1, 0.0, np.where(k == K - 1, h, tau))
+    dp = it.p[i, k] - it.p[j, k]
+    dv = it.v[i, k] - it.v[j, k]
+    da = it.a[i, k] - it.a[j, k]
+    d = (dp + dv * tau[:, None] + 0.5 * da * (tau ** 2)[:, None]) * e
+    w = (dv + da * tau[:, None]) * e
+    eta = _separation_direction(d, w, pb.radius_m, i, j)
+    g = eta * e  # eta . E d  =  (E eta) . d
+    N = pb.num_vehicles
+    keys = ((i.astype(np.int64) * N + j) * K + k)
+    order = np.argsort(keys)
+    return SegmentRows(keys[order], i[order], j[order], k[order], g[order],
+                       np.full((i.size, 3), radius_eff_m), _control_point_mask(k[order], K))
+
+
+def obstacle_rows(pb: PlanningProblem, it: Iterate, margin_m: float) -> SegmentRows:
+    """Linearised obstacle rows ``g . b_m^i >= r + g . c`` for steps within reach of an obstacle."""
+    K, h, N = pb.num_steps, pb.step_s, pb.num_vehicles
+    base = np.int64(N) * N * K
+    parts = []
+    for o, (c, r) in enumerate(pb.spheres):
+        c = np.asarray(c, float)
+        clr, tau = col.sphere_segment_distance(it.p, it.v, it.a, h, c, r)
+        vi, vk = np.nonzero(clr < margin_m)
+        vk_ok = vk >= 1
+        vi, vk = vi[vk_ok], vk[vk_ok]
+        t = np.where(vk == 1, 0.0, np.where(vk == K - 1, h, tau[vi, vk]))
+        pt = it.p[vi, vk] + it.v[vi, vk] * t[:, None] + 0.5 * it.a[vi, vk] * (t ** 2)[:, None]
+        g = pt - c
+        gn = np.linalg.norm(g, axis=1)
+        g = np.where(gn[:, None] > 1e-9, g / np.maximum(gn, 1e-300)[:, None], np.array([1.0, 0, 0]))
+        parts.append((o, vi, vk, g, r + g @ c))
+    for oc, (c, r, z0, z1) in enumerate(pb.cylinders):
+        o = len(pb.spheres) + oc
+        c3 = np.array([c[0], c[1], 0.0])
+        clr, tau = col.cylinder_segment_distance(it.p, it.v, it.a, h, np.asarray(c), r, z0, z1)
+        vi, vk = np.nonzero(clr < margin_m)
+        vk_ok = vk >= 1
+        vi, vk = vi[vk_ok], vk[vk_ok]
+        t = np.where(vk == 1, 0.0, np.where(vk == K - 1, h, tau[vi, vk]))
+        pt = it.p[vi, vk] + it.v[vi, vk] * t[:, None] + 0.5 * it.a[vi, vk] * (t ** 2)[:, None]
+        g = (pt - c3) * np.array([1.0, 1.0, 0.0])
+        gn = np.linalg.norm(g, axis=1)
+        g = np.where(gn[:, None] > 1e-9, g / np.maximum(gn, 1e-300)[:, None], np.array([1.0, 0, 0]))
+        parts.append((o, vi, vk, g, r + g @ c3))
+    rows = SegmentRows.empty()
+    for o, vi, vk, g, rhs in parts:
+        if vi.size == 0:
+            continue
+        keys = base + (np.int64(o) * N + vi) * K + vk
+        rows = rows.concat(SegmentRows(keys.astype(np.int64), vi, np.full(vi.size, -1), vk, g,
+                                       np.repeat(rhs[:, None], 3, axis=1), _control_point_mask(vk, K)))
+    return rows
+
+
+def other_rows(pb: PlanningProblem, it: Iterate, margin_m: float, radius_eff_m: float) -> SegmentRows:
+    """Rows keeping planned vehicles off the fixed trajectories ``pb.others``:
+    ``g . b_m^i >= R + g . b_m^o`` per control point, ``g = E eta`` linearised as for pairs."""
+    if not pb.others:
+        return SegmentRows.empty()
+    i, o, k, dist, _ = _other_segments(pb, it.p, it.v, it.a, radius_eff_m + margin_m)
+    keep = (dist < radius_eff_m + margin_m) & (k >= 1)
+    return other_rows_for(pb, it, i[keep], o[keep], k[keep], radius_eff_m)
+
+
+def _other_keys(pb: PlanningProblem, i, o, k) -> np.ndarray:
+    N, K = pb.num_vehicles, pb.num_steps
+    base = np.int64(N) * N * K + np.int64(len(pb.spheres) + len(pb.cylinders)) * N * K
+    return base + (o.astype(np.int64) * N + i) * K + k
+
+
+def other_rows_for(pb: PlanningProblem, it: Iterate, i, o, k, radius_eff_m: float) -> SegmentRows:
+    """Rows for the listed (planned vehicle i, fixed vehicle o, step k), linearised around ``it``."""
+    if i.size == 0:
+        return SegmentRows.empty()
+    K, h, e = pb.num_steps, pb.step_s, pb.scale
+    _, tau = col.segment_min_distance(it.p[i, k] - pb.others[0][o, k], it.v[i, k] - pb.others[1][o, k],
+                                      it.a[i, k] - pb.others[2][o, k], h, e)
+    op, ov, oa = pb.others
+    tau = np.where(k == 1, 0.0, np.where(k == K - 1, h, tau))
+    dp, dv, da = it.p[i, k] - op[o, k], it.v[i, k] - ov[o, k], it.a[i, k] - oa[o, k]
+    d = (dp + dv * tau[:, None] + 0.5 * da * (tau ** 2)[:, None]) * e
+    w = (dv + da * tau[:, None]) * e
+    g = _separation_direction(d, w, pb.radius_m, i, o) * e
+    bo = col.bezier_points(op, ov, h)[o, k]  # (M, 3 points, 3)
+    rhs = radius_eff_m + np.einsum("md,mcd->mc", g, bo)
+    keys = _other_keys(pb, i, o, k)
+    order = np.argsort(keys)
+    return SegmentRows(keys[order], i[order], np.full(i.size, -1), k[order], g[order], rhs[order],
+                       _control_point_mask(k[order], K))
+
+
+def split_pair_rows(rows: SegmentRows, it: Iterate, step_s: float) -> SegmentRows:
+    """Split each pair row ``g . (b^i - b^j) >= rhs`` into two one-vehicle rows.
+
+    With ``c = rhs - g . (b^i_q - b^j_q)`` the change the pair needs at the iterate ``q``::
+
+        g . b^i >= g . b^i_q + c / 2        and        -g . b^j >= -g . b^j_q + c / 2
+
+    Their sum is the pair row, so a point meeting both halves meets the pair row (and is safe);
+    each half involves one vehicle only, so the QP is block-diagonal over vehicles. Obstacle rows
+    pass through unchanged. Keys: ``2 key + side`` in a range above every unsplit key.
+    """
+    pair = rows.j >= 0
+    if not np.any(pair):
+        return rows
+    b = col.bezier_points(it.p, it.v, step_s)
+    i, j, k, g = rows.i[pair], rows.j[pair], rows.k[pair], rows.g[pair]
+    gbi = np.einsum("md,mcd->mc", g, b[i, k])
+    gbj = np.einsum("md,mcd->mc", g, b[j, k])
+    half = 0.5 * (rows.rhs[pair] - (gbi - gbj))
+    offset = np.int64(1) << np.int64(62)
+    keys = offset + 2 * rows.keys[pair]
+    out = SegmentRows(keys, i, np.full(i.size, -1), k, g, gbi + half, rows.mask[pair])
+    out = out.concat(SegmentRows(keys + 1, j, np.full(j.size, -1), k, -g, -gbj + half, rows.mask[pair]))
+    rest = ~pair
+    return out.concat(SegmentRows(rows.keys[rest], rows.i[rest], rows.j[rest], rows.k[rest],
+                                  rows.g[rest], rows.rhs[rest], rows.mask[rest]))
+
+
+# ----------------------------------------------------------------------------------------------
+# The QP of one SCP iteration
+# ----------------------------------------------------------------------------------------------
+
+class FleetQP:
+    """Static QP pieces built once (dynamics, bounds, jerk) plus per-iteration separation rows.
+
+    Row order: dynamics equalities, one bound row per state variable, jerk rows, then per
+    iteration the separation rows followed by one bound row per slack. Slack variables follow
+    the state variables.
+    """
+
+    def __init__(self, pb: PlanningProblem):
+        self.pb = pb
+        self.layout = Layout(pb.num_vehicles, pb.num_steps)
+        L = self.layout
+        self.static_A = sp.vstack([dynamics_rows(L, pb.step_s), sp.identity(L.n_state, format="csr"),
+                                   jerk_rows(L)], format="csr")
+        self.n_dyn = 2 * pb.num_vehicles * pb.num_steps * 3
+        self.lower, self.upper = state_bounds(L, pb.starts_m, pb.goals_m, pb.step_s, pb.position_min_m,
+                                              pb.position_max_m, pb.velocity_max_mps,
+                                              pb.acceleration_max_mps2, pb.jerk_max_mps3)
+        jb = jerk_bounds(L, pb.step_s, pb.jerk_max_mps3)
+        self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -jb])
+        self.static_u = np.concatenate([np.zeros(self.n_dyn), self.upper, jb])
+        self.n_static = self.static_A.shape[0]
+        # interior positions (k = 2..K-1) get the trust region
+        N, K = pb.num_vehicles, pb.num_steps
+        kk = np.broadcast_to(np.arange(K + 1)[None, :, None], (N, K + 1, 3)).ravel()
+        self.trust_idx = np.nonzero((kk >= 2) & (kk <= K - 1))[0]
+
+    def _rows_matrix(self, rows: SegmentRows, slot: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+        """Sparse block of the separation rows and their lower bounds; ``slot[c]`` is the slack
+        index of segment ``c`` or -1 for a hard row (no slack)."""
+        L, h = self.layout, self.pb.step_s
+        S = int((slot >= 0).sum())
+        r_idx, c_idx, vals = [], [], []
+        row_slack, row_rhs = [], []
+        nrow = 0
+        for m in range(3):
+            sel = np.nonzero(rows.mask[:, m])[0]
+            if sel.size == 0:
+                continue
+            rid = nrow + np.arange(sel.size)
+            nrow += sel.size
+            kpos = rows.k[sel] + (1 if m == 2 else 0)
+            for who, sign in ((rows.i[sel], 1.0), (rows.j[sel], -1.0)):
+                valid = who >= 0
+                for d in range(3):
+                    coef = sign * rows.g[sel, d]
+                    r_idx.append(rid[valid])
+                    c_idx.append(L.p(who[valid], kpos[valid], d))
+                    vals.append(coef[valid])
+                    if m == 1:
+                        r_idx.append(rid[valid])
+                        c_idx.append(L.v(who[valid], rows.k[sel][valid], d))
+                        vals.append(0.5 * h * coef[valid])
+            row_slack.append(sel)
+            row_rhs.append(rows.rhs[sel, m])
+        slack_of_row = slot[np.concatenate(row_slack)] if row_slack else np.zeros(0, int)
+        soft_rows = np.nonzero(slack_of_row >= 0)[0]
+        r_idx.append(soft_rows)
+        c_idx.append(L.n_state + slack_of_row[soft_rows])
+        vals.append(np.ones(soft_rows.size))
+        block = sp.csr_matrix((np.concatenate(vals), (np.concatenate(r_idx), np.concatenate(c_idx))),
+                              shape=(nrow, L.n_state + S))
+        rhs = np.concatenate(row_rhs) if row_rhs else np.zeros(0)
+        return block, rhs
+
+    def build(self, rows: SegmentRows, it: Iterate, rho_m: float, weight: float):
+        """Assemble ``l <= A x <= u`` for this iteration.
+
+        Only segments the iterate itself violates get a slack (soft rows); the others are hard
+        rows, which the iterate satisfies, so the QP stays feasible (the iterate is a feasible
+        point) while OSQP has fewer slack duals to converge. Returns the QP, the soft mask and
+        the slack the iterate needs.
+        """
+        L = self.layout
+        need = self.slack_guess(rows, it)
+        soft = need > 1e-9
+        S = int(soft.sum())
+        M = S
+        slot = np.full(len(rows), -1)
+        slot[soft] = np.arange(S)
+        block, rhs = self._rows_matrix(rows, slot)
+        static = sp.hstack([self.static_A, sp.csr_matrix((self.n_static, M))], format="csr")
+        slack_bounds = sp.hstack([sp.csr_matrix((M, L.n_state)), sp.identity(M, format="csr")],
+                                 format="csr")
+        A = sp.vstack([static, block, slack_bounds], format="csc")
+        l = self.static_l.copy()
+        u = self.static_u.copy()
+        pref = it.p.ravel()
+        off = self.n_dyn
+        ti = self.trust_idx
+        l[off + ti] = np.maximum(self.lower[ti], np.minimum(pref[ti] - rho_m, self.upper[ti]))
+        u[off + ti] = np.minimum(self.upper[ti], np.maximum(pref[ti] + rho_m, self.lower[ti]))
+        l = np.concatenate([l, rhs, np.zeros(M)])
+        u = np.concatenate([u, np.full(rhs.size, np.inf), np.full(M, np.inf)])
+        q = np.concatenate([np.zeros(L.n_state), np.full(M, weight)])
+        P = effort_hessian(L, self.pb.step_s, M)
+        return QPProblem(P, q, A, l, u), soft, need[soft]
+
+    def slack_guess(self, rows: SegmentRows, it: Iterate) -> np.ndarray:
+        """Slack needed by the iterate itself: ``max_m (rhs - g . b_m)^+`` per segment."""
+        if len(rows) == 0:
+            return np.zeros(0)
+        b = col.bezier_points(it.p, it.v, self.pb.step_s)  # (N, K, 3, 3)
+        bi = b[rows.i, rows.k]
+        bj = np.where((rows.j >= 0)[:, None, None], b[np.maximum(rows.j, 0), rows.k], 0.0)
+        val = np.einsum("md,mcd->mc", rows.g, bi - bj)
+        need = np.where(rows.mask, rows.rhs - val, -np.inf)
+        return np.maximum(need.max(axis=1), 0.0)
+
+
+# ----------------------------------------------------------------------------------------------
+# The loop
+# ----------------------------------------------------------------------------------------------
+
+def _missing_rows(pb: PlanningProblem, it: Iterate, cand: Iterate, rows: SegmentRows,
+                  radius_eff_m: float) -> SegmentRows:
+    """Rows (linearised around ``it``) for pair-steps the pruning left out but ``cand`` brings
+    within ``radius_eff_m``."""
+    N, K = pb.num_vehicles, pb.num_steps
+    ni, nj, nk = col.candidate_pair_segments(cand.p, cand.v, pb.step_s, radius_eff_m, pb.scale)
+    nd, _ = col.pair_segment_distances(cand.p, cand.v, cand.a, pb.step_s, ni, nj, nk, pb.scale)
+    close = (nd < radius_eff_m) & (nk >= 1)
+    ni, nj, nk = ni[close], nj[close], nk[close]
+    missing = ~np.isin((ni.astype(np.int64) * N + nj) * K + nk, rows.keys)
+    extra = pair_rows(pb, it, ni[missing], nj[missing], nk[missing], radius_eff_m)
+    if pb.others:
+        oi, oo, ok, od, _ = _other_segments(pb, cand.p, cand.v, cand.a, radius_eff_m)
+        close = (od < radius_eff_m) & (ok >= 1)
+        oi, oo, ok = oi[close], oo[close], ok[close]
+        missing = ~np.isin(_other_keys(pb, oi, oo, ok), rows.keys)
+        extra = extra.concat(other_rows_for(pb, it, oi[missing], oo[missing], ok[missing], radius_eff_m))
+    return extra
+
+
+def _merit(it: Iterate, weight: float) -> float:
+    return it.effort + weight * it.violation
+
+
+def _lookup(old_keys: np.ndarray, old_vals: np.ndarray, new_keys: np.ndarray, default: float = 0.0):
+    """Values of ``old_vals`` (indexed by sorted ``old_keys``) at ``new_keys``; ``default`` if absent."""
+    out = np.full(new_keys.size, default, dtype=float)
+    if old_keys.size == 0 or new_keys.size == 0:
+        return out
+    pos = np.clip(np.searchsorted(old_keys, new_keys), 0, old_keys.size - 1)
+    hit = old_keys[pos] == new_keys
+    out[hit] = old_vals[pos[hit]]
+    return out
+
+
+def diagnose_limits(pb: PlanningProblem, settings: SCPSettings) -> str:
+    """Which vehicle's limits admit no rest-to-rest trajectory (each vehicle solved alone)."""
+    bad = []
+    for n in range(pb.num_vehicles):
+        sub = PlanningProblem(pb.starts_m[n:n + 1], pb.goals_m[n:n + 1], pb.step_s, pb.num_steps,
+                              pb.radius_m, pb.vertical_scale, pb.position_min_m, pb.position_max_m,
+                              pb.velocity_max_mps, pb.acceleration_max_mps2, pb.jerk_max_mps3)
+        fq = FleetQP(sub)
+        it = Iterate(np.zeros((1, sub.num_steps + 1, 3)), np.zeros((1, sub.num_steps + 1, 3)),
+                     np.zeros((1, sub.num_steps, 3)), 0.0, 0.0, 0.0, ())
+        qp, _, _ = fq.build(SegmentRows.empty(), it, np.inf, 0.0)
+        res = solve_qp(qp, settings.solver, eps=1e-6, max_iter=50000)
+        if not res.ok:
+            name = pb.ids[n] if pb.ids else f"vehicle {n}"
+            bad.append(name)
+    if bad:
+        return (f"the limits (position box, velocity, acceleration, jerk) admit no rest-to-rest "
+                f"trajectory in {pb.num_steps * pb.step_s:g} s for: {', '.join(bad)}")
+    return "the limits admit no trajectory for the fleet"
+
+
+def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
+              initial_a: np.ndarray | None = None) -> SCPResult:
+    """Run the SCP loop; returns a plan that is collision-free in continuous time or raises
+    ``InfeasibleError`` naming the worst pair (or obstacle), the time and the distance.
+
+    ``initial_a`` (N, K, 3) replaces step 1 (the collision-free-less first QP) with a given
+    starting trajectory, e.g. a decoupled plan to refine.
+    """
+    t_start = time.perf_counter()
+    fq = FleetQP(pb)
+    L = fq.layout
+    R = pb.radius_m
+    buffer = settings.separation_buffer_m if settings.separation_buffer_m is not None else 1e-3 * R
+    R_eff = R + buffer
+    history: list[dict] = []
+    qp_solves = 0
+
+    def report(iteration, it, rho, accepted, rows, qp_iters, eps):
+        entry = dict(iteration=iteration, objective=it.effort, max_violation_m=it.max_violation_m,
+                     trust_region_m=float(rho) if np.isfinite(rho) else None,
+                     time_s=time.perf_counter() - t_start, accepted=bool(accepted),
+                     rows=int(rows), qp_iterations=int(qp_iters), eps=eps)
+        history.append(entry)
+        if progress is not None:
+            progress(entry)
+
+    # 1. each vehicle's own optimum: the QP without separation rows
+    zero = Iterate(np.zeros((L.num_vehicles, pb.num_steps + 1, 3)), np.zeros((L.num_vehicles, pb.num_steps + 1, 3)),
+                   np.zeros((L.num_vehicles, pb.num_steps, 3)), 0.0, 0.0, 0.0, ())
+    if initial_a is None:
+        qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
+        res = solve_qp(qp, settings.solver, eps=1e-6, polish=True)
+        qp_solves += 1
+        if not res.ok:
+            raise InfeasibleError(diagnose_limits(pb, settings))
+        it = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x)[2]))
+    else:
+        it = make_iterate(pb, *_reintegrate(pb, np.asarray(initial_a, float)))
+        res = type("Warm", (), {"x": L.pack(it.p, it.v, it.a), "y": None, "rho": None, "iterations": 0})()
+    rho = settings.trust_region_m if settings.trust_region_m is not None else max(2.0 * R, 1.0)
+    report(0, it, rho, True, 0, res.iterations, 1e-6)
+    x_warm, y_warm, rho_osqp = res.x, res.y, res.rho
+    prev_keys = np.zeros(0, dtype=np.int64)
+    prev_y_rows: dict[int, np.ndarray] = {}
+    prev_y_slack = np.zeros(0)
+    prev_soft_keys = np.zeros(0, dtype=np.int64)
+    weight = settings.penalty_weight
+    best_feasible = it if it.max_violation_m == 0.0 else None
+    converged = it.max_violation_m == 0.0
+    last_change = np.inf
+    iteration = 0
+    while not converged and iteration < settings.max_iterations:
+        iteration += 1
+        eps = 1e-3 if last_change > 0.01 else 1e-4
+        if it.max_violation_m > 0 and it.max_violation_m < 1e-2 * R:
+            eps = 1e-5
+        margin = settings.prune_margin_factor * rho
+        ci, cj, ck = col.candidate_pair_segments(it.p, it.v, pb.step_s, R_eff + margin, pb.scale)
+        dist, _ = col.pair_segment_distances(it.p, it.v, it.a, pb.step_s, ci, cj, ck, pb.scale)
+        near = (dist < R_eff + margin) & (ck >= 1)
+        rows = pair_rows(pb, it, ci[near], cj[near], ck[near], R_eff)
+        rows = rows.concat(obstacle_rows(pb, it, buffer + margin))
+        rows = rows.concat(other_rows(pb, it, margin, R_eff))
+        for _round in range(settings.max_add_back_rounds + 1):
+            qrows = split_pair_rows(rows, it, pb.step_s) if settings.coupling == "split" else rows
+            qp, soft, need = fq.build(qrows, it, rho, weight)
+            n_state = L.n_state
+            x0 = np.concatenate([x_warm[:n_state], need])
+            y0 = None
+            if y_warm is not None:
+                y_static = y_warm[:fq.n_static]
+                y_rows = np.concatenate([
+                    _lookup(prev_keys, prev_y_rows[m], qrows.keys[qrows.mask[:, m]]) if m in prev_y_rows
+                    else np.zeros(int(qrows.mask[:, m].sum())) for m in range(3)])
+                y_sl = _lookup(prev_soft_keys, prev_y_slack, qrows.keys[soft])
+                y0 = np.concatenate([y_static, y_rows, y_sl])
+            res = solve_qp(qp, settings.solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
+            qp_solves += 1
+            if not res.ok:
+                break
+            cand = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x[:n_state])[2]))
+            # pairs the pruning left out but the new iterate brings close: add and re-solve
+            extra = _missing_rows(pb, it, cand, rows, R_eff)
+            if len(extra) == 0 or _round == settings.max_add_back_rounds:
+                break
+            rows = rows.concat(extra)
+            x_warm = res.x
+        if not res.ok:
+            rho *= settings.beta_failure
+            report(iteration, it, rho, False, len(rows), res.iterations, eps)
+            if rho < settings.min_trust_region_m:
+                break
+            continue
+        slack = res.x[L.n_state:]
+        prev_violation = it.violation
+        predicted = cand.effort + weight * float(np.sum(slack))
+        actual_decrease = _merit(it, weight) - _merit(cand, weight)
+        predicted_decrease = _merit(it, weight) - predicted
+        if it.max_violation_m == 0.0 and predicted_decrease <= settings.epsilon * max(it.effort, 1e-9):
+            # the model predicts no worthwhile decrease from a collision-free iterate: converged
+            converged = True
+            report(iteration, it, rho, False, len(rows), res.iterations, eps)
+            break
+        accepted = actual_decrease >= settings.alpha * predicted_decrease or (
+            cand.violation <= it.violation and cand.effort <= it.effort * (1 + 1e-9))
+        if accepted:
+            change = abs(cand.effort - it.effort) / max(abs(it.effort), 1e-9)
+            last_change = change
+            it = cand
+            rho *= settings.beta_success
+            x_warm, y_warm, rho_osqp = res.x, res.y, res.rho
+            prev_keys = qrows.keys
+            nrow_m = [int(qrows.mask[:, m].sum()) for m in range(3)]
+            y_sep = res.y[fq.n_static: fq.n_static + sum(nrow_m)] if res.y is not None else None
+            prev_y_rows = {}
+            if y_sep is not None:
+                off = 0
+                for m in range(3):
+                    prev_y_rows[m] = np.zeros(qrows.keys.size)
+                    prev_y_rows[m][qrows.mask[:, m]] = y_sep[off: off + nrow_m[m]]
+                    off += nrow_m[m]
+                prev_y_slack = res.y[fq.n_static + sum(nrow_m):]
+                prev_soft_keys = qrows.keys[soft]
+            if it.max_violation_m == 0.0:
+                best_feasible = it
+                if change < settings.epsilon:
+                    converged = True
+            if it.max_violation_m > 0.0 and cand.violation > 0.5 * prev_violation:
+                # slack still paid and not shrinking fast: raise the price
+                weight = min(weight * 2.0, settings.penalty_max)
+        else:
+            rho *= settings.beta_failure
+        report(iteration, it, rho, accepted, len(rows), res.iterations, eps)
+        if rho < settings.min_trust_region_m:
+            break
+
+    final = it if it.max_violation_m == 0.0 else best_feasible
+    if final is None:
+        kind, a_idx, b_idx, t, d = it.worst
+        name = lambda n: pb.ids[n] if pb.ids else f"vehicle {n}"  # noqa: E731
+        if kind == "other":
+            other = pb.other_ids[b_idx] if pb.other_ids else f"fixed vehicle {b_idx}"
+            raise InfeasibleError(
+                f"no collision-free plan found after {iteration} SCP iterations: {name(a_idx)} and "
+                f"{other} come {d:.3f} m apart at t = {t:.2f} s (radius of avoidance {R:g} m)")
+        if kind == "pair":
+            raise InfeasibleError(
+                f"no collision-free plan found after {iteration} SCP iterations: {name(a_idx)} and "
+                f"{name(b_idx)} come {d:.3f} m apart at t = {t:.2f} s (radius of avoidance {R:g} m); "
+                f"try a longer duration_s, a smaller radius_m, or looser limits")
+        raise InfeasibleError(
+            f"no obstacle-free plan found after {iteration} SCP iterations: {name(a_idx)} is "
+            f"{-d:.3f} m inside obstacle {b_idx} at t = {t:.2f} s")
+    return SCPResult(final.a, final.p, final.v, history, converged=converged,
+                     solve_time_s=time.perf_counter() - t_start, qp_solves=qp_solves)
