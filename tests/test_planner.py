@@ -1,0 +1,260 @@
+"""The planner's promises: exact dynamics, limits held, safe in continuous time, clear failures."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from groundstation.errors import InfeasibleError
+from groundstation.mission import Limits, Mission, Sphere, Vehicle, load_mission
+from groundstation.planning import plan_mission
+from groundstation.planning.collisions import metric_scale, segment_min_distance
+from groundstation.planning.verify import verify_plan
+from groundstation.trajectory import Plan, Trajectory, integrate
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
+
+def mission(vehicles, duration_s=6.0, radius_m=0.5, step_s=0.2, box=5.0, **kw) -> Mission:
+    lim = kw.pop("limits", Limits(position_min_m=np.array([-box, -box, 0.0]),
+                                  position_max_m=np.array([box, box, 4.0]),
+                                  velocity_max_mps=np.full(3, 4.0), acceleration_max_mps2=np.full(3, 4.0),
+                                  jerk_max_mps3=np.full(3, 40.0)))
+    vs = tuple(Vehicle(f"uav{i + 1}", np.asarray(s, float), np.asarray(g, float)) for i, (s, g) in enumerate(vehicles))
+    return Mission("test", duration_s, radius_m, vs, step_s=step_s, limits=lim, **kw)
+
+
+def assert_plan_exact_and_within_limits(plan: Plan) -> None:
+    """Every equality and box limit of the formulation, checked directly on the samples."""
+    m = plan.mission
+    h, K = m.step_s, m.num_steps
+    lim = m.limits
+    for n, tr in enumerate(plan.trajectories):
+        p, v, a = tr.position_m, tr.velocity_mps, tr.acceleration_mps2
+        assert p.shape == (K + 1, 3)
+        np.testing.assert_allclose(p[1:], p[:-1] + h * v[:-1] + 0.5 * h * h * a[:-1], atol=1e-12, rtol=0)
+        np.testing.assert_allclose(v[1:], v[:-1] + h * a[:-1], atol=1e-12, rtol=0)
+        np.testing.assert_array_equal(p[0], m.vehicles[n].start_m)
+        np.testing.assert_allclose(p[K], m.vehicles[n].goal_m, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(v[[0, K]], 0.0, atol=1e-9)
+        np.testing.assert_array_equal(a[[0, K]], 0.0)
+        assert np.all(np.abs(v) <= lim.velocity_max_mps * (1 + 1e-6))
+        assert np.all(np.abs(a) <= lim.acceleration_max_mps2 * (1 + 1e-6))
+        assert np.all(np.abs(np.diff(a, axis=0)) / h <= lim.jerk_max_mps3 * (1 + 1e-6))
+        assert np.all(p >= lim.position_min_m - 1e-6) and np.all(p <= lim.position_max_m + 1e-6)
+
+
+def brute_min_separation(plan: Plan, samples_per_step: int = 200) -> float:
+    """Minimum pairwise distance on a fine time grid (independent of the exact root finder)."""
+    t = np.linspace(0.0, plan.duration_s, plan.mission.num_steps * samples_per_step + 1)
+    pts = np.stack([tr.sample(t)[0] for tr in plan.trajectories])  # (N, T, 3)
+    e = metric_scale(plan.mission.vertical_scale)
+    best = np.inf
+    for i in range(len(pts)):
+        for j in range(i + 1, len(pts)):
+            best = min(best, float(np.linalg.norm((pts[i] - pts[j]) * e, axis=1).min()))
+    return best
+
+
+# -- dynamics ---------------------------------------------------------------------------------
+
+def test_closed_form_positions_equal_forward_simulation():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(40, 3))
+    h = 0.1
+    tr = Trajectory.from_accelerations("x", [1.0, -2.0, 3.0], a, h)
+    # forward simulation with 1000 semi-implicit sub-steps per interval (exact for constant a)
+    p, v = np.array([1.0, -2.0, 3.0]), np.zeros(3)
+    dt = h / 1000
+    for k in range(40):
+        for _ in range(1000):
+            p = p + v * dt + 0.5 * a[k] * dt * dt
+            v = v + a[k] * dt
+        np.testing.assert_allclose(tr.position_m[k + 1], p, atol=1e-9)
+        np.testing.assert_allclose(tr.velocity_mps[k + 1], v, atol=1e-9)
+    # between samples the exact quadratic
+    t = 12 * h + 0.037
+    pos, vel, acc = tr.sample(t)
+    tau = 0.037
+    np.testing.assert_allclose(pos, tr.position_m[12] + tr.velocity_mps[12] * tau + 0.5 * a[12] * tau ** 2)
+    np.testing.assert_allclose(acc, a[12])
+    p2, v2 = integrate(np.zeros(3), np.zeros(3), a, h)
+    np.testing.assert_allclose(p2[-1] + [1.0, -2.0, 3.0], tr.position_m[-1])
+
+
+def test_exact_segment_minimum_matches_dense_sampling():
+    rng = np.random.default_rng(2)
+    d0, dv, da = rng.normal(size=(500, 3)), rng.normal(size=(500, 3)), 4 * rng.normal(size=(500, 3))
+    dist, tau = segment_min_distance(d0, dv, da, 0.2)
+    fine = np.linspace(0, 0.2, 4001)
+    curve = d0[:, None] + dv[:, None] * fine[None, :, None] + 0.5 * da[:, None] * fine[None, :, None] ** 2
+    brute = np.linalg.norm(curve, axis=2).min(axis=1)
+    assert np.all(dist <= brute + 1e-12)
+    assert np.all(brute - dist < 1e-6)
+
+
+# -- planning ---------------------------------------------------------------------------------
+
+def test_head_on_swap_separates_deterministically_in_continuous_time():
+    """Two vehicles exactly through each other: eta is undefined at the crossing point."""
+    m = mission([([-3, 0, 2], [3, 0, 2]), ([3, 0, 2], [-3, 0, 2])], duration_s=6.0, radius_m=0.8)
+    plan1 = plan_mission(m)
+    plan2 = plan_mission(m)
+    assert_plan_exact_and_within_limits(plan1)
+    assert brute_min_separation(plan1) >= 0.8 - 1e-9
+    np.testing.assert_array_equal(plan1.positions_m(), plan2.positions_m())
+
+
+def test_straight_lines_that_never_meet_keep_each_vehicles_own_optimum():
+    """The seed report's Fig. 13 failure: here the first QP already is the answer."""
+    m = mission([([-3, -2, 1.5], [3, -2, 1.5]), ([-3, 2, 2.5], [3, 2, 2.5])], duration_s=6.0)
+    plan = plan_mission(m)
+    assert len(plan.stats["iterations"]) == 1  # only the collision-free first QP
+    single = plan_mission(mission([([-3, -2, 1.5], [3, -2, 1.5])], duration_s=6.0))
+    np.testing.assert_allclose(plan.trajectories[0].position_m, single.trajectories[0].position_m, atol=1e-6)
+    # rest-to-rest along a straight line, no sideways motion
+    assert np.abs(plan.trajectories[0].position_m[:, 1] + 2).max() < 1e-9
+
+
+def test_samples_alone_are_not_enough_verifier_catches_collision_between_samples():
+    """Two fast vehicles cross between two samples: every sample is >= R apart, the path is not."""
+    h, K = 0.5, 4
+    m = mission([([-2.05, 0, 2], [2.05, 0, 2]), ([2.05, 0.0, 2], [-2.05, 0, 2])], duration_s=K * h, step_s=h,
+                radius_m=0.5, limits=Limits(velocity_max_mps=np.full(3, 100.0), acceleration_max_mps2=np.full(3, 100.0),
+                                            jerk_max_mps3=np.full(3, 1e4)))
+    # samples at x = -2.05, -1.3, 0.3, 1.3, 2.05 and the mirror image: >= 0.6 m apart at every
+    # sample, but the two paths cross between t = 0.5 s and t = 1.0 s
+    tr1 = Trajectory("uav1", h, np.array([[-2.05, 0, 2], [-1.3, 0, 2], [0.3, 0, 2], [1.3, 0, 2], [2.05, 0, 2.0]]),
+                     np.zeros((5, 3)), np.zeros((5, 3)))
+    tr2 = Trajectory("uav2", h, tr1.position_m * [-1, 1, 1], np.zeros((5, 3)), np.zeros((5, 3)))
+    for tr in (tr1, tr2):  # make them consistent piecewise-quadratic paths through those points
+        acc = np.zeros((K, 3))
+        vel = np.zeros((K + 1, 3))
+        for k in range(K):
+            acc[k] = 2 * (tr.position_m[k + 1] - tr.position_m[k] - h * vel[k]) / h ** 2
+            vel[k + 1] = vel[k] + h * acc[k]
+        tr.velocity_mps, tr.acceleration_mps2 = vel, np.vstack([acc, np.zeros((1, 3))])
+    plan = Plan(m, [tr1, tr2])
+    samples = np.linalg.norm(tr1.position_m - tr2.position_m, axis=1)
+    assert samples.min() >= 0.5
+    report = verify_plan(plan)
+    assert not report.ok
+    assert any("uav1 and uav2" in v and "apart" in v for v in report.violations)
+    assert report.min_separation_m < 0.5
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in MISSIONS.glob("*.yaml") if p.stem != "swap_64"))
+def test_every_shipped_mission_plans_and_checks(name, tmp_path):
+    out = tmp_path / f"{name}.mcap"
+    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(MISSIONS / f"{name}.yaml"),
+                        "-o", str(out), "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "Traceback" not in r.stderr
+    c = subprocess.run([sys.executable, "-m", "groundstation", "check", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert c.returncode == 0, c.stdout + c.stderr
+    assert c.stdout.startswith("OK")
+    m = load_mission(MISSIONS / f"{name}.yaml")
+    import json
+    totals = json.loads(r.stdout)["totals"]
+    if len(m.vehicles) > 1 and totals["min_separation_m"] is not None:
+        assert totals["min_separation_m"] >= m.radius_m - 1e-9
+
+
+def test_sixteen_vehicle_swap_keeps_its_radius_in_continuous_time():
+    m = load_mission(MISSIONS / "swap_16.yaml")
+    plan = plan_mission(m)
+    assert_plan_exact_and_within_limits(plan)
+    assert brute_min_separation(plan, samples_per_step=40) >= m.radius_m - 1e-9
+
+
+def test_obstacle_is_avoided_in_continuous_time():
+    m = mission([([-3, 0, 2], [3, 0, 2])], duration_s=6.0,
+                obstacles=(Sphere(np.array([0.0, 0.0, 2.0]), 1.0),))
+    plan = plan_mission(m)
+    t = np.linspace(0, 6, 6001)
+    pts = plan.trajectories[0].sample(t)[0]
+    assert np.linalg.norm(pts - [0, 0, 2], axis=1).min() >= 1.0 - 1e-9
+    assert verify_plan(plan).ok
+
+
+def test_too_short_duration_is_diagnosed_with_vehicle_distance_and_bound(tmp_path):
+    m = mission([([-4, 0, 2], [4, 0, 2])], duration_s=1.0, step_s=0.1)
+    with pytest.raises(InfeasibleError) as e:
+        plan_mission(m)
+    msg = str(e.value)
+    assert "uav1" in msg and "8.0 m" in msg
+
+
+def test_no_safe_plan_names_the_pair(tmp_path):
+    """Two vehicles must swap inside a corridor narrower than R: exit 3 names them."""
+    lim = Limits(position_min_m=np.array([-4, -0.1, 1.9]), position_max_m=np.array([4, 0.1, 2.1]),
+                 velocity_max_mps=np.full(3, 4.0), acceleration_max_mps2=np.full(3, 4.0),
+                 jerk_max_mps3=np.full(3, 40.0))
+    m = mission([([-3, 0, 2], [3, 0, 2]), ([3, 0, 2], [-3, 0, 2])], duration_s=6.0, radius_m=0.5, limits=lim)
+    with pytest.raises(InfeasibleError) as e:
+        plan_mission(m, settings=None)
+    msg = str(e.value)
+    assert "uav1" in msg and "uav2" in msg and "t =" in msg
+
+
+def test_gs_plan_exit_3_on_infeasible_mission(tmp_path):
+    f = tmp_path / "short.yaml"
+    f.write_text("name: short\nduration_s: 1.0\nstep_s: 0.1\navoidance: {radius_m: 0.5}\n"
+                 "limits: {velocity_max_mps: 2.0, acceleration_max_mps2: 2.0}\n"
+                 "vehicles:\n  - {id: a, start_m: [0, 0, 1], goal_m: [10, 0, 1]}\n")
+    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(f), "-o", str(tmp_path / "x.mcap")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 3
+    assert "vehicle a" in r.stderr and "10.0 m" in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_gs_check_finds_a_tampered_plan(tmp_path):
+    from groundstation.recording import read_plan_mcap, write_plan_mcap
+
+    src = tmp_path / "ok.mcap"
+    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(MISSIONS / "exp1_perpendicular_3.yaml"),
+                        "-o", str(src)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    plan = read_plan_mcap(src)
+    # move uav2 onto uav1 for the whole flight: a collision the checker must report
+    plan.trajectories[1].position_m = plan.trajectories[0].position_m.copy() + [0.1, 0, 0]
+    bad = tmp_path / "bad.mcap"
+    write_plan_mcap(bad, plan)
+    c = subprocess.run([sys.executable, "-m", "groundstation", "check", str(bad)],
+                       capture_output=True, text=True, timeout=60)
+    assert c.returncode == 1
+    assert "FAILED" in c.stdout and "apart" in c.stdout
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(2, 6), seed=st.integers(0, 10_000))
+def test_random_missions_plan_and_verify_or_fail_with_a_reason(n, seed):
+    rng = np.random.default_rng(seed)
+    R = 0.6
+
+    def spaced():
+        pts = []
+        while len(pts) < n:
+            c = rng.uniform([-3, -3, 1], [3, 3, 3])
+            if all(np.linalg.norm(c - q) >= R for q in pts):
+                pts.append(c)
+        return pts
+
+    m = mission(list(zip(spaced(), spaced())), duration_s=float(rng.choice([3.0, 5.0, 8.0])), radius_m=R)
+    try:
+        plan = plan_mission(m)
+    except InfeasibleError as e:
+        assert str(e)  # a reason, naming what failed
+        assert ("uav" in str(e)) or ("limits" in str(e))
+        return
+    assert verify_plan(plan).ok
+    assert_plan_exact_and_within_limits(plan)
+    assert brute_min_separation(plan, samples_per_step=20) >= R - 1e-9
