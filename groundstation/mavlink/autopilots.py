@@ -72,6 +72,11 @@ TELEMETRY_RATES_HZ: dict[int, float] = {
     mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.5,
 }
 
+#: Streams the flight does not use and switches off (interval -1) on its link, because an
+#: autopilot's offboard/companion link sends them fast (PX4: ATTITUDE at tens of Hz) and a
+#: 200-vehicle fleet would spend its CPU decoding them. Only this link's streams change.
+UNUSED_STREAMS = (mavlink2.MAVLINK_MSG_ID_ATTITUDE, mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION)
+
 #: Messages also asked for once (MAV_CMD_REQUEST_MESSAGE) until they arrive: they change rarely.
 ONE_SHOT_MESSAGES = (mavlink2.MAVLINK_MSG_ID_HOME_POSITION, mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
 

@@ -43,7 +43,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from groundstation.errors import FlightAborted, InputError  # noqa: E402
 from groundstation.mavlink.autopilots import (  # noqa: E402
-    ONE_SHOT_MESSAGES, TELEMETRY_RATES_HZ, Autopilot, Command, autopilot_from_heartbeat,
+    ONE_SHOT_MESSAGES, TELEMETRY_RATES_HZ, UNUSED_STREAMS, Autopilot, Command, autopilot_from_heartbeat,
     is_armed, is_vehicle_heartbeat, yaw_from_heading_cdeg)
 from groundstation.mavlink.link import Link, LinkLoop, parse_url  # noqa: E402
 from groundstation.trajectory import Plan  # noqa: E402
@@ -352,6 +352,7 @@ class StreamStats:
     missed: int = 0
     setpoints_sent: int = 0
     send_failures: int = 0
+    deadlines_s: list = field(default_factory=list)  # each streamed tick's deadline (monotonic s)
     first_error_s: list = field(default_factory=list)  # first send of a tick - its deadline
     last_error_s: list = field(default_factory=list)  # last send of a tick - its deadline
     rx_frames: int = 0
@@ -737,6 +738,7 @@ class Fleet:
                 else:
                     self.stats.send_failures += 1
             if first is not None:
+                self.stats.deadlines_s.append(deadline)
                 self.stats.first_error_s.append(first - deadline)
                 self.stats.last_error_s.append(last - deadline)
             self.stats.ticks += 1
@@ -810,7 +812,10 @@ class Fleet:
 
     def call(self, fn) -> None:
         """Run ``fn`` in the I/O thread (changes to what is streamed go through here)."""
-        self.loop.call_and_wait(fn)
+        try:
+            self.loop.call_and_wait(fn, timeout_s=10.0)
+        except TimeoutError:
+            raise FlightAborted("the ground station's I/O thread stopped answering (overloaded?)") from None
 
     def run_commands(self, sequences: dict[VehicleState, list[Command]], timeout_s: float,
                      what: str, retry_s: float = 1.0) -> None:
@@ -917,6 +922,9 @@ class Fleet:
             for msg_id, rate in TELEMETRY_RATES_HZ.items():
                 self.send_command(v, Command("interval", M.MAV_CMD_SET_MESSAGE_INTERVAL,
                                              (msg_id, 1e6 / rate, 0, 0, 0, 0, 0)))
+            for msg_id in UNUSED_STREAMS:
+                self.send_command(v, Command("interval", M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                             (msg_id, -1, 0, 0, 0, 0, 0)))
             for msg_id in ONE_SHOT_MESSAGES:
                 self.send_command(v, Command("request", M.MAV_CMD_REQUEST_MESSAGE,
                                              (msg_id, 0, 0, 0, 0, 0, 0)))
@@ -1170,7 +1178,7 @@ class Fleet:
         """The abort policy (flight thread): everyone braked already; the others land or hold."""
         self._aborting = True
         if self.abort_reason is None:
-            self.loop.call_and_wait(lambda: self._abort(reason))
+            self.call(lambda: self._abort(reason))
         reason = self.abort_reason
         self._status.say(f"ABORT: {reason}")
         airborne = [v for v in self.vehicles if v.armed and not v.landed and not v.lost]

@@ -188,7 +188,7 @@ class Link:
                 pass
 
     # --- receiving --------------------------------------------------------------------------
-    def read(self, max_reads: int = 256) -> list[tuple[object, bytes]]:
+    def read(self, max_reads: int = 64) -> list[tuple[object, bytes]]:
         """Everything that has arrived, parsed: ``[(message, raw_frame), ...]``, bad frames dropped."""
         out: list[tuple[object, bytes]] = []
         if self.closed:
@@ -354,9 +354,7 @@ class LinkLoop:
     def __init__(self, links: list[Link], on_frames: Callable[[Link, list, int], None]):
         self.links = list(links)
         self.on_frames = on_frames
-        # select(2) takes a microsecond timeout, epoll a millisecond one (Python rounds up): the
-        # deadlines need the former; beyond select's descriptor limit, epoll it is.
-        self._sel = selectors.SelectSelector() if len(self.links) < 900 else selectors.DefaultSelector()
+        self._sel = selectors.DefaultSelector()  # epoll: the cost of a wake-up is what is ready
         for link in self.links:
             self._sel.register(link.sock, selectors.EVENT_READ, link)
         self._wake_r, self._wake_w = socket.socketpair()
@@ -441,14 +439,26 @@ class LinkLoop:
         if self.error is not None:
             raise self.error
 
+    #: How long the loop naps after handling input, so that datagrams arriving from a big fleet
+    #: are read in batches rather than one wake-up each (never past a deadline).
+    COALESCE_S = 0.002
+
     def _run(self) -> None:
         self.ident = threading.get_ident()
+        sleep, monotonic = time.sleep, time.monotonic
         try:
             while not self._stop.is_set():
                 self._run_due()
-                timeout = self._jobs[0].deadline - time.monotonic() if self._jobs else 0.5
-                events = self._sel.select(max(0.0, min(timeout, 0.5)))
+                while self._soon:
+                    self._soon.popleft()()
+                wait = self._jobs[0].deadline - monotonic() if self._jobs else 0.5
+                if 0.0 < wait <= 0.0015:
+                    sleep(wait)  # the last stretch: nanosleep is precise, epoll counts milliseconds
+                    continue
+                # epoll rounds its timeout up to whole milliseconds: wake early, finish with sleep()
+                events = self._sel.select(max(0.0, min(wait - 0.0012, 0.5)))
                 self._run_due()  # a deadline first: sending on time beats reading early
+                handled = False
                 for key, _ in events:
                     link = key.data
                     if link is None:
@@ -462,13 +472,14 @@ class LinkLoop:
                     if link.closed:
                         self._unregister(link)
                     if frames:
+                        handled = True
                         self.on_frames(link, frames, time.time_ns())
                     self._run_due()
-                while self._soon:
-                    self._soon.popleft()()
                 for link in self.links:
                     if link._outbuf:
                         link.flush()
+                if handled and self._jobs and self._jobs[0].deadline - monotonic() > 2 * self.COALESCE_S:
+                    sleep(self.COALESCE_S)
         except BaseException as e:  # noqa: BLE001 - surfaced by check() in the flight thread
             self.error = e
 

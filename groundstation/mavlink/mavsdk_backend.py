@@ -302,6 +302,7 @@ class MavsdkFleet(Fleet):
             first = first if first is not None else last
             self.stats.setpoints_sent += 1
         if first is not None:
+            self.stats.deadlines_s.append(deadline)
             self.stats.first_error_s.append(first - deadline)
             self.stats.last_error_s.append(last - deadline)
             self.stats.ticks += 1

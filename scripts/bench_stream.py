@@ -1,0 +1,166 @@
+#!/usr/bin/env python
+"""Streaming benchmark: one ground-station process flying N loopback vehicles at R Hz.
+
+For each (N, rate): ``gs sim`` runs the N vehicles (PX4 dialect) in a *separate* process, so the
+CPU measured here is the uploader's alone; this process flies a plan through ``fleet.fly`` exactly
+as ``gs upload --record`` does (real UDP sockets, real MAVLink 2 bytes, every frame recorded to an
+MCAP file). Measured over the plan phase only (from the synchronised start to the end of the
+plan, when every vehicle is streamed to):
+
+- achieved rate: setpoints sent per vehicle per second;
+- send-time error: time of each tick's last send minus its deadline, p50 / p99 (ms), and the
+  first send's p99;
+- dropped: deadlines missed (the scheduler skips a tick only if it falls a whole period behind)
+  plus sends that failed;
+- CPU: process time (user + system, all threads) per wall second;
+- telemetry: MAVLink frames received (and recorded) per second.
+
+Usage: ``python scripts/bench_stream.py [--vehicles 10,50,100,200] [--rates 20,50] [--duration 15]``
+Prints a Markdown table. Takes about 40 s per row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+os.environ.setdefault("MAVLINK20", "1")
+
+from groundstation.mavlink.fleet import Fleet, FlightOptions, fly, resolve_links  # noqa: E402
+from groundstation.mission import Mission, Vehicle, mission_to_dict  # noqa: E402
+from groundstation.recording import FlightRecorder  # noqa: E402
+from groundstation.trajectory import Plan, Trajectory  # noqa: E402
+
+
+def grid_plan(n: int, duration_s: float) -> Plan:
+    """n vehicles on a 2 m grid, 20 per row, each flying 1 m east and back in ``duration_s``."""
+    h = 0.1
+    K = int(round(duration_s / h))
+    vehicles, trajectories = [], []
+    q = K // 4
+    for i in range(n):
+        start = np.array([2.0 * (i % 20) - 19.0, 2.0 * (i // 20) - 9.0, 1.5])
+        a = np.zeros((K, 3))
+        # there and back: +a, -a, -a, +a quarters (rest at both ends, a_0 = 0)
+        acc = 1.0 / (q * h) ** 2
+        a[1:q + 1, 0], a[q + 1:2 * q + 1, 0] = acc, -acc
+        a[2 * q + 1:3 * q + 1, 0], a[3 * q + 1:4 * q + 1, 0] = -acc, acc
+        tr = Trajectory.from_accelerations(f"v{i + 1}", start, a, h)
+        vehicles.append(Vehicle(tr.vehicle_id, start, tr.position_m[-1]))
+        trajectories.append(tr)
+    mission = Mission(f"bench-{n}", duration_s, 0.6, tuple(vehicles), step_s=h)
+    return Plan(mission, trajectories)
+
+
+class _Measured(Fleet):
+    """The same fleet, with counters read at the start and the end of the plan phase."""
+
+    def follow_plan(self) -> None:
+        self.pause(max(0.0, self.t0 - time.monotonic()))
+        self.bench = {"cpu0": time.process_time(), "wall0": time.monotonic(), "rx0": self.stats.rx_frames}
+        super().follow_plan()
+        b = self.bench
+        b["cpu1"], b["wall1"], b["rx1"] = time.process_time(), time.monotonic(), self.stats.rx_frames
+
+
+def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record: bool = True) -> dict:
+    import yaml
+
+    plan = grid_plan(n, duration_s)
+    mission_file = tmp / f"bench-{n}.yaml"
+    mission_file.write_text(yaml.safe_dump(mission_to_dict(plan.mission)))
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    sim = subprocess.Popen([sys.executable, "-m", "groundstation", "sim", "--mission", mission_file,
+                            "--autopilot", "px4", "--instance-base", str(base)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        time.sleep(2.0 + n / 100)
+        fleet_box = {}
+
+        class Fleet_(_Measured):
+            def __init__(self, *a, **k):
+                super().__init__(*a, **k)
+                fleet_box["fleet"] = self
+
+        links = resolve_links(plan, autopilot_ports="px4", instance_base=base)
+        options = FlightOptions(rate_hz=rate_hz, status="off", start_lead_s=2.0, takeoff_timeout_s=120,
+                                ready_timeout_s=60)
+        if record:
+            with FlightRecorder(tmp / f"flight-{n}-{rate_hz:g}.mcap", plan) as rec:
+                report = fly(plan, links, options, recorder=rec, fleet_class=Fleet_)
+        else:
+            report = fly(plan, links, options, fleet_class=Fleet_)
+        fleet = fleet_box["fleet"]
+    finally:
+        sim.terminate()
+        sim.wait(10)
+    b = fleet.bench
+    wall = b["wall1"] - b["wall0"]
+    s = report.stream
+    deadlines = np.asarray(s.deadlines_s)
+    inside = (deadlines >= b["wall0"]) & (deadlines <= b["wall1"])
+    last = np.asarray(s.last_error_s)[inside] * 1e3
+    first = np.asarray(s.first_error_s)[inside] * 1e3
+    ticks = int(inside.sum())
+    expected = int(round(wall * rate_hz))
+    return {
+        "vehicles": n, "rate_hz": rate_hz, "wall_s": wall,
+        "achieved_hz": ticks / wall, "ticks": ticks, "expected_ticks": expected,
+        "p50_ms": float(np.percentile(last, 50)), "p99_ms": float(np.percentile(last, 99)),
+        "first_p99_ms": float(np.percentile(first, 99)), "max_ms": float(last.max()),
+        "dropped": s.missed + s.send_failures, "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall,
+        "rx_per_s": (b["rx1"] - b["rx0"]) / wall, "aborted": report.aborted,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vehicles", default="10,50,100,200")
+    ap.add_argument("--rates", default="20,50")
+    ap.add_argument("--duration", type=float, default=15.0, help="plan duration (s)")
+    ap.add_argument("--instance-base", type=int, default=50)
+    ap.add_argument("--no-record", action="store_true", help="fly without a flight recording")
+    args = ap.parse_args()
+    rows = []
+    with tempfile.TemporaryDirectory() as d:
+        for rate in [float(r) for r in args.rates.split(",")]:
+            for n in [int(v) for v in args.vehicles.split(",")]:
+                r = run(n, rate, args.duration, args.instance_base, Path(d), record=not args.no_record)
+                rows.append(r)
+                print(f"# {n} vehicles at {rate:g} Hz: {r}", file=sys.stderr, flush=True)
+    cpu = _cpu_model()
+    print(f"Machine: {os.cpu_count()} cores, {cpu}, Python {platform.python_version()}; "
+          f"plan phase of {args.duration:g} s per row, sim in a separate process, "
+          f"recording {'off' if args.no_record else 'on'}.\n")
+    print("| vehicles | rate Hz | achieved Hz/vehicle | send error p50 ms | p99 ms | max ms | "
+          "dropped setpoints | CPU s/s | telemetry rx+recorded msg/s |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['vehicles']} | {r['rate_hz']:g} | {r['achieved_hz']:.2f} | {r['p50_ms']:.2f} | "
+              f"{r['p99_ms']:.2f} | {r['max_ms']:.2f} | {r['dropped']} | {r['cpu_per_s']:.2f} | "
+              f"{r['rx_per_s']:.0f} |" + (f" aborted: {r['aborted']}" if r["aborted"] else ""))
+
+
+def _cpu_model() -> str:
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name:"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+if __name__ == "__main__":
+    main()
