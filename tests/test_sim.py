@@ -332,6 +332,37 @@ def test_position_only_and_velocity_only_setpoints_in_local_ned():
         vel.close()
 
 
+def test_controller_follows_a_consistent_trajectory_exactly_and_respects_the_limits():
+    """Pure dynamics (no sockets): p+v+a of a trajectory of the plan's own form is tracked to
+    round-off; a far position-only setpoint is flown at the velocity limit with the acceleration
+    limit, per axis; the takeoff profile arrives at rest without overshoot."""
+    from groundstation.mavlink.sim_dynamics import FleetDynamics
+    from groundstation.mavlink.sim_vehicle import trapezoid_step
+
+    dt = 0.01
+    d = FleetDynamics([[0, 0, -1], [0, 0, -1]], velocity_max_mps=[2.0, 3.0, 1.0], acceleration_max_mps2=4.0,
+                      ground_down_m=[0.0, 0.0])
+    d.armed[:] = True
+    p, v = np.array([0.0, 0.0, -1.0]), np.zeros(3)
+    for k in range(300):  # row 0: piecewise-constant acceleration, exactly integrated
+        a = np.array([math.sin(0.02 * k), math.cos(0.03 * k), 0.2 * math.sin(0.05 * k)])
+        d.p_sp[0], d.v_sp[0], d.a_sp[0] = p, v, a
+        d.p_sp[1] = (100.0, -100.0, -50.0)  # row 1: far away, position only
+        d.step(dt)
+        p, v = p + dt * v + 0.5 * dt * dt * a, v + dt * a
+        assert np.abs(d.p[0] - p).max() < 1e-9 and np.abs(d.v[0] - v).max() < 1e-9
+        assert np.all(np.abs(d.v[1]) <= [2.0 + 1e-12, 3.0 + 1e-12, 1.0 + 1e-12])
+        assert np.all(np.abs(d.a[1]) <= 4.0 + 1e-12)
+    np.testing.assert_allclose(d.v[1], [2.0, -3.0, -1.0], atol=0.02)  # approached at rate K_v
+
+    pos, vel, peak = 0.0, 0.0, 0.0
+    for _ in range(1000):
+        pos, vel, acc = trapezoid_step(pos, vel, -2.0, 1.0, 1.0, dt)
+        assert abs(acc) <= 1.0 and abs(vel) <= 1.0 and pos >= -2.0
+        peak = max(peak, abs(vel))
+    assert (pos, vel, peak) == (-2.0, 0.0, 1.0)
+
+
 def test_position_velocity_acceleration_setpoints_track_tightly_and_position_only_lags():
     """Two vehicles follow the same smooth north trajectory (1 m/s^2 for 1 s, then 1 m/s): fed
     position + velocity + acceleration at 50 Hz one stays within a few cm of it; fed position only
@@ -511,6 +542,14 @@ def test_every_command_long_gets_exactly_one_ack(autopilot):
             assert ack.result in expected, (command, ack.result)
             assert (ack.target_system, ack.target_component) == (255, 190)
         assert gcs.last["AUTOPILOT_VERSION"].capabilities & ML.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        # COMMAND_INT too, and the SET_MODE message (acknowledged as each autopilot does)
+        gcs.conn.mav.command_int_send(gcs.target, 1, ML.MAV_FRAME_GLOBAL, 31001, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        assert gcs.wait("COMMAND_ACK", lambda m: m.command == 31001).result == ML.MAV_RESULT_UNSUPPORTED
+        hold = px4_custom_mode(PX4_AUTO, PX4_AUTO_LOITER) if autopilot == "px4" else AC_GUIDED
+        gcs.conn.mav.set_mode_send(gcs.target, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, hold)
+        ack_for = ML.MAV_CMD_DO_SET_MODE if autopilot == "px4" else ML.MAVLINK_MSG_ID_SET_MODE
+        assert gcs.wait("COMMAND_ACK", lambda m: m.command == ack_for).result == ML.MAV_RESULT_ACCEPTED
+        assert gcs.fresh_heartbeat().custom_mode == hold
         gcs.close()
 
 

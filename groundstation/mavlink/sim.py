@@ -290,9 +290,9 @@ class SimFleet:
                        v.battery.remaining, v.link_down) for v in self.vehicles]
         if self._same_origin:
             p_enu = geo.ned_to_enu(p_ned)
-        else:
-            p_enu = np.array([geo.vehicle_ned_to_mission_enu(p_ned[i], v.ekf_origin, self.origin)
-                              for i, v in enumerate(self.vehicles)]).reshape(-1, 3)
+        else:  # through WGS-84, all vehicles in one call
+            lat, lon, alt = geo.ned_to_geodetic(p_ned, self._origins)
+            p_enu = geo.geodetic_to_enu(lat, lon, alt, self.origin).reshape(-1, 3)
         v_enu = geo.ned_to_enu(v_ned)  # tangent planes a few km apart differ by < 1e-3 rad
         return [VehicleState(s[0], s[1], s[2], s[3], s[4], s[5], p_enu[i], v_enu[i], p_ned[i], s[6], s[7])
                 for i, s in enumerate(states)]

@@ -668,20 +668,25 @@ def trapezoid_step(pos: float, vel: float, target: float, v_max: float, a_max: f
                    dt: float) -> tuple[float, float, float]:
     """One step of a 1-D reference moving to ``target`` with |v| <= v_max, |a| <= a_max, arriving at rest.
 
-    Returns the new (position, velocity, acceleration): a dynamically consistent setpoint, so the
-    vehicle following it with feed-forward neither lags nor overshoots.
+    Returns the new (position, velocity, acceleration): a dynamically consistent setpoint (exact
+    for constant acceleration over the step), so a vehicle following it with feed-forward neither
+    lags nor overshoots. The braking speed accounts for the distance covered during the step, so
+    the profile reaches ``target`` with zero velocity instead of stopping abruptly.
     """
     dist = target - pos
     if abs(dist) < 1e-9 and abs(vel) < 1e-9:
         return target, 0.0, 0.0
-    direction = 1.0 if dist > 0 else -1.0
-    v_want = direction * min(v_max, math.sqrt(2.0 * a_max * abs(dist)))
-    acc = max(-a_max, min(a_max, (v_want - vel) / dt))
-    new_vel = vel + acc * dt
-    new_pos = pos + (vel + new_vel) * 0.5 * dt
-    if (target - new_pos) * direction <= 0 or abs(target - new_pos) < 1e-4 and abs(new_vel) < a_max * dt:
+    s = 1.0 if dist > 0 else -1.0
+    d, u = abs(dist), vel * s  # distance left and speed towards the target
+    rhs = d - 0.5 * u * dt
+    half = 0.5 * a_max * dt
+    v_stop = -half + math.sqrt(half * half + 2.0 * a_max * rhs) if rhs > 0 else 0.0
+    acc = max(-a_max, min(a_max, (min(v_max, v_stop) - u) / dt))
+    u_new = u + acc * dt
+    d_new = d - 0.5 * (u + u_new) * dt
+    if d_new <= 1e-6:
         return target, 0.0, 0.0
-    return new_pos, new_vel, acc
+    return target - s * d_new, s * u_new, s * acc
 
 
 def _rotate_yaw(vec: np.ndarray, yaw: float) -> np.ndarray:
