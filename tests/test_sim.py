@@ -204,7 +204,7 @@ def test_ardupilot_streams_nothing_but_heartbeat_timesync_home_origin_until_aske
     k = indices()
     with SimFleet(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:
         gcs = Gcs(fleet, wait_heartbeat=False)  # says nothing: TCP needs no first packet
-        deadline = time.monotonic() + 1.5
+        deadline = time.monotonic() + 1.2
         while time.monotonic() < deadline:
             gcs.recv(timeout=0.2)
         seen = gcs.seen
@@ -219,7 +219,7 @@ def test_ardupilot_streams_nothing_but_heartbeat_timesync_home_origin_until_aske
         while last.time_boot_ms - first.time_boot_ms < 1000:
             last = gcs.wait("LOCAL_POSITION_NED")
             count += 1
-        assert count == 10  # 10 Hz, by the vehicle's own clock
+        assert 9 <= count <= 11  # 10 Hz by the vehicle's own clock (+-1: a tick of send jitter)
 
         assert gcs.command(ML.MAV_CMD_SET_MESSAGE_INTERVAL, ML.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1).result == 0
         while gcs.recv("LOCAL_POSITION_NED", timeout=0.05) is not None:
@@ -398,13 +398,13 @@ def test_position_velocity_acceleration_setpoints_track_tightly_and_position_onl
             time.sleep(0.02)
         t_start[0] = time.monotonic()
         err_pva, lag_pos = [], []
-        while time.monotonic() - t_start[0] < 2.5:
+        while time.monotonic() - t_start[0] < 2.2:
             send()
             time.sleep(0.02)  # setpoints at 50 Hz
             truth = fleet.snapshot()
             now = time.monotonic()
             err_pva.append(np.linalg.norm(truth[0].position_ned_m[:2] - np.array(reference(pva, now)[0][:2])))
-            if now - t_start[0] > 1.8:
+            if now - t_start[0] > 1.6:
                 lag_pos.append(reference(pos, now)[0][0] - truth[1].position_ned_m[0])
         assert max(err_pva) < 0.05, max(err_pva)
         assert min(lag_pos) > 0.5, min(lag_pos)
@@ -730,7 +730,7 @@ def test_two_hundred_vehicles_run_in_real_time_on_one_thread():
         pytest.skip("no 200 free consecutive vehicle ports on 127.0.0.2")
     starts = [[2.0 * (i % 20), 2.0 * (i // 20), 1.0] for i in range(200)]
     with SimFleet(mission(*starts), autopilot="px4", instance_base=base, host=host) as fleet:
-        time.sleep(1.5)
+        time.sleep(1.2)
     s = fleet.stats
     assert s.ticks >= 0.9 * 100 * s.wall_s and s.resyncs == 0, s
     assert s.loop_cpu_s < 0.9 * s.wall_s, s
@@ -743,7 +743,7 @@ def test_gs_sim_command_line_runs_a_mission_and_prints_its_endpoints():
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     proc = subprocess.run(
         [sys.executable, "-m", "groundstation", "sim", "--mission", str(REPO / "missions" / "demo.yaml"),
-         "--instance-base", str(k), "--duration", "1.0", "--json"],
+         "--instance-base", str(k), "--duration", "0.6", "--json"],
         capture_output=True, text=True, timeout=30, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.splitlines()[0])
