@@ -3,7 +3,7 @@
 ``analyse_flight(flight)`` compares every recorded vehicle position with the plan sampled exactly
 (``Trajectory.sample``) at the same plan time: plan time 0 is the synchronised start the flight
 recorded (the ``start`` event's ``t0_ns``). Per vehicle: RMS and max tracking error over the plan
-``[0, T]``, the final goal error (the last position at or before ``T + settle_s``, the moment the
+``[0, T]`` (up to the abort, if the flight was aborted), the final goal error (the last position at or before ``T + settle_s``, the moment the
 ground station measured it too), the closest approach flown to any other vehicle and to whom
 (in the mission's metric ``||(dx, dy, dz / s)||``, on tracks interpolated to a common time grid),
 next to what the plan itself implies; the aborts and their reasons; how much of a truncated file
@@ -167,6 +167,8 @@ def analyse_flight(flight: Flight) -> ReplayReport:
             seen.add(a.reason)
             unique.append(a)
     aborts = unique
+    # the plan is followed until its end, or until an abort made everyone brake
+    t_stop = min((a.t_s for a in aborts if a.t_s is not None), default=math.inf)
     ids = plan.ids if plan is not None else list(flight.vehicles)
     if plan is None:
         notes.append("the recording holds no plan: tracking errors cannot be computed")
@@ -187,14 +189,16 @@ def analyse_flight(flight: Flight) -> ReplayReport:
         if plan is not None and t0_ns is not None and track is not None and track.t_ns.size:
             tp = (track.t_ns - t0_ns) / 1e9
             tr = plan.trajectories[i]
-            inside = (tp >= 0.0) & (tp <= T)
+            inside = (tp >= 0.0) & (tp <= min(T, t_stop))
             n = int(inside.sum())
             if n:
                 sp = tr.sample(tp[inside])[0]
                 err = np.linalg.norm(track.position_m[inside] - sp, axis=1)
                 rms, mx = float(np.sqrt(np.mean(err * err))), float(err.max())
             before = np.flatnonzero(tp <= T + settle_s)
-            if before.size and tp[before[-1]] >= T:
+            if t_stop < T:
+                pass  # aborted before the end: the goal was never the target
+            elif before.size and tp[before[-1]] >= T:
                 goal = float(np.linalg.norm(track.position_m[before[-1]] - tr.position_m[-1]))
             elif before.size and n:
                 notes.append(f"{vid}: no position after the plan's end: goal error not measured")

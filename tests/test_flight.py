@@ -237,6 +237,24 @@ def test_kill_9_leaves_a_readable_recording(tmp_path):
     assert (killed_ns - t_last) / 1e9 < 1.5
 
 
+def test_a_straying_vehicle_aborts_and_with_abort_hold_everyone_brakes_and_holds():
+    plan = lanes_plan()
+    with SimFleet(plan.mission, autopilot="px4", instance_base=220) as sim:
+        with pytest.raises(FlightAborted) as e:
+            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=220),
+                FlightOptions(max_tracking_error_m=0.02, abort="hold", **FAST))
+        time.sleep(0.5)
+        snap = sim.snapshot()
+    assert "strayed" in str(e.value) and "--max-tracking-error 0.02" in str(e.value)
+    report = e.value.report
+    assert report.aborted and any(v.id in str(e.value) for v in report.vehicles)
+    # braked and left in the autopilot's own hold, in the air, nowhere near the goals yet
+    assert all(s.mode == "AUTO.LOITER" and s.armed and s.landed_state == 2 for s in snap)
+    assert all(abs(s.velocity_enu_mps).max() < 0.3 for s in snap)
+    goals = plan.positions_m()[:, -1]
+    assert all(np.linalg.norm(s.position_enu_m - g) > 1.0 for s, g in zip(snap, goals))
+
+
 # ---------------------------------------------------------------------------------------------
 # Signing
 # ---------------------------------------------------------------------------------------------

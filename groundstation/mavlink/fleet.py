@@ -949,7 +949,7 @@ class Fleet:
     def wait_until_ready(self) -> None:
         """Step 2b: every vehicle has a usable position estimate and is ready to arm."""
         self._status.say("waiting for position estimates and pre-arm checks")
-        last_request = time.monotonic()
+        last_request = last_say = time.monotonic()
         deadline = time.monotonic() + self.opt.ready_timeout_s
         while True:
             waiting = {v: self.readiness(v) for v in self.vehicles}
@@ -963,6 +963,11 @@ class Fleet:
             if time.monotonic() - last_request > 3.0:  # SITLs take a while; ask again
                 last_request = time.monotonic()
                 self.request_telemetry()
+                if time.monotonic() - last_say > 9.0:
+                    last_say = time.monotonic()
+                    v, p = next(iter(waiting.items()))
+                    more = f" (and {len(waiting) - 1} more)" if len(waiting) > 1 else ""
+                    self._status.say(f"not ready yet: {v.id}: {', '.join(p)}{more}")
             self.pause(0.1)
 
     def preflight(self) -> list[Check]:
@@ -1315,7 +1320,7 @@ class StatusView:
         from rich.table import Table
 
         t = Table(title=self._title(), expand=False)
-        for col in ("vehicle", "link age", "mode", "armed", "pos err m", "battery", ""):
+        for col in ("vehicle", "link age", "mode", "armed", "pos err m", "battery", "note"):
             t.add_column(col)
         rows = self._rows()
         for r in rows[: self.MAX_ROWS]:
