@@ -743,7 +743,7 @@ def test_gs_sim_command_line_runs_a_mission_and_prints_its_endpoints():
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
     proc = subprocess.run(
         [sys.executable, "-m", "groundstation", "sim", "--mission", str(REPO / "missions" / "demo.yaml"),
-         "--instance-base", str(k), "--duration", "0.6", "--json"],
+         "--instance-base", str(k), "--duration", "1.0", "--json"],
         capture_output=True, text=True, timeout=30, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.splitlines()[0])

@@ -117,6 +117,7 @@ class FleetStats:
     bad_messages_in: int = 0  # bad CRC, bad or missing signature, garbage
     loop_cpu_s: float = 0.0
     wall_s: float = 0.0
+    longest_pass_s: float = 0.0  # longest single pass of the loop (how long it held the GIL at most)
 
 
 class _ArrayOrigin:
@@ -229,6 +230,7 @@ class SimFleet:
                              f"(known: {', '.join(sorted(fw_cls.PARAMS))})")
         self.vehicles: list[SimVehicle] = []
         self.links: list = []
+        self._booting = True
         try:
             for i in range(n):
                 k = self.instance_base + i
@@ -254,6 +256,7 @@ class SimFleet:
         except OSError as e:
             self.close()
             raise InputError(f"cannot open the simulator's port for vehicle {len(self.vehicles)}: {e}") from None
+        self._booting = False
         self._by_id = {v.vehicle_id: v for v in self.vehicles}
         self.silences = [self._resolve_silence(Silence.parse(s) if isinstance(s, str) else s) for s in silence]
 
@@ -364,7 +367,10 @@ class SimFleet:
         if interval is None:
             return
         interval = max(interval, _MIN_INTERVAL_S)
-        due = self._now + self._rng.random() * min(interval, 0.1)
+        # at boot, spread every stream's phase over its period (no fleet-wide burst); later
+        # (SET_MESSAGE_INTERVAL, reboot) the first message follows promptly
+        spread = min(interval, 0.25) if self._booting else min(interval, 0.05)
+        due = self._now + self._rng.random() * spread
         self._heap_seq += 1
         heapq.heappush(self._heap, (due, self._heap_seq, vehicle.row, msgid, vehicle.stream_gen[msgid]))
 
@@ -514,6 +520,9 @@ class SimFleet:
                     for link in self.links:
                         if link.dirty:
                             link.flush()
+                    took = time.monotonic() - now
+                    if took > self.stats.longest_pass_s:
+                        self.stats.longest_pass_s = took
                     if now >= end:
                         break
         finally:
