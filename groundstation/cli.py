@@ -218,9 +218,11 @@ def demo(output_dir, autopilot, mission_file, instance_base, as_json) -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the loss generator.")
 @click.option("--duration", type=click.FloatRange(min=0.0), default=None,
               help="Stop after this many seconds (default: run until Ctrl-C).")
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Loopback address for the sockets (another 127.x.y.z keeps a run apart from others).")
 @click.option("--json", "as_json", is_flag=True, help="Print the endpoints as one JSON line on stdout.")
 def sim(mission_file, autopilot, num_vehicles, loss, latency_ms, silence, signing_key, ekf_delay, gcs_failsafe,
-        ekf_origin, params, instance_base, seed, duration, as_json) -> None:
+        ekf_origin, params, instance_base, seed, duration, host, as_json) -> None:
     """Run loopback vehicles that behave like PX4 or ArduCopter SITLs, landed, until Ctrl-C."""
     from groundstation.mavlink.sim import sim_command
 
@@ -228,4 +230,4 @@ def sim(mission_file, autopilot, num_vehicles, loss, latency_ms, silence, signin
                          latency_ms=latency_ms, silence=silence, signing_key_file=signing_key,
                          ekf_delay_s=ekf_delay, gcs_failsafe_s=gcs_failsafe, ekf_origin=ekf_origin,
                          params=params, instance_base=instance_base, seed=seed, duration_s=duration,
-                         as_json=as_json))
+                         as_json=as_json, host=host))

@@ -12,6 +12,7 @@ import os
 
 os.environ["MAVLINK20"] = "1"
 
+import functools
 import itertools
 import json
 import socket
@@ -45,6 +46,10 @@ POSITION_ONLY = IGNORE_VEL | IGNORE_ACC | IGNORE_YAW
 VELOCITY_ONLY = IGNORE_POS | IGNORE_ACC | IGNORE_YAW
 PVA = IGNORE_YAW
 
+#: the tests' loopback address: DESIGN.md's ports, apart from other runs on 127.0.0.1 (the
+#: machine may be shared; `gs sim --host` does the same)
+HOST = "127.0.0.7"
+Sim = functools.partial(SimFleet, host=HOST)
 _next_index = itertools.count(20)
 
 
@@ -57,7 +62,7 @@ def _bindable(kind: int, host: str, port: int) -> bool:
             return False
 
 
-def _free(k: int, host: str = "127.0.0.1") -> bool:
+def _free(k: int, host: str = HOST) -> bool:
     """Vehicle index k's ports are not in use (other runs may share this machine)."""
     return (_bindable(socket.SOCK_DGRAM, host, 14540 + k) and _bindable(socket.SOCK_DGRAM, host, 14580 + k)
             and _bindable(socket.SOCK_STREAM, host, 5760 + 10 * k))
@@ -163,8 +168,8 @@ def near(m, ned, tol: float) -> bool:
 
 def test_px4_vehicles_send_px4_heartbeats_on_their_own_ports_with_their_system_ids():
     k = indices(2)
-    with SimFleet(mission([0, 0, 1.5], [2, 0, 1.5]), autopilot="px4", instance_base=k) as fleet:
-        assert [e.url for e in fleet.endpoints()] == [f"udpin:127.0.0.1:{14540 + k}", f"udpin:127.0.0.1:{14541 + k}"]
+    with Sim(mission([0, 0, 1.5], [2, 0, 1.5]), autopilot="px4", instance_base=k) as fleet:
+        assert [e.url for e in fleet.endpoints()] == [f"udpin:{HOST}:{14540 + k}", f"udpin:{HOST}:{14541 + k}"]
         for i in range(2):
             gcs = Gcs(fleet, i)
             hb = gcs.heartbeat
@@ -183,8 +188,8 @@ def test_px4_vehicles_send_px4_heartbeats_on_their_own_ports_with_their_system_i
 
 def test_ardupilot_vehicle_serves_tcp_and_boots_in_stabilize():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:
-        assert fleet.endpoints()[0].url == f"tcp:127.0.0.1:{5760 + 10 * k}"
+    with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:
+        assert fleet.endpoints()[0].url == f"tcp:{HOST}:{5760 + 10 * k}"
         gcs = Gcs(fleet)
         hb = gcs.heartbeat
         assert hb.get_srcSystem() == k + 1
@@ -202,7 +207,7 @@ def test_ardupilot_vehicle_serves_tcp_and_boots_in_stabilize():
 
 def test_ardupilot_streams_nothing_but_heartbeat_timesync_home_origin_until_asked():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:
         gcs = Gcs(fleet, wait_heartbeat=False)  # says nothing: TCP needs no first packet
         deadline = time.monotonic() + 1.2
         while time.monotonic() < deadline:
@@ -229,14 +234,19 @@ def test_ardupilot_streams_nothing_but_heartbeat_timesync_home_origin_until_aske
 
 
 def test_ardupilot_refuses_to_arm_until_its_position_estimate_is_ready():
+    """Like ArduPilot SITL, the vehicle boots when its first TCP client connects, so the
+    estimate's delay counts from the connection, not from the start of the sim."""
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=1.5) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=1.0) as fleet:
+        time.sleep(1.2)
         gcs = Gcs(fleet)
+        booted = fleet.vehicle("uav1").boot_time
+        assert booted - fleet.start_time > 1.1
         ack = gcs.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack.result in (ML.MAV_RESULT_FAILED, ML.MAV_RESULT_DENIED)
         assert "Arm: Need Position Estimate" in gcs.texts
         assert not gcs.armed()
-        time.sleep(1.6 - (time.monotonic() - fleet.start_time))
+        time.sleep(max(0.0, 1.1 - (time.monotonic() - booted)))
         assert gcs.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ML.MAV_RESULT_ACCEPTED
         assert gcs.armed()
         gcs.close()
@@ -244,7 +254,7 @@ def test_ardupilot_refuses_to_arm_until_its_position_estimate_is_ready():
 
 def test_ardupilot_disarms_itself_when_armed_and_not_taking_off():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0,
+    with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0,
                   params={"DISARM_DELAY": 1}) as fleet:
         gcs = Gcs(fleet)
         gcs.conn.mav.param_request_read_send(gcs.target, 1, b"DISARM_DELAY", -1)
@@ -261,7 +271,7 @@ def test_ardupilot_disarms_itself_when_armed_and_not_taking_off():
 
 def test_ardupilot_takes_off_only_when_armed_in_guided():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:
         gcs = Gcs(fleet)
         gcs.command(ML.MAV_CMD_SET_MESSAGE_INTERVAL, ML.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50_000)
         # armed in STABILIZE: no takeoff
@@ -299,7 +309,7 @@ def test_position_only_and_velocity_only_setpoints_in_local_ned():
     (1, 2, 3); uav2 gets a velocity-only one whose ignored position and acceleration fields hold
     garbage, and flies exactly that velocity."""
     k = indices(2)
-    with SimFleet(mission([0, 0, 1], [5, 0, 1]), autopilot="px4", instance_base=k) as fleet:
+    with Sim(mission([0, 0, 1], [5, 0, 1]), autopilot="px4", instance_base=k) as fleet:
         pos, vel = Gcs(fleet, 0), Gcs(fleet, 1)
 
         def send():
@@ -368,7 +378,7 @@ def test_position_velocity_acceleration_setpoints_track_tightly_and_position_onl
     position + velocity + acceleration at 50 Hz one stays within a few cm of it; fed position only
     the other trails it by about v / K_p, as a real multicopter does."""
     k = indices(2)
-    with SimFleet(mission([0, 0, 1], [0, 3, 1]), autopilot="px4", instance_base=k) as fleet:
+    with Sim(mission([0, 0, 1], [0, 3, 1]), autopilot="px4", instance_base=k) as fleet:
         pva, pos = Gcs(fleet, 0), Gcs(fleet, 1)
         hover = {pva: (0.0, 0.0, -1.0), pos: (0.0, 3.0, -1.0)}
         t_start = [math.inf]
@@ -418,7 +428,7 @@ def test_global_setpoint_and_an_ekf_origin_at_home():
     GLOBAL_POSITION_INT is the WGS-84 image of LOCAL_POSITION_NED about GPS_GLOBAL_ORIGIN."""
     k = indices()
     m = mission([10.0, -4.0, 1.0])
-    with SimFleet(m, autopilot="px4", instance_base=k, ekf_origin="home") as fleet:
+    with Sim(m, autopilot="px4", instance_base=k, ekf_origin="home") as fleet:
         gcs = Gcs(fleet)
         gcs.command(ML.MAV_CMD_REQUEST_MESSAGE, ML.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
         origin = gcs.wait("GPS_GLOBAL_ORIGIN")
@@ -458,7 +468,7 @@ def test_global_setpoint_and_an_ekf_origin_at_home():
 
 def test_px4_offboard_is_refused_without_a_setpoint_stream_and_accepted_after_one_second_of_it():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="px4", instance_base=k) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot="px4", instance_base=k) as fleet:
         gcs = Gcs(fleet)
         ack = gcs.command(ML.MAV_CMD_DO_SET_MODE, 1, PX4_OFFBOARD)
         assert ack.result in (ML.MAV_RESULT_TEMPORARILY_REJECTED, ML.MAV_RESULT_DENIED)
@@ -480,7 +490,7 @@ def test_px4_offboard_is_refused_without_a_setpoint_stream_and_accepted_after_on
 
 def test_px4_offboard_loss_holds_then_lands_and_disarms():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="px4", instance_base=k,
+    with Sim(mission([0, 0, 1]), autopilot="px4", instance_base=k,
                   params={"COM_FAIL_ACT_T": 0.5, "COM_DISARM_LAND": 0.3}) as fleet:
         gcs = Gcs(fleet)
         send = lambda: gcs.setpoint((0, 0, -0.5), mask=POSITION_ONLY)  # noqa: E731
@@ -513,7 +523,7 @@ def test_px4_offboard_loss_holds_then_lands_and_disarms():
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 def test_every_command_long_gets_exactly_one_ack(autopilot):
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot=autopilot, instance_base=k, ekf_delay_s=0) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot=autopilot, instance_base=k, ekf_delay_s=0) as fleet:
         gcs = Gcs(fleet)
         commands = [
             (ML.MAV_CMD_DO_DIGICAM_CONTROL, (), {ML.MAV_RESULT_UNSUPPORTED}),
@@ -560,7 +570,7 @@ def test_signing_ignores_unsigned_commands_and_obeys_signed_ones(tmp_path):
     assert len(key) == 32 and load_signing_key(tmp_path.joinpath("hex").write_text(key.hex()) and
                                               tmp_path / "hex") == key
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="px4", instance_base=k, signing_key=key) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot="px4", instance_base=k, signing_key=key) as fleet:
         plain = Gcs(fleet, wait_heartbeat=False)
         plain.heartbeat = plain.wait("HEARTBEAT")
         assert plain.heartbeat.get_header().incompat_flags & ML.MAVLINK_IFLAG_SIGNED  # it signs what it sends
@@ -590,7 +600,7 @@ def test_mavsdk_connects_arms_takes_off_and_flies_offboard():
     from mavsdk.plugins.telemetry import Telemetry
 
     k = indices()
-    with SimFleet(mission([0, 0, 1], origin=None), autopilot="px4", instance_base=k,
+    with Sim(mission([0, 0, 1], origin=None), autopilot="px4", instance_base=k,
                   params={"MIS_TAKEOFF_ALT": 1.0}) as fleet:
         config = mavsdk.Configuration.create_with_component_type(mavsdk.ComponentType.GROUND_STATION)
         with mavsdk.Mavsdk(config) as client:
@@ -636,7 +646,7 @@ def test_mavsdk_connects_arms_takes_off_and_flies_offboard():
 
 def test_twenty_percent_loss_still_delivers_heartbeats_and_most_telemetry():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="px4", instance_base=k, loss=0.2, seed=3) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot="px4", instance_base=k, loss=0.2, seed=3) as fleet:
         gcs = Gcs(fleet, wait_heartbeat=False)
         gcs.wait(None)
         for _ in range(10):  # commands and acks are lost too: retry like a ground station would
@@ -657,7 +667,7 @@ def test_twenty_percent_loss_still_delivers_heartbeats_and_most_telemetry():
 
 def test_latency_delays_both_directions():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="px4", instance_base=k, latency_ms=150) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot="px4", instance_base=k, latency_ms=150) as fleet:
         gcs = Gcs(fleet)
         t0 = time.monotonic()
         gcs.command(ML.MAV_CMD_REQUEST_MESSAGE, ML.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
@@ -667,7 +677,7 @@ def test_latency_delays_both_directions():
 
 def test_silence_after_start_stops_all_output():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="px4", instance_base=k, silence=["uav1@start+0.6"]) as fleet:
+    with Sim(mission([0, 0, 1]), autopilot="px4", instance_base=k, silence=["uav1@start+0.6"]) as fleet:
         gcs = Gcs(fleet)
         assert time.monotonic() - fleet.start_time < 0.6
         time.sleep(max(0.0, 0.65 - (time.monotonic() - fleet.start_time)))
@@ -680,7 +690,7 @@ def test_silence_after_start_stops_all_output():
 
 def test_silence_after_arming_keeps_the_vehicle_flying_on_its_own():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0,
+    with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0,
                   silence=["uav1@0.5"]) as fleet:
         gcs = Gcs(fleet)
         gcs.command(ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AC_GUIDED)
@@ -697,7 +707,7 @@ def test_silence_after_arming_keeps_the_vehicle_flying_on_its_own():
 
 def test_ardupilot_gcs_failsafe_lands_when_the_ground_station_heartbeat_stops():
     k = indices()
-    with SimFleet(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0,
+    with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0,
                   params={"FS_GCS_TIMEOUT": 1.0}) as fleet:
         gcs = Gcs(fleet)
         gcs.send_heartbeat()
@@ -740,21 +750,21 @@ def test_two_hundred_vehicles_run_in_real_time_on_one_thread():
 def test_gs_sim_command_line_runs_a_mission_and_prints_its_endpoints():
     k = indices(5)
     port = 14540 + k
-    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255)
+    gcs = mavutil.mavlink_connection(f"udpin:{HOST}:{port}", source_system=255)
     proc = subprocess.run(
         [sys.executable, "-m", "groundstation", "sim", "--mission", str(REPO / "missions" / "demo.yaml"),
-         "--instance-base", str(k), "--duration", "1.0", "--json"],
+         "--instance-base", str(k), "--duration", "1.0", "--json", "--host", HOST],
         capture_output=True, text=True, timeout=30, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.splitlines()[0])
     ids = [v.id for v in load_mission(REPO / "missions" / "demo.yaml").vehicles]
     assert [v["id"] for v in out["vehicles"]] == ids
-    assert out["vehicles"][0]["url"] == f"udpin:127.0.0.1:{port}" and out["vehicles"][0]["sysid"] == k + 1
+    assert out["vehicles"][0]["url"] == f"udpin:{HOST}:{port}" and out["vehicles"][0]["sysid"] == k + 1
     hb = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
     assert hb is not None and hb.get_srcSystem() == k + 1
     gcs.close()
 
     bad = subprocess.run([sys.executable, "-m", "groundstation", "sim", "--vehicles", "1",
-                          "--silence", "nobody@1", "--instance-base", str(k)],
+                          "--silence", "nobody@1", "--instance-base", str(k), "--host", HOST],
                          capture_output=True, text=True, timeout=30, cwd=REPO)
     assert bad.returncode == 2 and "nobody" in bad.stderr and "Traceback" not in bad.stderr

@@ -247,6 +247,9 @@ class SimFleet:
                     link = UdpLink(host, local, PX4_GCS_PORT + k, v.new_parser)
                 else:
                     link = TcpServerLink(host, ARDUPILOT_TCP_PORT + 10 * k, v.new_parser)
+                    # ArduPilot SITL waits for its first TCP client before it boots: boot time
+                    # and the position-estimate delay count from that connection
+                    link.on_first_client = (lambda v=v: v.boot(self._now))
                 link.attach(self._sel)
                 link.owner = v
                 v.has_peer = link.has_peer
@@ -268,7 +271,8 @@ class SimFleet:
             k = v.index
             if self.autopilot == "px4":
                 port = PX4_GCS_PORT + k
-                out.append(SimEndpoint(v.vehicle_id, v.sysid, f"udpin:{self.host}:{port}", f"udpin://0.0.0.0:{port}"))
+                bind = "0.0.0.0" if self.host == "127.0.0.1" else self.host  # DESIGN.md's MAVSDK URL
+                out.append(SimEndpoint(v.vehicle_id, v.sysid, f"udpin:{self.host}:{port}", f"udpin://{bind}:{port}"))
             else:
                 port = ARDUPILOT_TCP_PORT + 10 * k
                 out.append(SimEndpoint(v.vehicle_id, v.sysid, f"tcp:{self.host}:{port}",
@@ -586,7 +590,7 @@ def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: i
                 signing_key_file: str | None = None, ekf_delay_s: float | None = None,
                 gcs_failsafe_s: float | None = None, ekf_origin: str = "mission", params: Sequence[str] = (),
                 instance_base: int = 0, seed: int = 0, duration_s: float | None = None,
-                as_json: bool = False) -> int:
+                as_json: bool = False, host: str = "127.0.0.1") -> int:
     """``gs sim``: run a fleet until Ctrl-C / SIGTERM / ``duration_s``; endpoints go to stdout."""
     import signal
 
@@ -614,7 +618,7 @@ def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: i
 
     fleet = SimFleet(mission, autopilot=autopilot, vehicles=vehicles, loss=loss, latency_ms=latency_ms,
                      silence=silence, signing_key=key, seed=seed, ekf_delay_s=ekf_delay_s, ekf_origin=ekf_origin,
-                     params=overrides, instance_base=instance_base, log=log)
+                     params=overrides, instance_base=instance_base, host=host, log=log)
     eps = fleet.endpoints()
     if as_json:
         print(json.dumps({"autopilot": autopilot, "vehicles": [

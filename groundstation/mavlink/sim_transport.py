@@ -5,7 +5,8 @@
   ``udpin:127.0.0.1:14540+i``. Messages leaving in one physics tick share a datagram (as PX4's
   UDP batching does), up to ``MAX_DATAGRAM`` bytes.
 - ``TcpServerLink`` (ArduPilot SITL): listens on 127.0.0.1:(5760+10 i); every accepted client
-  gets every message. A client that does not read fills its buffer and then loses messages
+  gets every message. ``on_first_client`` fires at the first connection (ArduPilot SITL's
+  SERIAL0 holds its boot until then). A client that does not read fills its buffer and then loses messages
   (ArduPilot drops what does not fit in the port's tx space) rather than stalling the fleet.
 
 Sockets are non-blocking and registered with the fleet's selector; ``on_readable`` returns the
@@ -98,6 +99,7 @@ class TcpServerLink:
         self._sel: selectors.BaseSelector | None = None
         self.clients: dict[socket.socket, _TcpClient] = {}
         self.dirty = False
+        self.on_first_client: Callable[[], None] | None = None  # called once, at the first accept
 
     def attach(self, sel: selectors.BaseSelector) -> None:
         self._sel = sel
@@ -136,6 +138,9 @@ class TcpServerLink:
                 conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
                 self.clients[conn] = _TcpClient(conn, self._parser_factory())
                 sel.register(conn, selectors.EVENT_READ, (self, conn))
+                if self.on_first_client is not None:
+                    first, self.on_first_client = self.on_first_client, None
+                    first()
             return []
         c = self.clients.get(sock)
         if c is None:
