@@ -64,13 +64,12 @@ def _bindable(kind: int, host: str, port: int) -> bool:
 
 def _free(k: int, host: str = HOST) -> bool:
     """Vehicle index k's ports are not in use (other runs may share this machine)."""
-    return (_bindable(socket.SOCK_DGRAM, host, 14540 + k) and _bindable(socket.SOCK_DGRAM, host, 14580 + k)
-            and _bindable(socket.SOCK_STREAM, host, 5760 + 10 * k))
+    return _bindable(socket.SOCK_DGRAM, host, 14540 + k) and _bindable(socket.SOCK_STREAM, host, 5760 + 10 * k)
 
 
 def indices(n: int = 1) -> int:
     """First of ``n`` consecutive vehicle indices no other test uses and whose ports are free
-    (ports 14540+k, 14580+k, 5760+10k; system id k+1)."""
+    (ports 14540+k, 5760+10k; system id k+1)."""
     while True:
         first = next(_next_index)
         assert first + n <= 255, "out of vehicle indices"

@@ -13,7 +13,7 @@ hundred vehicles on one core. Use it in-process::
 or from the command line (``gs sim``, ``sim_command``), which runs until Ctrl-C or ``--duration``.
 
 Ports and ids (DESIGN.md): vehicle index ``k = instance_base + i``; PX4 sends to UDP
-127.0.0.1:(14540+k) from 127.0.0.1:(14580+k); ArduPilot listens on TCP 127.0.0.1:(5760+10 k);
+127.0.0.1:(14540+k) (from an ephemeral port); ArduPilot listens on TCP 127.0.0.1:(5760+10 k);
 system id ``k + 1``, component 1. docs/sim.md describes what each dialect models.
 """
 
@@ -50,7 +50,6 @@ from groundstation.mission import (DEFAULT_ACCELERATION_MAX_MPS2, DEFAULT_VELOCI
 #: PX4 SITL's default home, used when a mission has no ``origin``.
 DEFAULT_ORIGIN = Origin(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
 PX4_GCS_PORT = 14540
-PX4_LOCAL_PORT = 14580
 ARDUPILOT_TCP_PORT = 5760
 #: default time until the position estimate is ready (arming refused before), per dialect
 DEFAULT_EKF_DELAY_S = {"px4": 0.0, "ardupilot": 3.0}
@@ -239,12 +238,10 @@ class SimFleet:
                                firmware_cls=fw_cls, ekf_delay_s=delay, params=overrides,
                                signing_key=signing_key, now=self._now)
                 if autopilot == "px4":
-                    # PX4 SITL's own port is 14580+k; in fleets past 40 vehicles that is another
-                    # vehicle's ground-station port, so those vehicles send from any free port
-                    local = PX4_LOCAL_PORT + k
-                    if PX4_GCS_PORT + self.instance_base <= local < PX4_GCS_PORT + self.instance_base + n:
-                        local = 0
-                    link = UdpLink(host, local, PX4_GCS_PORT + k, v.new_parser)
+                    # PX4 SITL sends from 14580+k, which is also the ground-station port of
+                    # vehicle k+40 (of this fleet or of another run on the machine): send from a
+                    # free port instead; a udpin peer replies to wherever the packets come from
+                    link = UdpLink(host, 0, PX4_GCS_PORT + k, v.new_parser)
                 else:
                     link = TcpServerLink(host, ARDUPILOT_TCP_PORT + 10 * k, v.new_parser)
                     # ArduPilot SITL waits for its first TCP client before it boots: boot time

@@ -1,13 +1,15 @@
 """The simulator's sockets, shaped like the real SITLs' (DESIGN.md, loopback simulator ports).
 
-- ``UdpLink`` (PX4 SITL): bound to 127.0.0.1:(14580+i), it sends every datagram to
-  127.0.0.1:(14540+i) whether or not anybody listens there, so a ground station reaches it with
-  ``udpin:127.0.0.1:14540+i``. Messages leaving in one physics tick share a datagram (as PX4's
-  UDP batching does), up to ``MAX_DATAGRAM`` bytes.
+- ``UdpLink`` (PX4 SITL): it sends every datagram to 127.0.0.1:(14540+i) whether or not
+  anybody listens there, so a ground station reaches it with ``udpin:127.0.0.1:14540+i`` and
+  answers to the port the datagrams come from (PX4 uses 14580+i; the sim an ephemeral port,
+  since 14580+i is vehicle i+40's ground-station port). Messages leaving in one physics tick
+  share a datagram (as PX4's UDP batching does), up to ``MAX_DATAGRAM`` bytes.
 - ``TcpServerLink`` (ArduPilot SITL): listens on 127.0.0.1:(5760+10 i); every accepted client
   gets every message. ``on_first_client`` fires at the first connection (ArduPilot SITL's
-  SERIAL0 holds its boot until then). A client that does not read fills its buffer and then loses messages
-  (ArduPilot drops what does not fit in the port's tx space) rather than stalling the fleet.
+  SERIAL0 holds its boot until then). A client that does not read fills its buffer and then
+  loses messages (ArduPilot drops what does not fit in the port's tx space) rather than
+  stalling the fleet.
 
 Sockets are non-blocking and registered with the fleet's selector; ``on_readable`` returns the
 received chunks with the MAVLink parser of the connection they belong to.
@@ -29,7 +31,7 @@ class UdpLink:
         self.sock.setblocking(False)
         try:
             self.sock.bind((host, local_port))
-        except OSError:  # somebody (a real PX4?) holds PX4's port: any port will do for a udpin peer
+        except OSError:  # the port is taken: any port will do for a udpin peer
             self.sock.bind((host, 0))
         self.remote = (host, remote_port)
         self.parser = parser_factory()
