@@ -56,12 +56,16 @@ def main() -> None:
 @click.option("--solver", default="osqp", show_default=True, help="QP solver (any qpsolvers name).")
 @click.option("--method", type=click.Choice(["auto", "scp", "split", "decoupled"]), default="auto",
               show_default=True, help="Planning method (docs/planner.md); auto picks by fleet size.")
+@click.option("--auto-duration", is_flag=True,
+              help="Find the shortest duration (to 0.1 s) with a safe plan and plan with it.")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
-def plan(mission_file: str, output: str | None, solver: str, method: str, as_json: bool) -> None:
+def plan(mission_file: str, output: str | None, solver: str, method: str, auto_duration: bool,
+         as_json: bool) -> None:
     """Plan collision-free trajectories for MISSION_FILE and write them to an MCAP plan file."""
     from groundstation.commands import plan_command
 
-    sys.exit(plan_command(mission_file, output, solver=solver, as_json=as_json, method=method))
+    sys.exit(plan_command(mission_file, output, solver=solver, as_json=as_json, method=method,
+                          auto_duration=auto_duration))
 
 
 @cli.command()

@@ -23,7 +23,7 @@ def _progress_printer():
 
 
 def plan_command(mission_file: str, output: str | None, solver: str = "osqp", as_json: bool = False,
-                 method: str = "auto") -> int:
+                 method: str = "auto", auto_duration: bool = False) -> int:
     """``gs plan``: load and validate, plan, verify, write the plan MCAP, print the summary."""
     import json
     import sys
@@ -39,7 +39,20 @@ def plan_command(mission_file: str, output: str | None, solver: str = "osqp", as
     print(f"planning {mission.name}: {len(mission.vehicles)} vehicles, T = {mission.duration_s:g} s, "
           f"h = {mission.step_s:g} s (K = {mission.num_steps}), R = {mission.radius_m:g} m, "
           f"solver {solver}", file=sys.stderr, flush=True)
-    plan = plan_mission(mission, solver=solver, progress=_progress_printer(), method=method)
+    if auto_duration:
+        from groundstation.planning.duration import shortest_duration
+
+        def probe(t, ok, msg):
+            print(f"  T = {t:6.1f} s: {'safe plan' if ok else 'no safe plan (' + msg[:120] + ')'}",
+                  file=sys.stderr, flush=True)
+
+        duration_s, plan = shortest_duration(
+            mission, lambda m: plan_mission(m, solver=solver, method=method), progress=probe)
+        mission = plan.mission
+        print(f"shortest safe duration: {duration_s:.1f} s (step {mission.step_s:.4g} s, "
+              f"K = {mission.num_steps})", file=sys.stderr)
+    else:
+        plan = plan_mission(mission, solver=solver, progress=_progress_printer(), method=method)
     write_plan_mcap(out, plan)
     summary = plan_summary(plan)
     stats = plan.stats
@@ -47,7 +60,9 @@ def plan_command(mission_file: str, output: str | None, solver: str = "osqp", as
               "method": stats.get("method"), "solver": solver,
               "solve_time_s": stats.get("solve_time_s"), "iterations": len(stats.get("iterations", [])) - 1,
               "converged": stats.get("converged"), "effort": summary["effort"],
-              "min_separation_m": summary["min_separation_m"], "radius_m": mission.radius_m}
+              "min_separation_m": summary["min_separation_m"], "radius_m": mission.radius_m,
+              "duration_s": mission.duration_s, "step_s": mission.step_s,
+              "assignment": plan.assignment}
     if as_json:
         print(json.dumps({"totals": totals, "vehicles": summary["vehicles"]}, indent=2))
         return 0

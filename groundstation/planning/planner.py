@@ -12,8 +12,21 @@ from groundstation.planning.scp import PlanningProblem, SCPSettings, solve_scp
 from groundstation.trajectory import Plan, Trajectory
 
 
-def problem_from_mission(mission: Mission) -> PlanningProblem:
+#: The QPs are solved to a tolerance, so the planner works with limits tightened by this
+#: fraction (and the position box by ``LIMIT_MARGIN_M``); the exported plan is then checked
+#: against the mission's exact limits.
+LIMIT_MARGIN = 1e-3
+LIMIT_MARGIN_M = 1e-3
+
+
+def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> PlanningProblem:
+    """The mission as arrays for the numerics, with rate limits scaled by ``1 - margin`` and the
+    position box shrunk by ``LIMIT_MARGIN_M`` (never past a start or goal)."""
     lim = mission.limits
+    pts = np.vstack([mission.starts_m, mission.goals_m])
+    pmin = np.minimum(np.asarray(lim.position_min_m, float) + LIMIT_MARGIN_M * (margin > 0), pts.min(axis=0))
+    pmax = np.maximum(np.asarray(lim.position_max_m, float) - LIMIT_MARGIN_M * (margin > 0), pts.max(axis=0))
+    shrink = 1.0 - margin
     spheres = tuple((np.asarray(o.center_m, float), float(o.radius_m))
                     for o in mission.obstacles if isinstance(o, Sphere))
     cylinders = tuple((np.asarray(o.center_m, float), float(o.radius_m), float(o.z_min_m), float(o.z_max_m))
@@ -22,10 +35,10 @@ def problem_from_mission(mission: Mission) -> PlanningProblem:
         starts_m=mission.starts_m, goals_m=mission.goals_m, step_s=float(mission.step_s),
         num_steps=mission.num_steps, radius_m=float(mission.radius_m),
         vertical_scale=float(mission.vertical_scale),
-        position_min_m=np.asarray(lim.position_min_m, float), position_max_m=np.asarray(lim.position_max_m, float),
-        velocity_max_mps=np.asarray(lim.velocity_max_mps, float),
-        acceleration_max_mps2=np.asarray(lim.acceleration_max_mps2, float),
-        jerk_max_mps3=np.asarray(lim.jerk_max_mps3, float),
+        position_min_m=pmin, position_max_m=pmax,
+        velocity_max_mps=np.asarray(lim.velocity_max_mps, float) * shrink,
+        acceleration_max_mps2=np.asarray(lim.acceleration_max_mps2, float) * shrink,
+        jerk_max_mps3=np.asarray(lim.jerk_max_mps3, float) * shrink,
         spheres=spheres, cylinders=cylinders, ids=tuple(mission.ids))
 
 
@@ -74,12 +87,21 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     from groundstation.planning.feasibility import reachability_problems
     from groundstation.planning.verify import verify_plan
 
-    problems = reachability_problems(mission)
-    if problems:
-        raise InfeasibleError("; ".join(problems))
     t0 = time.perf_counter()
     settings = replace(settings or SCPSettings(), solver=solver)
     pb = problem_from_mission(mission)
+    assignment = None
+    flown = mission
+    if mission.assign_goals:
+        from groundstation.planning.assignment import assign_goals
+
+        assignment = assign_goals(pb.starts_m, pb.goals_m, pb.scale)
+        pb = replace(pb, goals_m=pb.goals_m[assignment])
+        flown = replace(mission, vehicles=tuple(replace(v, goal_m=mission.vehicles[g].goal_m)
+                                                for v, g in zip(mission.vehicles, assignment)))
+    problems = reachability_problems(flown)
+    if problems:
+        raise InfeasibleError("; ".join(problems))
     errors = []
     for name in method_chain(method, len(mission.vehicles)):
         try:
@@ -98,7 +120,7 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
             "converged": result.converged, "qp_solves": result.qp_solves,
             "solve_time_s": time.perf_counter() - t0,
             "fallbacks": [f"{n}: {e}" for n, e in errors],
-        })
+        }, assignment=None if assignment is None else [int(g) for g in assignment])
         report = verify_plan(plan)
         if not report.ok:  # never hand out an unverified plan
             errors.append((name, InfeasibleError("failed independent verification: "
