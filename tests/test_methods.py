@@ -1,0 +1,109 @@
+"""Planning methods, goal assignment and the shortest-duration search (issue: fleets of hundreds)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from groundstation.errors import InfeasibleError
+from groundstation.mission import Mission, Vehicle, mission_to_dict
+from groundstation.planning import plan_mission
+from groundstation.planning.assignment import assign_goals
+from groundstation.planning.duration import with_duration
+from groundstation.planning.verify import verify_plan
+from groundstation.scenarios import TRANSITION_RADIUS_M, transition_mission
+
+
+def _ellipsoidal_gaps(points, scale=2.0):
+    e = np.array([1.0, 1.0, 1.0 / scale])
+    d = (points[:, None] - points[None, :]) * e
+    dist = np.linalg.norm(d, axis=-1)
+    return dist[np.triu_indices(len(points), 1)]
+
+
+@pytest.mark.parametrize("n,seed", [(4, 0), (4, 1), (6, 2), (8, 3)])
+def test_transition_benchmark_instances_are_valid_and_plan_verified(n, seed):
+    m = transition_mission(n, seed)
+    assert np.all(_ellipsoidal_gaps(m.starts_m) > TRANSITION_RADIUS_M)
+    assert np.all(_ellipsoidal_gaps(m.goals_m) > TRANSITION_RADIUS_M)
+    assert np.all(m.starts_m >= m.limits.position_min_m) and np.all(m.starts_m <= m.limits.position_max_m)
+    assert m.vertical_scale == 2.0 and m.limits.acceleration_max_mps2[0] == 1.0
+    plan = plan_mission(m)
+    assert verify_plan(plan).ok
+
+
+def test_transition_generator_is_deterministic():
+    a, b = transition_mission(8, 7), transition_mission(8, 7)
+    np.testing.assert_array_equal(a.starts_m, b.starts_m)
+    np.testing.assert_array_equal(a.goals_m, b.goals_m)
+    assert not np.array_equal(a.starts_m, transition_mission(8, 8).starts_m)
+
+
+@pytest.mark.parametrize("method", ["scp", "split", "decoupled"])
+def test_each_method_returns_a_verified_plan_or_a_clear_failure(method):
+    m = transition_mission(6, 11)
+    try:
+        plan = plan_mission(m, method=method)
+    except InfeasibleError as e:
+        assert "cf" in str(e) and "apart" in str(e)  # names the vehicles and the distance
+        return
+    assert plan.stats["method"] == method
+    assert verify_plan(plan).ok
+
+
+def test_assign_goals_minimises_squared_distance_and_is_recorded():
+    starts = np.array([[0.0, 0, 2], [2, 0, 2], [4, 0, 2]])
+    goals = np.array([[4.0, 3, 2], [0, 3, 2], [2, 3, 2]])  # listed in a crossing order
+    a = assign_goals(starts, goals)
+    assert a.tolist() == [1, 2, 0]  # each takes the goal straight ahead
+    m = Mission("swap-formation", 6.0, 0.5,
+                tuple(Vehicle(f"u{i}", starts[i], goals[i]) for i in range(3)), step_s=0.2, assign_goals=True)
+    plan = plan_mission(m)
+    assert plan.assignment == [1, 2, 0]
+    assert verify_plan(plan).ok
+    np.testing.assert_allclose(plan.trajectories[0].position_m[-1], goals[1], atol=1e-9)
+    fixed = plan_mission(replace(m, assign_goals=False))
+    assert plan.effort() < fixed.effort()
+
+
+def test_assignment_survives_the_plan_file(tmp_path):
+    import yaml
+
+    starts = [[0.0, 0, 2], [2, 0, 2], [4, 0, 2]]
+    goals = [[4.0, 3, 2], [0, 3, 2], [2, 3, 2]]
+    m = Mission("assigned", 6.0, 0.5, tuple(Vehicle(f"u{i}", np.array(starts[i]), np.array(goals[i]))
+                                           for i in range(3)), step_s=0.2, assign_goals=True)
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump(mission_to_dict(m)))
+    out = tmp_path / "p.mcap"
+    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(f), "-o", str(out), "--json"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["totals"]["assignment"] == [1, 2, 0]
+    c = subprocess.run([sys.executable, "-m", "groundstation", "check", str(out)], capture_output=True, text=True)
+    assert c.returncode == 0, c.stdout
+
+
+def test_auto_duration_is_the_shortest_verified_duration(tmp_path):
+    import yaml
+
+    m = Mission("crossing", 8.0, 0.5, (Vehicle("a", np.array([-2.0, 0, 2]), np.array([2.0, 0, 2])),
+                                       Vehicle("b", np.array([0.0, -2, 2]), np.array([0.0, 2, 2]))), step_s=0.1)
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump(mission_to_dict(m)))
+    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(f), "-o", str(tmp_path / "p.mcap"),
+                        "--auto-duration", "--json"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    T = json.loads(r.stdout)["totals"]["duration_s"]
+    assert T < 8.0
+    assert "shortest safe duration" in r.stderr
+    c = subprocess.run([sys.executable, "-m", "groundstation", "check", str(tmp_path / "p.mcap")],
+                       capture_output=True, text=True)
+    assert c.returncode == 0
+    with pytest.raises(InfeasibleError):
+        plan_mission(with_duration(m, round(T - 0.2, 1)))
