@@ -64,13 +64,21 @@ def solve_qp(problem: QPProblem, solver: str = "osqp", x0: np.ndarray | None = N
     return _solve_qpsolvers(problem, name, x0, eps)
 
 
+#: Extra OSQP settings (benchmarks and experiments).
+OSQP_OVERRIDES: dict = {}
+
+
 def _solve_osqp(pb: QPProblem, x0, y0, rho, eps, polish, max_iter) -> QPResult:
     import osqp
 
     t0 = time.perf_counter()
     settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=polish,
                     warm_starting=True, adaptive_rho=True, check_termination=25,
-                    eps_prim_inf=1e-6, eps_dual_inf=1e-6)
+                    eps_prim_inf=1e-6, eps_dual_inf=1e-6,
+                    # a fixed interval: OSQP's default (0) times the setup, so rho updates, and
+                    # with them the plan, would depend on the machine's load
+                    adaptive_rho_interval=25)
+    settings.update(OSQP_OVERRIDES)
     if rho is not None and np.isfinite(rho) and 1e-6 < rho < 1e6:
         settings["rho"] = float(rho)
     solver = osqp.OSQP()

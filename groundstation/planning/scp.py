@@ -68,6 +68,8 @@ class SCPSettings:
     #: of interacting pairs); "split": each pair row is split into two one-vehicle rows that
     #: each take half of the required separation change (block-diagonal QP, cost linear in N).
     coupling: str = "joint"
+    #: Starting trajectory where many straight paths meet: "roundabout" (warmstart.py) or "none".
+    warm_start: str = "none"
 
 
 @dataclass(frozen=True)
@@ -616,6 +618,18 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         if not res.ok:
             raise InfeasibleError(diagnose_limits(pb, settings))
         it = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x)[2]))
+        if settings.warm_start == "roundabout" and it.max_violation_m > 0.0:
+            from groundstation.planning.warmstart import roundabout_targets, track
+
+            target = roundabout_targets(pb, it.p, it.v, it.a)
+            a_w = track(fq, target, settings.solver) if target is not None else None
+            if a_w is not None:
+                qp_solves += 1
+                cand = make_iterate(pb, *_reintegrate(pb, a_w))
+                if cand.violation < it.violation:
+                    it = cand
+                    res = type("Warm", (), {"x": L.pack(it.p, it.v, it.a), "y": None, "rho": None,
+                                            "iterations": res.iterations})()
     else:
         it = make_iterate(pb, *_reintegrate(pb, np.asarray(initial_a, float)))
         res = type("Warm", (), {"x": L.pack(it.p, it.v, it.a), "y": None, "rho": None, "iterations": 0})()
@@ -628,7 +642,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     prev_soft_keys = np.zeros(0, dtype=np.int64)
     weight = settings.penalty_weight
     best_feasible = it if it.max_violation_m == 0.0 else None
-    converged = it.max_violation_m == 0.0
+    # the own optima are optimal when safe; a warm start (or a given start) still has to be improved
+    converged = it.max_violation_m == 0.0 and res.y is not None
     last_change = np.inf
     iteration = 0
     while not converged and iteration < settings.max_iterations:
@@ -684,7 +699,10 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             report(iteration, it, rho, False, len(rows), res.iterations, eps)
             break
         accepted = actual_decrease >= settings.alpha * predicted_decrease or (
-            cand.violation <= it.violation and cand.effort <= it.effort * (1 + 1e-9))
+            cand.violation <= it.violation and cand.effort <= it.effort * (1 + 1e-9)) or (
+            # safety first: a collision-free candidate from a violating iterate is progress even
+            # when the penalty weight is still too low for the merit to say so
+            cand.max_violation_m == 0.0 and it.max_violation_m > 0.0)
         if accepted:
             change = abs(cand.effort - it.effort) / max(abs(it.effort), 1e-9)
             last_change = change

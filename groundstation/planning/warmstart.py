@@ -1,0 +1,143 @@
+"""Collision-aware starting trajectories for the SCP loop: roundabouts where many vehicles meet.
+
+The SCP loop starts from each vehicle's own optimum (straight rest-to-rest moves). Where many of
+those paths meet at one place and time (antipodal swaps: every line through the centre at T/2)
+the first linearisations couple every pair at once: the KKT factor fills in, OSQP needs
+thousands of iterations and the iterates wander (effort up 20x before it comes down). A far
+better start is known for such a meeting: every vehicle veers right and the group circulates
+around the meeting point, like traffic at a roundabout.
+
+Construction, per *cluster* (vehicles connected by conflicts of the straight paths whose
+closest-approach points lie within ``rho_c`` of their centroid ``c``, at least 3 vehicles):
+
+- ``rho_c = 1.15 R / (2 sin(pi / n))``: a circle on which ``n`` vehicles fit with chords
+  >= 1.15 R;
+- in the horizontal plane every straight path is ``c + beta n_r + sigma(t) u`` (direction ``u``,
+  right normal ``n_r = u x z``, signed offset ``beta`` of the line from ``c``, progress
+  ``sigma``); the new lateral offset is ``lambda(t) = beta + s max(0, e(sigma) - max(0, s beta))``
+  with ``e(sigma) = rho_c sqrt(1 - sigma^2 / sigma_1^2)`` (``sigma_1``: the nearer of start and
+  goal along the track), so ``sigma^2 + lambda^2 >= rho_c^2`` where the vehicle needs it and the
+  ends stay put. ``s = +1`` (centre on the left: everyone veers right) unless the lines already
+  pass the centre mostly the other way (``sum beta < 0``). When all ``sigma(t)`` profiles agree
+  (a symmetric swap) the vehicles form a rotating, scaled copy of a circle of radius
+  ``>= rho_c``: separated at every instant, not only at the samples;
+- the fleet then tracks these desired positions in one block-diagonal QP with the exact
+  dynamics and every limit (``min h sum ||a||^2 + w sum ||p - p_des||^2``), so the start is a
+  trajectory the SCP's trust region can move from (it meets all limits).
+
+The SCP loop decides: the start is used only if it violates less than the straight paths.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from groundstation.planning import collisions as col
+
+#: Smallest cluster that gets a roundabout: isolated pairs are left to the SCP's own
+#: pass-on-the-right linearisation, which handles them in one or two iterations.
+MIN_CLUSTER = 3
+#: Chord spacing on the roundabout, in units of R.
+SPACING = 1.15
+#: Weight of the position tracking term relative to the effort (per m^2 and sample).
+TRACKING_WEIGHT = 50.0
+
+
+def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """Connected components (labels) of the graph with edges (i, j) on n nodes."""
+    g = sp.coo_matrix((np.ones(i.size), (i, j)), shape=(n, n))
+    from scipy.sparse.csgraph import connected_components
+
+    _, labels = connected_components(g, directed=False)
+    return labels
+
+
+def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray | None:
+    """Desired positions (N, K+1, 3) with roundabouts at the meeting points of the iterate
+    ``p, v, a``; None when no cluster of at least ``MIN_CLUSTER`` vehicles meets."""
+    N, K1, _ = p.shape
+    R, h = pb.radius_m, pb.step_s
+    i, j, k = col.candidate_pair_segments(p, v, h, R, pb.scale)
+    if i.size == 0:
+        return None
+    dist, tau = col.pair_segment_distances(p, v, a, h, i, j, k, pb.scale)
+    bad = dist < R
+    if not np.any(bad):
+        return None
+    i, j, k, dist, tau = i[bad], j[bad], k[bad], dist[bad], tau[bad]
+    # closest approach per pair: the segment of minimum distance
+    pair = i.astype(np.int64) * N + j
+    order = np.lexsort((dist, pair))
+    first = np.ones(order.size, bool)
+    first[1:] = pair[order][1:] != pair[order][:-1]
+    sel = order[first]
+    i, j, k, tau = i[sel], j[sel], k[sel], tau[sel]
+    t = tau[:, None]
+    pi = p[i, k] + v[i, k] * t + 0.5 * a[i, k] * t * t
+    pj = p[j, k] + v[j, k] * t + 0.5 * a[j, k] * t * t
+    mid = 0.5 * (pi + pj)
+    labels = _components(N, i, j)
+    target = p.copy()
+    changed = False
+    for lab in np.unique(labels[i]):
+        members = np.nonzero(labels == lab)[0]
+        n = members.size
+        if n < MIN_CLUSTER:
+            continue
+        edges = labels[i] == lab
+        c = mid[edges].mean(axis=0)
+        rho = SPACING * R / (2.0 * np.sin(np.pi / n))
+        spread = np.linalg.norm((mid[edges] - c)[:, :2], axis=1)
+        if np.median(spread) > rho:  # conflicts spread out: not one meeting point
+            continue
+        moves = []
+        for m in members:
+            d = pb.goals_m[m, :2] - pb.starts_m[m, :2]
+            length = np.linalg.norm(d)
+            if length < 1e-6:
+                continue
+            u = d / length
+            nr = np.array([u[1], -u[0]])  # u x z: the right-hand side of the direction of travel
+            q = p[m, :, :2] - c[:2]
+            sigma = q @ u
+            beta = float(np.median(q @ nr))
+            sigma1 = min(abs(sigma[0]), abs(sigma[-1]))
+            if sigma1 <= rho:  # starts or ends inside the roundabout: leave it to the SCP
+                continue
+            moves.append((m, u, nr, sigma, beta, sigma1))
+        if len(moves) < MIN_CLUSTER:
+            continue
+        total = sum(mv[4] for mv in moves)
+        s = -1.0 if total < -1e-6 * R else 1.0
+        for m, u, nr, sigma, beta, sigma1 in moves:
+            env = rho * np.sqrt(np.clip(1.0 - (sigma / sigma1) ** 2, 0.0, None))
+            lam = beta + s * np.maximum(0.0, env - max(0.0, s * beta))
+            q = p[m, :, :2] - c[:2]
+            along = q - np.outer(q @ nr, nr)  # c-relative position without the lateral part
+            target[m, :, :2] = c[:2] + along + np.outer(lam, nr)
+        changed = True
+    return target if changed else None
+
+
+def track(fq, target: np.ndarray, solver: str = "osqp") -> np.ndarray | None:
+    """Accelerations (N, K, 3) of the fleet tracking ``target`` positions within every limit:
+    ``min h sum ||a||^2 + w sum_k ||p_k - target_k||^2`` subject to the dynamics and bounds of
+    ``fq`` (a ``scp.FleetQP``; block-diagonal over vehicles). None if the solver fails."""
+    from groundstation.planning.qp import QPProblem, solve_qp
+    from groundstation.planning.scp import Iterate, SegmentRows
+
+    L = fq.layout
+    N, K = L.num_vehicles, L.num_steps
+    zero = Iterate(np.zeros((N, K + 1, 3)), np.zeros((N, K + 1, 3)), np.zeros((N, K, 3)), 0.0, 0.0, 0.0, ())
+    qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
+    w = TRACKING_WEIGHT * fq.pb.step_s
+    diag = np.zeros(L.n_state)
+    diag[: L.n_p] = 2.0 * w
+    P = (qp.P + sp.diags(diag, format="csc")).tocsc()
+    q = np.zeros(L.n_state)
+    q[: L.n_p] = -2.0 * w * target.ravel()
+    res = solve_qp(QPProblem(P, q, qp.A, qp.l, qp.u), solver, eps=1e-5)
+    if not res.ok:
+        return None
+    return L.unpack(res.x)[2].copy()
