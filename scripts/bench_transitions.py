@@ -1,0 +1,174 @@
+"""Random point-to-point transition benchmark (Luis & Schoellig, RA-L 2019), not a test.
+
+Instances as their random test generator makes them (``groundstation.scenarios``): N starts and
+N goals uniform in a 4 m^3 cube (x, y in +-0.7937 m, z in 0.2-1.7874 m), ellipsoidal distance
+> 0.35 m (vertical scale 2) between starts and between goals, |a| <= 1 m/s^2 per axis,
+h = 0.2 s, duration the transition time DMPC found (3.5, 4.6, 6.5, 8.5, 9.7 s for N = 4..20).
+Scaling runs at 1 agent per m^3 with T = 20 s. Success = a plan that ``gs check``'s verifier
+accepts in continuous time.
+
+    python scripts/bench_transitions.py                      # 50 trials per N = 4..20
+    python scripts/bench_transitions.py --trials 5 --n 4 8   # a quick look
+    python scripts/bench_transitions.py --scaling --n 50 100 200 --trials 3
+    python scripts/bench_transitions.py --assign --n 4 8 12 16 20   # goals interchangeable
+
+Each trial runs in its own worker process (so a peak-memory figure is per instance, and a
+``--time-limit`` can stop a trial that runs away). Prints one row per N.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import resource
+import statistics
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+PUBLISHED = {  # N: (success cSCP, dec-iSCP, DMPC) and mean time (s), MATLAB, other hardware
+    20: ("100% / 18% / 96%", "345 / 67 / 9.6 s"),
+}
+
+
+def _trial(args):
+    n, seed, scaling, assign, method = args
+    import numpy as np
+
+    from groundstation.errors import InfeasibleError
+    from groundstation.planning import plan_mission
+    from groundstation.planning.verify import plan_summary, verify_plan
+    from groundstation.scenarios import transition_mission
+
+    m = transition_mission(n, seed, duration_s=20.0 if scaling else None,
+                           density_per_m3=1.0 if scaling else None)
+    if assign:
+        m = replace(m, assign_goals=True)
+    t0 = time.perf_counter()
+    try:
+        plan = plan_mission(m, method=method)
+        ok = verify_plan(plan).ok
+        summary = plan_summary(plan)
+        dist = float(sum(v["path_length_m"] for v in summary["vehicles"]))
+        effort = plan.effort()
+        used = plan.stats.get("method")
+        reason = ""
+    except InfeasibleError as e:
+        ok, dist, effort, used, reason = False, float("nan"), float("nan"), "-", str(e)[:80]
+    dt = time.perf_counter() - t0
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    del np
+    return dict(n=n, seed=seed, ok=ok, time_s=dt, distance_m=dist, effort=effort, method=used,
+                peak_mb=peak_mb, reason=reason)
+
+
+def run(ns, trials, scaling, assign, method, time_limit_s):
+    rows = []
+    ctx = mp.get_context("spawn")
+    for n in ns:
+        results = []
+        for seed in range(trials):
+            with ctx.Pool(1, maxtasksperchild=1) as pool:
+                job = pool.apply_async(_trial, ((n, seed, scaling, assign, method),))
+                try:
+                    results.append(job.get(timeout=time_limit_s))
+                except mp.TimeoutError:
+                    pool.terminate()
+                    results.append(dict(n=n, seed=seed, ok=False, time_s=time_limit_s, distance_m=float("nan"),
+                                        effort=float("nan"), method="timeout", peak_mb=float("nan"),
+                                        reason=f"over {time_limit_s:g} s"))
+            r = results[-1]
+            print(f"  N={n:4d} seed={seed:3d} {'ok  ' if r['ok'] else 'FAIL'} {r['time_s']:8.2f} s "
+                  f"{r['method']:>9} {r['reason']}", file=sys.stderr, flush=True)
+        good = [r for r in results if r["ok"]]
+        times = sorted(r["time_s"] for r in results)
+        p90 = times[min(len(times) - 1, int(round(0.9 * (len(times) - 1))))]
+        rows.append(dict(
+            n=n, trials=len(results), success=len(good) / len(results),
+            median_s=statistics.median(times), p90_s=p90,
+            distance_m=statistics.mean(r["distance_m"] for r in good) if good else float("nan"),
+            effort=statistics.mean(r["effort"] for r in good) if good else float("nan"),
+            peak_mb=max(r["peak_mb"] for r in results if r["peak_mb"] == r["peak_mb"]) if any(
+                r["peak_mb"] == r["peak_mb"] for r in results) else float("nan"),
+            methods=",".join(sorted({r["method"] for r in good})) or "-"))
+    return rows
+
+
+def formation_change(n: int, radius_m: float = 0.5, spacing_m: float = 1.5, seed: int = 0):
+    """N vehicles from a square grid at 2 m to a ring of concentric circles at 5 m, goals listed
+    in random order (interchangeable vehicles: ``assign_goals``). Spacing >= 2 sqrt(2) R."""
+    import math
+
+    import numpy as np
+
+    from groundstation.mission import Limits, Mission, Vehicle
+
+    side = int(math.ceil(math.sqrt(n)))
+    starts = np.array([[(i % side - side / 2) * spacing_m, (i // side - side / 2) * spacing_m, 2.0]
+                       for i in range(n)])
+    goals = []
+    ring = 0
+    while len(goals) < n:
+        r = (ring + 1) * spacing_m
+        count = max(1, int(2 * math.pi * r / spacing_m))
+        for j in range(count):
+            if len(goals) < n:
+                th = 2 * math.pi * j / count
+                goals.append([r * math.cos(th), r * math.sin(th), 5.0])
+        ring += 1
+    goals = np.array(goals)[np.random.default_rng(seed).permutation(n)]
+    extent = np.abs(np.vstack([starts, goals])[:, :2]).max() + 3
+    lim = Limits(position_min_m=np.array([-extent, -extent, 0.5]), position_max_m=np.array([extent, extent, 7.0]),
+                 velocity_max_mps=np.full(3, 8.0), acceleration_max_mps2=np.full(3, 4.0),
+                 jerk_max_mps3=np.full(3, 40.0))
+    return Mission(f"formation-{n}", 20.0, radius_m, tuple(Vehicle(f"d{i}", starts[i], goals[i]) for i in range(n)),
+                   step_s=0.2, limits=lim, assign_goals=True)
+
+
+def formation_benchmark(ns) -> None:
+    from groundstation.planning import plan_mission
+    from groundstation.planning.verify import verify_plan
+
+    print("| N | plan + verify s | verified | method | SCP iterations | effort | min separation m |")
+    print("|---|---|---|---|---|---|---|")
+    for n in ns:
+        m = formation_change(n)
+        t0 = time.perf_counter()
+        plan = plan_mission(m)
+        report = verify_plan(plan)
+        dt = time.perf_counter() - t0
+        print(f"| {n} | {dt:.2f} | {report.ok} | {plan.stats['method']} | {len(plan.stats['iterations']) - 1} | "
+              f"{plan.effort():.2f} | {report.min_separation_m:.3f} |", flush=True)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, nargs="+", default=None)
+    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--scaling", action="store_true", help="1 agent per m^3, T = 20 s")
+    ap.add_argument("--assign", action="store_true", help="goals interchangeable (assign_goals)")
+    ap.add_argument("--method", default="auto")
+    ap.add_argument("--time-limit", type=float, default=300.0, help="seconds per trial")
+    ap.add_argument("--formation", type=int, nargs="+", default=None,
+                    help="formation change with assign_goals for these N (e.g. 100 1000)")
+    a = ap.parse_args()
+    if a.formation:
+        formation_benchmark(a.formation)
+        return
+    ns = a.n or ([50, 100, 200] if a.scaling else [4, 8, 12, 16, 20])
+    rows = run(ns, a.trials, a.scaling, a.assign, a.method, a.time_limit)
+    label = "1 agent/m^3, T = 20 s" if a.scaling else "4 m^3 cube, DMPC's durations"
+    print(f"\nTransition benchmark ({label}; method {a.method}{', assign_goals' if a.assign else ''}; "
+          f"{a.trials} seeded trials per N; time limit {a.time_limit:g} s per trial)\n")
+    print("| N | success | median s | p90 s | mean total distance m | mean effort | peak MB | methods |")
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['n']} | {100 * r['success']:.0f}% | {r['median_s']:.2f} | {r['p90_s']:.2f} | "
+              f"{r['distance_m']:.2f} | {r['effort']:.3f} | {r['peak_mb']:.0f} | {r['methods']} |")
+
+
+if __name__ == "__main__":
+    main()
