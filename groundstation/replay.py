@@ -3,7 +3,8 @@
 ``analyse_flight(flight)`` compares every recorded vehicle position with the plan sampled exactly
 (``Trajectory.sample``) at the same plan time: plan time 0 is the synchronised start the flight
 recorded (the ``start`` event's ``t0_ns``). Per vehicle: RMS and max tracking error over the plan
-``[0, T]`` (up to the abort, if the flight was aborted), the final goal error (the last position at or before ``T + settle_s``, the moment the
+``[0, T]`` (up to the abort, if the flight was aborted; every LOCAL_POSITION_NED received, from
+the raw frames, see ``flown_tracks``), the final goal error (the last position at or before ``T + settle_s``, the moment the
 ground station measured it too), the closest approach flown to any other vehicle and to whom
 (in the mission's metric ``||(dx, dy, dz / s)||``, on tracks interpolated to a common time grid),
 next to what the plan itself implies; the aborts and their reasons; how much of a truncated file
@@ -151,6 +152,68 @@ def _closest(tracks: np.ndarray, ids: list[str], vscale: float):
     return best, to
 
 
+@dataclass
+class Track:
+    """Positions of one vehicle in the mission's ENU frame, ``t_ns`` receive times."""
+
+    t_ns: np.ndarray
+    position_m: np.ndarray
+    source: str  # "mavlink" (every LOCAL_POSITION_NED received) or "decoded" (/vehicles/<id>/state)
+
+
+def flown_tracks(flight: Flight) -> dict[str, Track]:
+    """Every vehicle's flown positions, at full telemetry rate when the raw frames are recorded.
+
+    From ``/mavlink/<id>/rx``: every LOCAL_POSITION_NED, converted to the mission frame with
+    the vehicle's EKF origin as recorded (the ``EKF origin`` events) exactly as the flight did
+    (``fleet.FrameTransform``); positions before the origin was known are skipped when the
+    mission has an ``origin``. Vehicles without raw frames (``--backend mavsdk``) use the decoded
+    positions the recorder wrote (``/vehicles/<id>/state``, decimated).
+    """
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    from groundstation.mavlink.fleet import FrameTransform, GeoPoint
+
+    plan = flight.plan
+    mission_origin = getattr(plan.mission, "origin", None) if plan is not None else None
+    ids = plan.ids if plan is not None else list(flight.vehicles)
+    out: dict[str, Track] = {}
+    for vid in ids:
+        rx = flight.mavlink.get(vid, {}).get("rx", [])
+        origins = sorted((e.t_ns, GeoPoint(e.data["lat_deg"], e.data["lon_deg"], e.data["alt_m"]))
+                         for e in flight.events if e.vehicle_id == vid and "lat_deg" in e.data
+                         and "EKF origin" in e.message)
+        t_list, p_list = [], []
+        if rx:
+            parser = mavlink2.MAVLink(None)
+            parser.robust_parsing = True
+            k, tf = 0, (FrameTransform.swap() if mission_origin is None else None)
+            for t_ns, frame in rx:
+                if frame[:1] != b"\xfd" or len(frame) < 10 or frame[7:10] != b"\x20\x00\x00":
+                    continue  # only LOCAL_POSITION_NED (id 32) is decoded
+                if mission_origin is not None:
+                    while k < len(origins) and origins[k][0] <= t_ns:
+                        tf = FrameTransform.between(mission_origin, origins[k][1])
+                        k += 1
+                    if tf is None:
+                        continue
+                try:
+                    msgs = parser.parse_buffer(frame) or []
+                except mavlink2.MAVError:
+                    continue
+                for m in msgs:
+                    if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+                        t_list.append(t_ns)
+                        p_list.append(tf.to_enu(np.array([m.x, m.y, m.z])))
+        if t_list:
+            out[vid] = Track(np.array(t_list, dtype=np.int64), np.array(p_list), "mavlink")
+        elif vid in flight.vehicles and flight.vehicles[vid].t_ns.size:
+            d = flight.vehicles[vid]
+            out[vid] = Track(d.t_ns, d.position_m, "decoded")
+    return out
+
+
 def analyse_flight(flight: Flight) -> ReplayReport:
     """The numbers ``gs replay`` prints (see the module docstring)."""
     plan = flight.plan
@@ -178,14 +241,15 @@ def analyse_flight(flight: Flight) -> ReplayReport:
     grid = None
     if plan is not None and t0_ns is not None:
         grid = np.arange(0.0, T + 1e-9, 1.0 / SEPARATION_GRID_HZ)
-    flown_tracks = []
+    tracks = flown_tracks(flight)
+    flown = []
     for i, vid in enumerate(ids):
-        track = flight.vehicles.get(vid)
+        track = tracks.get(vid)
         frames = flight.mavlink.get(vid, {})
         rx, tx = len(frames.get("rx", [])), len(frames.get("tx", []))
         rms = mx = goal = None
         n = 0
-        flown = np.full((0 if grid is None else grid.size, 3), np.nan)
+        on_grid = np.full((0 if grid is None else grid.size, 3), np.nan)
         if plan is not None and t0_ns is not None and track is not None and track.t_ns.size:
             tp = (track.t_ns - t0_ns) / 1e9
             tr = plan.trajectories[i]
@@ -207,8 +271,8 @@ def analyse_flight(flight: Flight) -> ReplayReport:
                 tps, ps = tp[order], track.position_m[order]
                 ok = (grid >= tps[0]) & (grid <= tps[-1])
                 for axis in range(3):
-                    flown[ok, axis] = np.interp(grid[ok], tps, ps[:, axis])
-        flown_tracks.append(flown)
+                    on_grid[ok, axis] = np.interp(grid[ok], tps, ps[:, axis])
+        flown.append(on_grid)
         vehicles.append(VehicleReplay(vid, n, rms, mx, goal, None, None, None, None, rx, tx))
     closest_m = pair = planned_m = None
     if plan is not None and len(ids) >= 2:
@@ -219,7 +283,7 @@ def analyse_flight(flight: Flight) -> ReplayReport:
             v.planned_closest_approach_m, v.planned_closest_to = (float(b), o) if math.isfinite(b) else (None, None)
         planned_m = float(np.min(pbest))
         if grid is not None:
-            fbest, fto = _closest(np.stack(flown_tracks), ids, vscale)
+            fbest, fto = _closest(np.stack(flown), ids, vscale)
             for v, b, o in zip(vehicles, fbest, fto):
                 v.closest_approach_m, v.closest_to = (float(b), o) if math.isfinite(b) else (None, None)
             if np.isfinite(fbest).any():
@@ -258,6 +322,7 @@ def plot_flight(flight: Flight, report: ReplayReport, path) -> None:
     n = len(plan.ids)
     cmap = matplotlib.colormaps["tab10" if n <= 10 else "turbo"]
     colors = [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
+    tracks = flown_tracks(flight)
     fig = Figure(figsize=(15, 5), layout="constrained")
     ax_xy, ax_z, ax_e = fig.subplots(1, 3)
     T = plan.duration_s
@@ -267,7 +332,7 @@ def plot_flight(flight: Flight, report: ReplayReport, path) -> None:
         p = tr.sample(t_fine)[0]
         ax_xy.plot(p[:, 0], p[:, 1], "--", color=c, linewidth=1)
         ax_z.plot(t_fine, p[:, 2], "--", color=c, linewidth=1)
-        track = flight.vehicles.get(vid)
+        track = tracks.get(vid)
         if track is None or not track.t_ns.size:
             continue
         tp = (track.t_ns - t0_ns) / 1e9

@@ -8,10 +8,11 @@ MCAP file). Measured over the plan phase only (from the synchronised start to th
 plan, when every vehicle is streamed to):
 
 - achieved rate: setpoints sent per vehicle per second;
-- send-time error: time of each tick's last send minus its deadline, p50 / p99 (ms), and the
-  first send's p99;
-- dropped: deadlines missed (the scheduler skips a tick only if it falls a whole period behind)
-  plus sends that failed;
+- send-time error: for each send group (``Fleet.SEND_GROUP`` = 20 vehicles, groups spread over
+  the period, each on its own deadline and sampled at it), the time of its last send minus its
+  deadline: p50 / p99 / max (ms);
+- dropped: setpoints never sent: deadlines missed (the scheduler skips a send group's tick only
+  if it falls a whole period behind) times the group size, plus sends that failed;
 - CPU: process time (user + system, all threads) per wall second;
 - telemetry: MAVLink frames received (and recorded) per second.
 
@@ -22,6 +23,7 @@ Prints a Markdown table. Takes about 40 s per row.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import subprocess
@@ -111,14 +113,16 @@ def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record:
     inside = (deadlines >= b["wall0"]) & (deadlines <= b["wall1"])
     last = np.asarray(s.last_error_s)[inside] * 1e3
     first = np.asarray(s.first_error_s)[inside] * 1e3
-    ticks = int(inside.sum())
-    expected = int(round(wall * rate_hz))
+    sent = int(np.asarray(s.sent_per_tick)[inside].sum())
+    expected = int(round(wall * rate_hz)) * n
     return {
         "vehicles": n, "rate_hz": rate_hz, "wall_s": wall,
-        "achieved_hz": ticks / wall, "ticks": ticks, "expected_ticks": expected,
+        "achieved_hz": sent / n / wall, "sent": sent, "expected": expected,
         "p50_ms": float(np.percentile(last, 50)), "p99_ms": float(np.percentile(last, 99)),
         "first_p99_ms": float(np.percentile(first, 99)), "max_ms": float(last.max()),
-        "dropped": s.missed + s.send_failures, "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall,
+        "missed_deadlines": s.missed, "send_failures": s.send_failures,
+        "dropped": s.missed * math.ceil(n / math.ceil(n / Fleet.SEND_GROUP)) + s.send_failures,
+        "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall,
         "rx_per_s": (b["rx1"] - b["rx0"]) / wall, "aborted": report.aborted,
     }
 

@@ -74,7 +74,11 @@ class FlightOptions:
     settle_s: float = 1.0  # hold at the goals this long before measuring the goal error
     min_battery_pct: float = 20.0
     dry_run: bool = False
-    position_record_hz: float = 10.0  # decoded positions in the recording (raw frames: all)
+    #: Decoded positions in the recording, per vehicle (raw frames are all recorded): this rate,
+    #: but at most ``position_record_budget_hz`` for the whole fleet (a decoded position is three
+    #: JSON messages: a 200-vehicle fleet gets 2.5 Hz each).
+    position_record_hz: float = 10.0
+    position_record_budget_hz: float = 500.0
     status: str = "auto"  # "auto" | "live" | "lines" | "off"
 
 
@@ -353,6 +357,7 @@ class StreamStats:
     setpoints_sent: int = 0
     send_failures: int = 0
     deadlines_s: list = field(default_factory=list)  # each streamed tick's deadline (monotonic s)
+    sent_per_tick: list = field(default_factory=list)  # setpoints sent at that deadline
     first_error_s: list = field(default_factory=list)  # first send of a tick - its deadline
     last_error_s: list = field(default_factory=list)  # last send of a tick - its deadline
     rx_frames: int = 0
@@ -521,6 +526,8 @@ class Fleet:
             if self.origin is None:
                 v.transform = FrameTransform.swap()
         self.stats = StreamStats()
+        self._record_period_s = 1.0 / min(options.position_record_hz,
+                                          options.position_record_budget_hz / max(1, len(self.vehicles)))
         self.checks: list[Check] = []
         self.t0: float | None = None  # monotonic s of plan time 0
         self.plan_end: float | None = None
@@ -529,10 +536,10 @@ class Fleet:
         self.abort_reason: str | None = None
         self.abort_event = threading.Event()
         self._mono_to_wall_ns = time.time_ns() - time.monotonic_ns()
-        self._batch: tuple[float, int, list] | None = None
         self._generation = 0
         self._boot = time.monotonic()
-        self._stream_job = None
+        self._stream_jobs: list = []
+        self._groups: list[list[VehicleState]] = []
         self._status = StatusView(self, options.status, self.out)
         self._started = time.monotonic()
 
@@ -548,11 +555,28 @@ class Fleet:
         return LinkLoop(list(self._links.values()), self._on_frames)
 
     # --- lifecycle ----------------------------------------------------------------------------
+    #: Vehicles per send group. A big fleet's setpoints go out in groups spread evenly over the
+    #: period, each group on its own absolute deadline and sampled exactly at it, so that no
+    #: setpoint waits behind 199 others (one sendto costs ~10 us).
+    SEND_GROUP = 20
+
     def start(self) -> None:
         self.loop.start()
         self.loop.every(1.0, self._send_heartbeats, name="heartbeat")
         self.loop.every(0.1, self._watchdog, name="watchdog")
-        self._stream_job = self.loop.every(1.0 / self.opt.rate_hz, self._stream_tick, name="stream")
+        period = 1.0 / self.opt.rate_hz
+        n = len(self.vehicles)
+        count = max(1, math.ceil(n / self.SEND_GROUP))
+        size = math.ceil(n / count)
+        self._groups = [self.vehicles[g * size:(g + 1) * size] for g in range(count)]
+        self._group_rows = [np.array([v.index for v in grp]) for grp in self._groups]
+        self._batches: dict[int, tuple] = {}
+        t_first = time.monotonic() + 0.01
+        self._stream_jobs = [
+            self.loop.every(period, (lambda g: lambda deadline: self._stream_tick(g, deadline))(g),
+                            start_s=t_first + g * period / count, name=f"stream{g}")
+            for g in range(count)]
+        self.loop.every(period, self._fleet_tick, start_s=t_first + period / 2, name="fleet")
 
     def close(self) -> None:
         self._status.close()
@@ -632,7 +656,7 @@ class Fleet:
         elif v.stream == "hold" and v.hold_ned is not None:
             sp = v.transform.to_enu(v.hold_ned)
         if now >= v.next_record_t:
-            v.next_record_t = now + 1.0 / self.opt.position_record_hz
+            v.next_record_t = now + self._record_period_s
             self.rec.position(v.id, t_ns, p, v.velocity_enu, sp)
 
     def _on_global_position(self, v: VehicleState, msg, now: float, t_ns: int) -> None:
@@ -694,65 +718,75 @@ class Fleet:
                                              M.MAV_STATE_ACTIVE)
             self._send(v, hb)
 
-    def targets(self, deadline: float) -> list[tuple[VehicleState, np.ndarray, np.ndarray, np.ndarray]]:
-        """What each streamed vehicle should be doing at ``deadline``, in its own local NED:
-        ``(vehicle, p, v, a)`` — the plan sampled exactly at plan time ``deadline - t0`` (its
-        start point before the start), or its hold point at rest."""
-        streaming = [v for v in self.vehicles if v.stream is not None and v.autopilot is not None
-                     and v.transform is not None]
-        if not streaming:
+    def targets(self, deadline: float, group: int = 0) -> list[tuple[VehicleState, np.ndarray, np.ndarray, np.ndarray]]:
+        """What each streamed vehicle of send group ``group`` should be doing at ``deadline``, in
+        its own local NED: ``(vehicle, p, v, a)`` — the plan sampled exactly at plan time
+        ``deadline - t0`` (its start point before the start), or its hold point at rest."""
+        vehicles = self._groups[group]
+        if not any(v.stream is not None for v in vehicles):
             return []
         t_plan = deadline - self.t0 if self.t0 is not None else -1.0
-        p_all, v_all, a_all = self.sampler.sample(t_plan)
+        p_all, v_all, a_all = self.sampler.sample(t_plan, self._group_rows[group])
         out = []
         zero = np.zeros(3)
-        for v in streaming:
+        for j, v in enumerate(vehicles):
+            if v.stream is None or v.autopilot is None or v.transform is None:
+                continue
             if v.stream == "hold":
                 out.append((v, v.hold_ned, zero, zero))
             else:
-                tf, i = v.transform, v.index
-                out.append((v, tf.to_ned(p_all[i]), tf.vector_to_ned(v_all[i]), tf.vector_to_ned(a_all[i])))
+                tf = v.transform
+                out.append((v, tf.to_ned(p_all[j]), tf.vector_to_ned(v_all[j]), tf.vector_to_ned(a_all[j])))
         return out
 
-    def _build_batch(self, deadline: float) -> list:
-        """The packed (and signed) setpoint frames for ``deadline``."""
+    def _build_batch(self, deadline: float, group: int) -> list:
+        """The packed (and signed) setpoint frames of ``group`` for ``deadline``."""
         boot_ms = int((deadline - self._boot) * 1000)
         return [(v, v.link.pack(v.autopilot.setpoint(v.link.mav, v.system_id, v.component_id, boot_ms,
                                                      p, vel, acc, v.yaw_rad)))
-                for v, p, vel, acc in self.targets(deadline)]
+                for v, p, vel, acc in self.targets(deadline, group)]
 
-    def _stream_tick(self, deadline: float) -> None:
-        batch = self._batch
+    def _stream_tick(self, group: int, deadline: float) -> None:
+        batch = self._batches.get(group)
         if batch is None or batch[0] != deadline or batch[1] != self._generation:
-            frames = self._build_batch(deadline)
+            frames = self._build_batch(deadline, group)
         else:
             frames = batch[2]
         if frames:
             first = last = None
+            sent = 0
             for v, buf in frames:
                 if v.link.send_bytes(buf, v.system_id):
                     last = time.monotonic()
                     first = first if first is not None else last
-                    self.stats.setpoints_sent += 1
+                    sent += 1
                     self.rec.mavlink(v.id, "tx", buf, time.time_ns())
                 else:
                     self.stats.send_failures += 1
-            if first is not None:
-                self.stats.deadlines_s.append(deadline)
-                self.stats.first_error_s.append(first - deadline)
-                self.stats.last_error_s.append(last - deadline)
-            self.stats.ticks += 1
-        if self._stream_job is not None:
-            self.stats.missed = self._stream_job.missed
+            self._record_tick(deadline, first, last, sent)
+        nxt = deadline + 1.0 / self.opt.rate_hz
+        self._batches[group] = (nxt, self._generation, self._build_batch(nxt, group))
+
+    def _record_tick(self, deadline: float, first: float | None, last: float | None, sent: int) -> None:
+        st = self.stats
+        st.setpoints_sent += sent
+        st.ticks += 1
+        if first is not None:
+            st.deadlines_s.append(deadline)
+            st.sent_per_tick.append(sent)
+            st.first_error_s.append(first - deadline)
+            st.last_error_s.append(last - deadline)
+
+    def _fleet_tick(self, deadline: float) -> None:
+        """Once a period, between the groups' deadlines: missed-deadline count, closest approach."""
+        self.stats.missed = sum(job.missed for job in self._stream_jobs)
         if self.watch_tracking:
             self._closest_approach()
-        nxt = deadline + 1.0 / self.opt.rate_hz
-        self._batch = (nxt, self._generation, self._build_batch(nxt))
 
     def _restream(self) -> None:
         """Setpoint targets changed: rebuild the precomputed frames (I/O thread)."""
         self._generation += 1
-        self._batch = None
+        self._batches = {}
 
     def _closest_approach(self) -> None:
         flying = [v for v in self.vehicles if v.position_enu is not None and not v.lost]

@@ -279,13 +279,13 @@ class MavsdkFleet(Fleet):
         else:
             v.acks[c] = (M.MAV_RESULT_UNSUPPORTED, time.monotonic())
 
-    def _stream_tick(self, deadline: float) -> None:
-        """Hand each vehicle its setpoint for ``deadline`` (MAVSDK also repeats it at 20 Hz)."""
+    def _stream_tick(self, group: int, deadline: float) -> None:
+        """Hand each vehicle of ``group`` its setpoint for ``deadline`` (MAVSDK also repeats it at 20 Hz)."""
         from mavsdk.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
 
-        targets = self.targets(deadline)
         first = last = None
-        for v, p, vel, acc in targets:
+        sent = 0
+        for v, p, vel, acc in self.targets(deadline, group):
             plugins = self._plugins.get(v)
             if plugins is None:
                 continue
@@ -300,19 +300,12 @@ class MavsdkFleet(Fleet):
                 continue
             last = time.monotonic()
             first = first if first is not None else last
-            self.stats.setpoints_sent += 1
-        if first is not None:
-            self.stats.deadlines_s.append(deadline)
-            self.stats.first_error_s.append(first - deadline)
-            self.stats.last_error_s.append(last - deadline)
-            self.stats.ticks += 1
-        if self._stream_job is not None:
-            self.stats.missed = self._stream_job.missed
-        if self.watch_tracking:
-            self._closest_approach()
+            sent += 1
+        if sent:
+            self._record_tick(deadline, first, last, sent)
 
     def _restream(self) -> None:
-        self._generation += 1
+        self._generation += 1  # nothing is precomputed: targets are taken at each deadline
 
 
 def fly_mavsdk(plan, links: list[VehicleLink], options: FlightOptions, recorder=None,
