@@ -346,15 +346,6 @@ def test_any_whole_number_of_steps_is_accepted(k, h):
 # CLI: exit code 2, the field in one message, no traceback
 # ---------------------------------------------------------------------------------------------
 
-def _plan_is_wired() -> bool:
-    try:
-        return hasattr(importlib.import_module("groundstation.commands"), "plan_command")
-    except Exception:
-        return False
-
-
-@pytest.mark.xfail(not _plan_is_wired(), strict=False,
-                   reason="gs plan is not wired yet (groundstation.commands.plan_command missing)")
 def test_gs_plan_bad_mission_exits_2_with_field_and_no_traceback(tmp_path):
     path = write(tmp_path, variant("    goal_m: [0, -2, 2.5]", "    goal_m: [0, -2]"))
     proc = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(path),
@@ -364,6 +355,38 @@ def test_gs_plan_bad_mission_exits_2_with_field_and_no_traceback(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert "vehicles[1].goal_m" in proc.stderr and "line" in proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
+
+
+BAD_INPUT_CLASSES = [
+    ("unknown key", ("  vertical_scale: 1.0", "  vertical_scal: 1.0"), "avoidance.vertical_scal"),
+    ("duplicate id", ("  - id: uav2", "  - id: uav1"), "vehicles[1].id"),
+    ("NaN", ("duration_s: 8.0", "duration_s: .nan"), "duration_s"),
+    ("non-positive duration", ("duration_s: 8.0", "duration_s: -8.0"), "duration_s"),
+    ("non-positive step", ("step_s: 0.1", "step_s: 0"), "step_s"),
+    ("start outside the box", ("    start_m: [-3, 0, 1.5]", "    start_m: [-9, 0, 1.5]"), "vehicles[0].start_m"),
+    ("goal inside an obstacle", ("    goal_m: [3, 0, 1.5]", "    goal_m: [0, 3, 2]"), "vehicles[0].goal_m"),
+    ("starts closer than R", ("    start_m: [0, -3, 1.5]", "    start_m: [-3, 0.2, 1.5]"), "vehicles[1].start_m"),
+]
+
+
+@pytest.mark.parametrize("label,change,field", BAD_INPUT_CLASSES, ids=[c[0] for c in BAD_INPUT_CLASSES])
+def test_every_bad_input_class_exits_2_naming_the_field(tmp_path, capsys, label, change, field):
+    """Through the real CLI entry point (in-process): exit 2, the field path, no traceback."""
+    from groundstation import cli
+
+    path = write(tmp_path, variant(*change))
+    argv = sys.argv
+    sys.argv = ["gs", "plan", str(path), "-o", str(tmp_path / "out.mcap")]
+    try:
+        with pytest.raises(SystemExit) as e:
+            cli.main()
+    finally:
+        sys.argv = argv
+    err = capsys.readouterr().err
+    assert e.value.code == 2, err
+    assert field in err, err
+    assert "Traceback" not in err
+    assert not (tmp_path / "out.mcap").exists()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -21,7 +21,6 @@ import numpy as np
 
 from groundstation.errors import InfeasibleError
 from groundstation.mission import Mission
-from groundstation.planning.feasibility import max_rest_to_rest_distance_m
 
 
 def with_duration(mission: Mission, duration_s: float) -> Mission:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundstation.mission import Cylinder, Mission, Sphere
+from groundstation.mission import Mission, Sphere
 from groundstation.planning import collisions as col
 
 #: Tolerances of the checks. Plans are exact integrals of their accelerations, so only float
