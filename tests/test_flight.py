@@ -138,10 +138,13 @@ def test_four_vehicles_reach_their_goals_and_keep_apart(tmp_path, autopilot, bas
         assert all(frame[0] == 0xFD for _, frame in rx[:50] + tx[:50])
 
 
-def test_packet_loss_of_20_percent_still_completes():
+@pytest.mark.parametrize("autopilot, base", [("px4", 120), ("ardupilot", 125)])
+def test_packet_loss_of_20_percent_still_completes(autopilot, base):
+    """Lost commands and acks are re-sent; a re-sent takeoff refused as "already flying" counts as
+    done because the telemetry shows the vehicle taking off."""
     plan = lanes_plan()
-    with SimFleet(plan.mission, autopilot="px4", instance_base=120, loss=0.2, seed=7) as sim:
-        report = fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=120), FlightOptions(**FAST))
+    with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, loss=0.2, seed=7, ekf_delay_s=0.3) as sim:
+        report = fly(plan, resolve_links(plan, autopilot_ports=autopilot, instance_base=base), FlightOptions(**FAST))
         assert sim.stats.packets_dropped_out > 100
     assert report.aborted is None
     assert all(v.goal_error_m < 0.2 for v in report.vehicles), report.format()

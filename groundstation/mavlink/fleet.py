@@ -813,6 +813,12 @@ class Fleet:
             if v.lost or v.last_rx is None:
                 continue
             silent = now - v.last_rx
+            if silent > self.opt.link_timeout_s and v.link is not None:
+                # the socket is the truth: if frames are waiting, this loop is behind, not the vehicle
+                frames = v.link.read()
+                if frames:
+                    self._on_frames(v.link, frames, time.time_ns())
+                    silent = time.monotonic() - v.last_rx
             if silent > self.opt.link_timeout_s:
                 v.lost = True
                 self.rec.event(time.time_ns(), "error", v.id,
@@ -852,7 +858,7 @@ class Fleet:
             raise FlightAborted("the ground station's I/O thread stopped answering (overloaded?)") from None
 
     def run_commands(self, sequences: dict[VehicleState, list[Command]], timeout_s: float,
-                     what: str, retry_s: float = 1.0) -> None:
+                     what: str, retry_s: float = 0.7) -> None:
         """Walk each vehicle through its own list of commands, concurrently, until all succeeded.
 
         A command succeeds when acknowledged ACCEPTED (or IN_PROGRESS) and, where it names one,
@@ -872,9 +878,9 @@ class Fleet:
                     M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_IN_PROGRESS)
                 if ack is not None and ack[1] >= st[1]:
                     st[3] = ack[0]
-                done = accepted and _confirmed(v, cmd)
-                if not done and cmd.expect_mode is not None and v.mode == cmd.expect_mode:
-                    done = True  # the heartbeat shows it even if the ack was lost
+                # done when acknowledged and confirmed, or when telemetry shows it happened even
+                # though the ack was lost (a re-sent takeoff may be refused as "already flying")
+                done = (accepted and _confirmed(v, cmd)) or _observed(v, cmd)
                 if done:
                     st[0] += 1
                     st[1], st[2] = -math.inf, 0
@@ -1263,6 +1269,17 @@ def _confirmed(v: VehicleState, cmd: Command) -> bool:
     if cmd.expect_mode is not None:
         return v.mode == cmd.expect_mode
     return True
+
+
+def _observed(v: VehicleState, cmd: Command) -> bool:
+    """Telemetry shows that ``cmd`` took effect (whatever became of its acknowledgement)."""
+    if cmd.command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+        return v.armed == (cmd.params[0] == 1) and v.last_heartbeat is not None
+    if cmd.expect_mode is not None:
+        return v.mode == cmd.expect_mode
+    if cmd.command == M.MAV_CMD_NAV_TAKEOFF:
+        return v.armed and v.landed_state in (M.MAV_LANDED_STATE_TAKEOFF, M.MAV_LANDED_STATE_IN_AIR)
+    return False
 
 
 def _event_kind(cmd: Command) -> str:
