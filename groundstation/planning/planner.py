@@ -42,10 +42,11 @@ def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> Plan
         spheres=spheres, cylinders=cylinders, ids=tuple(mission.ids))
 
 
-METHODS = ("auto", "scp", "split", "decoupled")
+METHODS = ("auto", "scp", "hybrid", "split", "decoupled")
 
-#: Above this many vehicles ``auto`` starts with the split (block-diagonal) SCP: the joint QP's
-#: factorisation fills in with the number of interacting pairs (docs/planner.md, performance.md).
+#: Above this many vehicles ``auto`` starts with the hybrid SCP (split rows until the iterate is
+#: collision-free, joint rows after): the joint QP's factorisation fills in with the number of
+#: interacting pairs, which is largest in the first iterations (docs/planner.md, performance.md).
 AUTO_JOINT_MAX_VEHICLES = 24
 
 
@@ -58,6 +59,8 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
         return solve_scp(pb, replace(settings, coupling="joint"), progress=progress)
     if method == "split":
         return solve_scp(pb, replace(settings, coupling="split"), progress=progress)
+    if method == "hybrid":
+        return solve_scp(pb, replace(settings, coupling="hybrid"), progress=progress)
     if method == "decoupled":
         return solve_decoupled(pb, settings, progress=progress, sweeps=1)
     raise InputError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
@@ -67,8 +70,8 @@ def method_chain(method: str, num_vehicles: int) -> list[str]:
     """The methods tried, in order: the chosen one, then the others as fallbacks (``auto``)."""
     if method != "auto":
         return [method]
-    first = "scp" if num_vehicles <= AUTO_JOINT_MAX_VEHICLES else "split"
-    return [first] + [m for m in ("scp", "split", "decoupled") if m != first]
+    first = "scp" if num_vehicles <= AUTO_JOINT_MAX_VEHICLES else "hybrid"
+    return [first] + [m for m in ("scp", "hybrid", "split", "decoupled") if m != first]
 
 
 def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
@@ -76,8 +79,9 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     """Plan ``mission``; returns a Plan verified collision-free in continuous time.
 
     ``method``: ``scp`` (joint SCP, the seed formulation), ``split`` (SCP with each pair row split
-    between the two vehicles), ``decoupled`` (prioritised SCP), or ``auto`` (``scp`` for small
-    fleets, ``split`` for large ones, the others as fallbacks). Whatever the method, the result is
+    between the two vehicles), ``hybrid`` (split until collision-free, then joint), ``decoupled``
+    (prioritised SCP), or ``auto`` (``scp`` for small fleets, ``hybrid`` for large ones, the others
+    as fallbacks). Whatever the method, the result is
     verified independently (``verify.py``) before it is returned; a failing method falls back to
     the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
     when the limits make a vehicle's move impossible or no method finds a safe plan.

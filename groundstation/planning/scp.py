@@ -62,11 +62,14 @@ class SCPSettings:
     penalty_weight: float = 10.0  # w, raised only while slack is paid
     penalty_max: float = 1e3
     separation_buffer_m: float | None = None  # default 1e-3 R: margin for solver tolerance
-    prune_margin_factor: float = 0.2  # rows for pair-steps closer than R + factor * rho
+    #: rows for pair-steps closer than R + factor * min(rho, R): tied to the trust region while
+    #: it is small, but never wider than R (a loose margin in a dense fleet cost 10x).
+    prune_margin_factor: float = 0.2
     max_add_back_rounds: int = 4
     #: "joint": pair rows couple both vehicles (one QP whose KKT factor fills in with the number
     #: of interacting pairs); "split": each pair row is split into two one-vehicle rows that
-    #: each take half of the required separation change (block-diagonal QP, cost linear in N).
+    #: each take half of the required separation change (block-diagonal QP, cost linear in N);
+    #: "hybrid": split while the iterate still collides, joint once it is collision-free.
     coupling: str = "joint"
     #: Starting trajectory where many straight paths meet: "roundabout" (warmstart.py) or "none".
     warm_start: str = "none"
@@ -651,7 +654,7 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         eps = 1e-3 if last_change > 0.01 else 1e-4
         if it.max_violation_m > 0 and it.max_violation_m < 1e-2 * R:
             eps = 1e-5
-        margin = settings.prune_margin_factor * rho
+        margin = settings.prune_margin_factor * min(rho, R)
         ci, cj, ck = col.candidate_pair_segments(it.p, it.v, pb.step_s, R_eff + margin, pb.scale)
         dist, _ = col.pair_segment_distances(it.p, it.v, it.a, pb.step_s, ci, cj, ck, pb.scale)
         near = (dist < R_eff + margin) & (ck >= 1)
@@ -659,7 +662,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         rows = rows.concat(obstacle_rows(pb, it, buffer + margin))
         rows = rows.concat(other_rows(pb, it, margin, R_eff))
         for _round in range(settings.max_add_back_rounds + 1):
-            qrows = split_pair_rows(rows, it, pb.step_s) if settings.coupling == "split" else rows
+            split = settings.coupling == "split" or (settings.coupling == "hybrid" and it.max_violation_m > 0.0)
+            qrows = split_pair_rows(rows, it, pb.step_s) if split else rows
             qp, soft, need = fq.build(qrows, it, rho, weight)
             n_state = L.n_state
             x0 = np.concatenate([x_warm[:n_state], need])
