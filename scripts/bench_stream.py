@@ -14,7 +14,9 @@ plan, when every vehicle is streamed to):
 - dropped: setpoints never sent: deadlines missed (the scheduler skips a send group's tick only
   if it falls a whole period behind) times the group size, plus sends that failed;
 - CPU: process time (user + system, all threads) per wall second;
-- telemetry: MAVLink frames received (and recorded) per second.
+- telemetry: MAVLink frames received (and recorded) per second;
+- machine load: the 1-minute load average (os.getloadavg) around the row: the benchmark shares
+  the machine with whatever else runs, and the sim alone keeps one core partly busy.
 
 Usage: ``python scripts/bench_stream.py [--vehicles 10,50,100,200] [--rates 20,50] [--duration 15]``
 Prints a Markdown table. Takes about 40 s per row.
@@ -78,6 +80,7 @@ class _Measured(Fleet):
 def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record: bool = True) -> dict:
     import yaml
 
+    load0 = os.getloadavg()[0]
     plan = grid_plan(n, duration_s)
     mission_file = tmp / f"bench-{n}.yaml"
     mission_file.write_text(yaml.safe_dump(mission_to_dict(plan.mission)))
@@ -124,6 +127,7 @@ def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record:
         "dropped": s.missed * math.ceil(n / math.ceil(n / Fleet.SEND_GROUP)) + s.send_failures,
         "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall,
         "rx_per_s": (b["rx1"] - b["rx0"]) / wall, "aborted": report.aborted,
+        "load": max(load0, os.getloadavg()[0]),
     }
 
 
@@ -139,7 +143,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as d:
         for rate in [float(r) for r in args.rates.split(",")]:
             for n in [int(v) for v in args.vehicles.split(",")]:
-                r = run(n, rate, args.duration, args.instance_base, Path(d), record=not args.no_record)
+                try:
+                    r = run(n, rate, args.duration, args.instance_base, Path(d), record=not args.no_record)
+                except Exception as e:  # noqa: BLE001 - one failed row must not hide the others
+                    print(f"# {n} vehicles at {rate:g} Hz FAILED: {e}", file=sys.stderr, flush=True)
+                    continue
                 rows.append(r)
                 print(f"# {n} vehicles at {rate:g} Hz: {r}", file=sys.stderr, flush=True)
     cpu = _cpu_model()
@@ -147,12 +155,12 @@ def main() -> None:
           f"plan phase of {args.duration:g} s per row, sim in a separate process, "
           f"recording {'off' if args.no_record else 'on'}.\n")
     print("| vehicles | rate Hz | achieved Hz/vehicle | send error p50 ms | p99 ms | max ms | "
-          "dropped setpoints | CPU s/s | telemetry rx+recorded msg/s |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "dropped setpoints | CPU s/s | telemetry rx+recorded msg/s | machine load |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['vehicles']} | {r['rate_hz']:g} | {r['achieved_hz']:.2f} | {r['p50_ms']:.2f} | "
               f"{r['p99_ms']:.2f} | {r['max_ms']:.2f} | {r['dropped']} | {r['cpu_per_s']:.2f} | "
-              f"{r['rx_per_s']:.0f} |" + (f" aborted: {r['aborted']}" if r["aborted"] else ""))
+              f"{r['rx_per_s']:.0f} | {r['load']:.1f} |" + (f" aborted: {r['aborted']}" if r["aborted"] else ""))
 
 
 def _cpu_model() -> str:

@@ -83,6 +83,7 @@ def test_fleet_sampler_equals_trajectory_sample_at_any_time():
         for i, tr in enumerate(plan.trajectories):
             ep, ev, ea = tr.sample(float(t))
             assert np.array_equal(p[i], ep) and np.array_equal(v[i], ev) and np.array_equal(a[i], ea)
+            assert np.array_equal(sampler.position(i, float(t)), ep)
     p, v, a = sampler.sample(-1.0)  # before the start: at rest at the start, no feed-forward
     assert np.array_equal(p, plan.positions_m()[:, 0]) and not v.any() and not a.any()
 

@@ -72,6 +72,20 @@ TELEMETRY_RATES_HZ: dict[int, float] = {
     mavlink2.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.5,
 }
 
+#: Most telemetry the ground station takes in, per second, for the whole fleet: beyond it the
+#: position streams slow down (never below these floors), so 200 vehicles get 10 Hz positions.
+TELEMETRY_BUDGET_HZ = {mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (2000.0, 5.0),
+                       mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (400.0, 1.0)}
+
+
+def telemetry_rates_hz(fleet_size: int) -> dict[int, float]:
+    """``TELEMETRY_RATES_HZ`` within ``TELEMETRY_BUDGET_HZ`` for a fleet of ``fleet_size``."""
+    rates = dict(TELEMETRY_RATES_HZ)
+    for msg_id, (budget, floor) in TELEMETRY_BUDGET_HZ.items():
+        rates[msg_id] = max(floor, min(rates[msg_id], budget / max(1, fleet_size)))
+    return rates
+
+
 #: Streams the flight does not use and switches off (interval -1) on its link, because an
 #: autopilot's offboard/companion link sends them fast (PX4: ATTITUDE at tens of Hz) and a
 #: 200-vehicle fleet would spend its CPU decoding them. Only this link's streams change.

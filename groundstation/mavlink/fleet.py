@@ -43,8 +43,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from groundstation.errors import FlightAborted, InputError  # noqa: E402
 from groundstation.mavlink.autopilots import (  # noqa: E402
-    ONE_SHOT_MESSAGES, TELEMETRY_RATES_HZ, UNUSED_STREAMS, Autopilot, Command, autopilot_from_heartbeat,
-    is_armed, is_vehicle_heartbeat, yaw_from_heading_cdeg)
+    ONE_SHOT_MESSAGES, UNUSED_STREAMS, Autopilot, Command, autopilot_from_heartbeat,
+    is_armed, is_vehicle_heartbeat, telemetry_rates_hz, yaw_from_heading_cdeg)
 from groundstation.mavlink.link import Link, LinkLoop, parse_url  # noqa: E402
 from groundstation.trajectory import Plan  # noqa: E402
 
@@ -231,6 +231,16 @@ class FleetSampler:
         self.A = plan.accelerations_mps2()
         self.A_held = self.A.copy()
         self.A_held[:, -1] = 0.0
+        self._P, self._V, self._A = self.P.tolist(), self.V.tolist(), self.A_held.tolist()
+
+    def position(self, row: int, t_s: float) -> tuple[float, float, float]:
+        """Position only, of one vehicle, as Python floats (the same arithmetic, per axis)."""
+        h, K = self.step_s, self.K
+        k = min(max(int(math.floor(t_s / h + 1e-12)), 0), K)
+        tau = 0.0 if (t_s < 0 or k == K) else min(max(t_s - k * h, 0.0), h)
+        p, v, a = self._P[row][k], self._V[row][k], self._A[row][k]
+        return (p[0] + v[0] * tau + 0.5 * a[0] * tau * tau, p[1] + v[1] * tau + 0.5 * a[1] * tau * tau,
+                p[2] + v[2] * tau + 0.5 * a[2] * tau * tau)
 
     def sample(self, t_s: float, rows=slice(None)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         h, K = self.step_s, self.K
@@ -526,6 +536,10 @@ class Fleet:
             if self.origin is None:
                 v.transform = FrameTransform.swap()
         self.stats = StreamStats()
+        n = len(self.vehicles)
+        self._pos_enu = np.full((n, 3), np.nan)  # latest estimates, row = vehicle index
+        self._vel_enu = np.zeros((n, 3))
+        self._pos_t = np.zeros(n)
         self._record_period_s = 1.0 / min(options.position_record_hz,
                                           options.position_record_budget_hz / max(1, len(self.vehicles)))
         self.checks: list[Check] = []
@@ -641,12 +655,14 @@ class Fleet:
         p = v.transform.to_enu(v.position_ned)
         v.position_enu = p
         v.velocity_enu = v.transform.vector_to_enu(v.velocity_ned)
+        i = v.index
+        self._pos_enu[i], self._vel_enu[i], self._pos_t[i] = p, v.velocity_enu, now
         sp = None
         if v.stream == "plan" and self.t0 is not None:
             t = now - self.t0
-            sp = self.sampler.sample(t, v.index)[0]
+            sp = self.sampler.position(i, t)
             if self.watch_tracking and -0.0 <= t:
-                err = float(np.linalg.norm(p - sp))
+                err = math.dist(p, sp)
                 v.err_max_m = max(v.err_max_m, err)
                 v.err_sum_sq += err * err
                 v.err_n += 1
@@ -789,21 +805,24 @@ class Fleet:
         self._batches = {}
 
     def _closest_approach(self) -> None:
-        flying = [v for v in self.vehicles if v.position_enu is not None and not v.lost]
-        if len(flying) < 2:
+        """Every vehicle's nearest neighbour now (mission metric), kept if it is the closest yet."""
+        if len(self.vehicles) < 2:
             return
         # everyone at the same instant: each estimate moved on by its velocity since it arrived
-        now = time.monotonic()
-        p = np.array([v.position_enu + v.velocity_enu * (now - v.position_t) for v in flying])
+        p = self._pos_enu + self._vel_enu * (time.monotonic() - self._pos_t)[:, None]
+        for v in self.vehicles:
+            if v.lost:
+                p[v.index] = np.nan
         d = p[:, None, :] - p[None, :, :]
         d[..., 2] /= self.vscale
         dist = np.sqrt(np.einsum("ijk,ijk->ij", d, d))
         np.fill_diagonal(dist, np.inf)
+        dist[np.isnan(dist)] = np.inf
         j = np.argmin(dist, axis=1)
-        for i, v in enumerate(flying):
-            if dist[i, j[i]] < v.closest_m:
-                v.closest_m = float(dist[i, j[i]])
-                v.closest_to = flying[j[i]].id
+        best = dist[np.arange(len(j)), j]
+        for i in np.flatnonzero(best < np.array([v.closest_m for v in self.vehicles])):
+            v = self.vehicles[i]
+            v.closest_m, v.closest_to = float(best[i]), self.vehicles[j[i]].id
 
     def _watchdog(self, deadline: float) -> None:
         if not self.watch_links:
@@ -959,7 +978,7 @@ class Fleet:
     def request_telemetry(self) -> None:
         """Step 2a: MAV_CMD_SET_MESSAGE_INTERVAL for what the flight watches."""
         for v in self.vehicles:
-            for msg_id, rate in TELEMETRY_RATES_HZ.items():
+            for msg_id, rate in telemetry_rates_hz(len(self.vehicles)).items():
                 self.send_command(v, Command("interval", M.MAV_CMD_SET_MESSAGE_INTERVAL,
                                              (msg_id, 1e6 / rate, 0, 0, 0, 0, 0)))
             for msg_id in UNUSED_STREAMS:
