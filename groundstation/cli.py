@@ -54,7 +54,8 @@ def main() -> None:
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
               help="Plan MCAP to write (default: MISSION name + .mcap in the current directory).")
 @click.option("--solver", default="osqp", show_default=True, help="QP solver (any qpsolvers name).")
-@click.option("--method", type=click.Choice(["auto", "scp", "hybrid", "split", "decoupled"]), default="auto",
+@click.option("--method", default="auto",
+              type=click.Choice(["auto", "scp", "hybrid", "roundabout", "split", "decoupled"]),
               show_default=True, help="Planning method (docs/planner.md); auto picks by fleet size.")
 @click.option("--auto-duration", is_flag=True,
               help="Find the shortest duration (to 0.1 s) with a safe plan and plan with it.")

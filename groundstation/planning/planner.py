@@ -42,11 +42,13 @@ def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> Plan
         spheres=spheres, cylinders=cylinders, ids=tuple(mission.ids))
 
 
-METHODS = ("auto", "scp", "hybrid", "split", "decoupled")
+METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled")
 
 #: Above this many vehicles ``auto`` starts with the hybrid SCP (split rows until the iterate is
-#: collision-free, joint rows after): the joint QP's factorisation fills in with the number of
-#: interacting pairs, which is largest in the first iterations (docs/planner.md, performance.md).
+#: collision-free, joint rows after) from the roundabout warm start (where three or more straight
+#: paths meet, vehicles veer right onto a circle): the joint QP's factorisation fills in with the
+#: number of interacting pairs, which is largest in the first iterations; the roundabout start
+#: avoids that crowd at the cost of effort (docs/planner.md, performance.md).
 AUTO_JOINT_MAX_VEHICLES = 24
 
 
@@ -61,6 +63,8 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
         return solve_scp(pb, replace(settings, coupling="split"), progress=progress)
     if method == "hybrid":
         return solve_scp(pb, replace(settings, coupling="hybrid"), progress=progress)
+    if method == "roundabout":  # hybrid from the roundabout warm start; auto runs it first for large fleets
+        return solve_scp(pb, replace(settings, coupling="hybrid", warm_start="roundabout"), progress=progress)
     if method == "decoupled":
         return solve_decoupled(pb, settings, progress=progress, sweeps=1)
     raise InputError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
@@ -70,8 +74,9 @@ def method_chain(method: str, num_vehicles: int) -> list[str]:
     """The methods tried, in order: the chosen one, then the others as fallbacks (``auto``)."""
     if method != "auto":
         return [method]
-    first = "scp" if num_vehicles <= AUTO_JOINT_MAX_VEHICLES else "hybrid"
-    return [first] + [m for m in ("scp", "hybrid", "split", "decoupled") if m != first]
+    if num_vehicles <= AUTO_JOINT_MAX_VEHICLES:
+        return ["scp", "hybrid", "split", "decoupled"]
+    return ["roundabout", "hybrid", "split", "decoupled"]
 
 
 def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
