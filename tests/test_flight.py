@@ -2,7 +2,7 @@
 
 Every test starts its own ``SimFleet`` on its own instance range (ports 14540+n / 5760+10n and
 system ids n+1 never collide between tests) and flies a short hand-built plan: four vehicles in
-lanes 0.8 m apart, neighbours passing each other head-on, T = 4 s. ``gs upload`` runs as a
+lanes 0.8 m apart, neighbours passing each other head-on, T = 3 s. ``gs upload`` runs as a
 subprocess where the behaviour under test is the command's (exit codes, signals, kill -9).
 """
 
@@ -44,7 +44,7 @@ def rest_to_rest(vehicle_id: str, start, goal, duration_s: float, step_s: float 
     return Trajectory.from_accelerations(vehicle_id, start, a, step_s)
 
 
-def lanes_plan(duration_s: float = 4.0, z_m: float = 1.5) -> Plan:
+def lanes_plan(duration_s: float = 3.0, z_m: float = 1.2) -> Plan:
     """uav1/uav3 fly east, uav2/uav4 west, in lanes y = -1.2, -0.4, 0.4, 1.2."""
     ys = [-1.2, -0.4, 0.4, 1.2]
     ends = [((-2.0, y, z_m), (2.0, y, z_m)) if i % 2 == 0 else ((2.0, y, z_m), (-2.0, y, z_m))
@@ -65,6 +65,32 @@ def env() -> dict:
 
 def gs(*args) -> list[str]:
     return [sys.executable, "-m", "groundstation", *map(str, args)]
+
+
+def free_base(preferred: int, autopilot: str = "px4", count: int = 4) -> int:
+    """An instance range whose ports are free now: ``preferred`` unless another test run (of this
+    or another suite) holds one of them, else the next free range (system ids stay <= 254)."""
+    import socket
+
+    def free(base: int) -> bool:
+        for k in range(base, base + count):
+            for kind, port in ((socket.SOCK_DGRAM, 14540 + k), (socket.SOCK_DGRAM, 14580 + k),
+                               (socket.SOCK_STREAM, 5760 + 10 * k)):
+                if autopilot == "px4" and kind == socket.SOCK_STREAM:
+                    continue
+                if autopilot == "ardupilot" and kind == socket.SOCK_DGRAM:
+                    continue
+                with socket.socket(socket.AF_INET, kind) as s:
+                    try:
+                        s.bind(("127.0.0.1", port))
+                    except OSError:
+                        return False
+        return True
+
+    for base in [preferred, *range(preferred + count, 250 - count, count), *range(0, preferred, count)]:
+        if free(base):
+            return base
+    raise RuntimeError("no free instance range")
 
 
 def landed(sim: SimFleet, ids) -> bool:
@@ -114,6 +140,7 @@ def test_four_vehicles_reach_their_goals_and_keep_apart(tmp_path, autopilot, bas
     """ArduPilot flies with every vehicle's EKF origin at its own home, like separate SITLs: the
     setpoints must be converted into each vehicle's own local NED through WGS-84."""
     plan = lanes_plan()
+    base = free_base(base, autopilot)
     with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, ekf_delay_s=0.5,
                   ekf_origin=ekf_origin) as sim:
         links = resolve_links(plan, autopilot_ports=autopilot, instance_base=base)
@@ -144,6 +171,7 @@ def test_packet_loss_of_20_percent_still_completes(autopilot, base):
     """Lost commands and acks are re-sent; a re-sent takeoff refused as "already flying" counts as
     done because the telemetry shows the vehicle taking off."""
     plan = lanes_plan()
+    base = free_base(base, autopilot)
     with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, loss=0.2, seed=7, ekf_delay_s=0.3) as sim:
         report = fly(plan, resolve_links(plan, autopilot_ports=autopilot, instance_base=base), FlightOptions(**FAST))
         assert sim.stats.packets_dropped_out > 100
@@ -172,11 +200,12 @@ def _wait_for_plan_start(sim: SimFleet, proc, timeout_s: float = 30.0) -> None:
 
 
 def test_silent_vehicle_makes_the_others_hold_and_land_and_upload_exits_4(tmp_path):
+    base = free_base(130, "px4")
     plan = lanes_plan()
-    # uav2 goes silent 6.5 s after it is armed: climb 1.5 s, 1.5 s of setpoints before OFFBOARD,
-    # 1.5 s lead: the plan runs from about 5 s to 9 s after arming
-    with SimFleet(plan.mission, autopilot="px4", instance_base=130, silence=["uav2@6.5"]) as sim:
-        proc = _start_upload(tmp_path, plan, 130)
+    # uav2 goes silent 5.5 s after it is armed: climb 1.2 m, 1.5 s of setpoints before OFFBOARD,
+    # 1.5 s lead: the plan runs from about 4.5 s to 7.5 s after arming
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, silence=["uav2@5.5"]) as sim:
+        proc = _start_upload(tmp_path, plan, base)
         out, err = proc.communicate(timeout=90)
         others = ["uav1", "uav3", "uav4"]
         assert landed(sim, others), err
@@ -206,9 +235,10 @@ def test_silent_vehicle_makes_the_others_hold_and_land_and_upload_exits_4(tmp_pa
 
 
 def test_sigint_runs_the_abort_and_leaves_a_finished_recording(tmp_path):
+    base = free_base(140, "px4")
     plan = lanes_plan(duration_s=6.0)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=140) as sim:
-        proc = _start_upload(tmp_path, plan, 140)
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base) as sim:
+        proc = _start_upload(tmp_path, plan, base)
         _wait_for_plan_start(sim, proc)
         time.sleep(2.5)  # mid-plan (1.5 s lead, then 1 s into the 6 s plan)
         proc.send_signal(signal.SIGINT)
@@ -224,9 +254,10 @@ def test_sigint_runs_the_abort_and_leaves_a_finished_recording(tmp_path):
 
 
 def test_kill_9_leaves_a_readable_recording(tmp_path):
+    base = free_base(150, "px4")
     plan = lanes_plan(duration_s=6.0)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=150) as sim:
-        proc = _start_upload(tmp_path, plan, 150)
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base) as sim:
+        proc = _start_upload(tmp_path, plan, base)
         _wait_for_plan_start(sim, proc)
         time.sleep(2.5)
         killed_ns = time.time_ns()
@@ -242,10 +273,11 @@ def test_kill_9_leaves_a_readable_recording(tmp_path):
 
 
 def test_a_straying_vehicle_aborts_and_with_abort_hold_everyone_brakes_and_holds():
+    base = free_base(220, "px4")
     plan = lanes_plan()
-    with SimFleet(plan.mission, autopilot="px4", instance_base=220) as sim:
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base) as sim:
         with pytest.raises(FlightAborted) as e:
-            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=220),
+            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
                 FlightOptions(max_tracking_error_m=0.02, abort="hold", **FAST))
         time.sleep(0.5)
         snap = sim.snapshot()
@@ -269,13 +301,14 @@ KEY = bytes(range(32))
 def test_signed_link_works_both_ways(tmp_path):
     """ArduPilot streams positions only when asked: a ready dry run proves our signed requests
     were accepted, and we accepted its signed telemetry."""
+    base = free_base(160, "ardupilot")
     plan = lanes_plan()
     key_file = tmp_path / "key.hex"
     key_file.write_text(KEY.hex() + "\n")
-    with SimFleet(plan.mission, autopilot="ardupilot", instance_base=160, signing_key=KEY, ekf_delay_s=0.2):
+    with SimFleet(plan.mission, autopilot="ardupilot", instance_base=base, signing_key=KEY, ekf_delay_s=0.2):
         write_plan_mcap(tmp_path / "plan.mcap", plan)
         r = subprocess.run(gs("upload", tmp_path / "plan.mcap", "--autopilot-ports", "ardupilot",
-                              "--instance-base", 160, "--signing-key", key_file, "--dry-run", "--json"),
+                              "--instance-base", base, "--signing-key", key_file, "--dry-run", "--json"),
                            capture_output=True, text=True, env=env(), cwd=REPO, timeout=60)
     assert r.returncode == 0, r.stderr
     assert '"dry_run": true' in r.stdout and '"ok": false' not in r.stdout
@@ -284,7 +317,7 @@ def test_signed_link_works_both_ways(tmp_path):
 @pytest.mark.parametrize("vehicle_key", [None, bytes(32 * [7])], ids=["unsigned", "wrong-key"])
 def test_with_signing_unsigned_or_wrongly_signed_telemetry_is_dropped(tmp_path, vehicle_key):
     plan = lanes_plan()
-    base = 170 if vehicle_key is None else 175
+    base = free_base(170 if vehicle_key is None else 175)
     with SimFleet(plan.mission, autopilot="px4", instance_base=base, signing_key=vehicle_key):
         with pytest.raises(FlightAborted) as e:
             fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
@@ -299,13 +332,14 @@ def test_with_signing_unsigned_or_wrongly_signed_telemetry_is_dropped(tmp_path, 
 # ---------------------------------------------------------------------------------------------
 
 def test_dry_run_fails_when_a_vehicle_is_not_below_its_start(tmp_path):
+    base = free_base(180, "px4")
     plan = lanes_plan()
     moved = Mission("moved", plan.mission.duration_s, RADIUS_M,
                     (Vehicle("uav1", np.array([0.0, -1.2, 1.5]), plan.mission.vehicles[0].goal_m),
                      *plan.mission.vehicles[1:]), step_s=0.1, origin=ORIGIN)
-    with SimFleet(moved, autopilot="px4", instance_base=180):  # uav1 stands 2 m from below its start
+    with SimFleet(moved, autopilot="px4", instance_base=base):  # uav1 stands 2 m from below its start
         with pytest.raises(FlightAborted) as e:
-            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=180),
+            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
                 FlightOptions(dry_run=True, status="off"))
     assert "uav1: below start" in str(e.value)
     assert "uav2" not in str(e.value)
@@ -314,10 +348,11 @@ def test_dry_run_fails_when_a_vehicle_is_not_below_its_start(tmp_path):
 
 
 def test_missing_vehicle_is_named_and_exits_4(tmp_path):
+    base = free_base(185, "px4")
     plan = lanes_plan()
     write_plan_mcap(tmp_path / "plan.mcap", plan)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=185, vehicles=3):  # no uav4
-        r = subprocess.run(gs("upload", tmp_path / "plan.mcap", "--autopilot-ports", "px4", "--instance-base", 185,
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, vehicles=3):  # no uav4
+        r = subprocess.run(gs("upload", tmp_path / "plan.mcap", "--autopilot-ports", "px4", "--instance-base", base,
                               "--heartbeat-timeout", 2, "--status", "off"),
                            capture_output=True, text=True, env=env(), cwd=REPO, timeout=60)
     assert r.returncode == 4
@@ -326,12 +361,13 @@ def test_missing_vehicle_is_named_and_exits_4(tmp_path):
 
 
 def test_mavsdk_backend_flies_px4(tmp_path):
+    base = free_base(190, "px4")
     plan = lanes_plan()
     from groundstation.mavlink.mavsdk_backend import fly_mavsdk
 
-    with SimFleet(plan.mission, autopilot="px4", instance_base=190):
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base):
         with FlightRecorder(tmp_path / "flight.mcap", plan) as rec:
-            report = fly_mavsdk(plan, resolve_links(plan, autopilot_ports="px4", instance_base=190),
+            report = fly_mavsdk(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
                                 FlightOptions(**FAST), recorder=rec)
     assert report.aborted is None
     assert all(v.goal_error_m < 0.2 and v.landed for v in report.vehicles), report.format()
@@ -340,7 +376,7 @@ def test_mavsdk_backend_flies_px4(tmp_path):
 
 
 def test_gs_demo_plans_flies_records_and_summarises(tmp_path):
-    r = subprocess.run(gs("demo", "-o", tmp_path / "out", "--instance-base", 200),
+    r = subprocess.run(gs("demo", "-o", tmp_path / "out", "--instance-base", free_base(200, "px4", count=5)),
                        capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "out" / "plan.mcap").stat().st_size > 0

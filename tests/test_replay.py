@@ -24,6 +24,9 @@ from groundstation.recording import FlightRecorder, read_flight
 from groundstation.replay import analyse_flight, resend
 from groundstation.trajectory import Plan, Trajectory
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_flight import free_base  # noqa: E402
+
 REPO = Path(__file__).resolve().parent.parent
 LANE_M = 0.8
 
@@ -50,10 +53,12 @@ def _plan() -> Plan:
 def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("replay") / "flight.mcap"
     plan = _plan()
-    with SimFleet(plan.mission, autopilot="px4", instance_base=210):
+    base = free_base(210)
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base):
         with FlightRecorder(path, plan) as rec:
-            report = fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=210),
+            report = fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
                          FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"), recorder=rec)
+    report.system_ids = {base + 1, base + 2, base + 3, base + 4}
     return path, report
 
 
@@ -110,10 +115,11 @@ def test_replay_of_a_truncated_recording_says_how_much_it_recovered(recorded, tm
 def test_replay_of_an_aborted_flight_names_the_reason(tmp_path):
     plan = _plan()
     path = tmp_path / "aborted.mcap"
-    with SimFleet(plan.mission, autopilot="px4", instance_base=215, silence=["uav3@5.5"]):
+    base = free_base(215)
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, silence=["uav3@5.5"]):
         with FlightRecorder(path, plan) as rec:
             with pytest.raises(Exception):
-                fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=215),
+                fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
                     FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"), recorder=rec)
     report = analyse_flight(read_flight(path))
     assert len(report.aborts) == 1
@@ -126,7 +132,7 @@ def test_replay_to_a_udp_viewer_resends_the_vehicle_frames(recorded):
 
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-    path, _ = recorded
+    path, flown = recorded
     flight = read_flight(path)
     viewer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     viewer.bind(("127.0.0.1", 0))
@@ -152,4 +158,4 @@ def test_replay_to_a_udp_viewer_resends_the_vehicle_frames(recorded):
     expected = sum(len(flight.mavlink[v]["rx"]) for v in flight.mavlink)
     assert sent == expected
     assert got[0] >= 0.95 * expected  # loopback UDP: essentially nothing lost
-    assert systems == {211, 212, 213, 214}
+    assert systems == flown.system_ids
