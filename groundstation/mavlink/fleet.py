@@ -918,8 +918,10 @@ class Fleet:
                 cmd = sequences[v][st[0]]
                 result = _result_name(st[3])
                 text = f"; it said {v.last_text!r}" if v.last_text else ""
+                others = [u.id for u in state if u is not v]
+                also = f"; also stuck: {', '.join(others[:5])}{' ...' if len(others) > 5 else ''}" if others else ""
                 raise FlightAborted(f"{v.id}: {what}: '{cmd.name}' did not succeed within {timeout_s:.0f} s "
-                                    f"(last result {result}, mode {v.mode}{', armed' if v.armed else ''}){text}")
+                                    f"(last result {result}, mode {v.mode}{', armed' if v.armed else ''}){text}{also}")
             self.pause(0.05)
 
     def pause(self, seconds: float) -> None:
