@@ -66,6 +66,8 @@ class SCPSettings:
     #: it is small, but never wider than R (a loose margin in a dense fleet cost 10x).
     prune_margin_factor: float = 0.2
     max_add_back_rounds: int = 4
+    #: while the worst violation exceeds this fraction of R, QPs are solved to 1e-2 only
+    coarse_violation_fraction: float = 0.25
     #: "joint": pair rows couple both vehicles (one QP whose KKT factor fills in with the number
     #: of interacting pairs); "split": each pair row is split into two one-vehicle rows that
     #: each take half of the required separation change (block-diagonal QP, cost linear in N);
@@ -652,7 +654,9 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     while not converged and iteration < settings.max_iterations:
         iteration += 1
         eps = 1e-3 if last_change > 0.01 else 1e-4
-        if it.max_violation_m > 0 and it.max_violation_m < 1e-2 * R:
+        if it.max_violation_m > settings.coarse_violation_fraction * R:
+            eps = 1e-2  # far from feasible: the QP only has to point the way
+        elif it.max_violation_m > 0 and it.max_violation_m < 1e-2 * R:
             eps = 1e-5
         margin = settings.prune_margin_factor * min(rho, R)
         ci, cj, ck = col.candidate_pair_segments(it.p, it.v, pb.step_s, R_eff + margin, pb.scale)
