@@ -89,7 +89,10 @@ def _solve_osqp(pb: QPProblem, x0, y0, rho, eps, polish, max_iter) -> QPResult:
         solver.setup(sp.triu(pb.P, format="csc"), pb.q, pb.A, pb.l, pb.u, **settings)
     if x0 is not None or y0 is not None:
         solver.warm_start(x=x0, y=y0)
-    res = solver.solve()
+    try:
+        res = solver.solve(raise_error=False)
+    except TypeError:  # osqp < 1.0 has no raise_error
+        res = solver.solve()
     status = str(res.info.status).lower()
     if "inaccurate" in status:
         st = "inaccurate"
