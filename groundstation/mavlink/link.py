@@ -4,10 +4,11 @@
 vehicles may share one link (a router or a multi-vehicle SITL on one port): they are told apart
 by system id, and each one's frames go to the address its own frames came from.
 
-``LinkLoop`` is a single thread for every link of a flight: it waits in one ``select`` for all
+``LinkLoop`` is a single thread for every link of a flight: it waits in one ``epoll`` for all
 sockets and for the next deadline of its periodic jobs (GCS heartbeat, setpoint streaming,
 watchdog). Deadlines are absolute, ``t_k = t_0 + k * period``, so nothing drifts; a job that
-is late runs once and counts the deadlines it missed rather than bursting to catch up.
+falls a whole period or more behind runs once, for the latest grid point that has passed, and
+counts the ones it skipped (``missed``) rather than bursting to catch up.
 
 Signing (MAVLink 2, https://mavlink.io/en/guide/message_signing.html): with a key, everything
 sent is signed (SHA-256, 48-bit timestamp in 10 us units since 2015-01-01, per-link link id) and
@@ -499,13 +500,11 @@ class LinkLoop:
             heapq.heappop(jobs)
             if job.cancelled:
                 continue
+            late = int((now - job.deadline) // job.period_s)
+            if late > 0:  # a whole period or more behind: run for the latest grid point instead
+                job.missed += late
+                job.deadline += late * job.period_s
             job.fn(job.deadline)
             job.runs += 1
-            nxt = job.deadline + job.period_s
-            now = time.monotonic()
-            if nxt <= now:  # late by more than a period: skip to the grid, count what was missed
-                skipped = int((now - nxt) // job.period_s) + 1
-                job.missed += skipped
-                nxt += skipped * job.period_s
-            job.deadline = nxt
+            job.deadline += job.period_s
             heapq.heappush(jobs, job)
