@@ -287,6 +287,13 @@ def _separation_direction(d: np.ndarray, w: np.ndarray, radius_m: float,
     return eta
 
 
+def _relative_state(dp, dv, da, tau, scale):
+    """Scaled relative position and velocity ``tau`` into a step (the linearisation point)."""
+    d = (dp + dv * tau[:, None] + 0.5 * da * (tau ** 2)[:, None]) * scale
+    w = (dv + da * tau[:, None]) * scale
+    return d, w
+
+
 def pair_rows(pb: PlanningProblem, it: Iterate, i, j, k, radius_eff_m: float) -> SegmentRows:
     """Linearised pair rows for steps ``k`` of pairs ``(i, j)`` around the iterate ``it``."""
     if i.size == 0:
@@ -297,8 +304,7 @@ def pair_rows(pb: PlanningProblem, it: Iterate, i, j, k, radius_eff_m: float) ->
     dp = it.p[i, k] - it.p[j, k]
     dv = it.v[i, k] - it.v[j, k]
     da = it.a[i, k] - it.a[j, k]
-    d = (dp + dv * tau[:, None] + 0.5 * da * (tau ** 2)[:, None]) * e
-    w = (dv + da * tau[:, None]) * e
+    d, w = _relative_state(dp, dv, da, tau, e)
     eta = _separation_direction(d, w, pb.radius_m, i, j)
     g = eta * e  # eta . E d  =  (E eta) . d
     N = pb.num_vehicles
@@ -374,8 +380,7 @@ def other_rows_for(pb: PlanningProblem, it: Iterate, i, o, k, radius_eff_m: floa
     op, ov, oa = pb.others
     tau = np.where(k == 1, 0.0, np.where(k == K - 1, h, tau))
     dp, dv, da = it.p[i, k] - op[o, k], it.v[i, k] - ov[o, k], it.a[i, k] - oa[o, k]
-    d = (dp + dv * tau[:, None] + 0.5 * da * (tau ** 2)[:, None]) * e
-    w = (dv + da * tau[:, None]) * e
+    d, w = _relative_state(dp, dv, da, tau, e)
     g = _separation_direction(d, w, pb.radius_m, i, o) * e
     bo = col.bezier_points(op, ov, h)[o, k]  # (M, 3 points, 3)
     rhs = radius_eff_m + np.einsum("md,mcd->mc", g, bo)
