@@ -461,12 +461,20 @@ class _QueuedRecorder:
     """Hands recording calls to a writer thread, so the I/O thread never waits for the file.
 
     (``FlightRecorder`` is thread-safe but flushes and fsyncs under its lock once a second; a
-    setpoint deadline must not wait for a disk.) ``close()`` drains everything queued.
+    setpoint deadline must not wait for a disk.) The writer also stays out of the I/O thread's
+    way in Python's GIL: it works in short slices between the I/O loop's deadlines
+    (``next_deadline()``), so a send group is never kept waiting for the interpreter while a
+    chunk of MCAP is being built. ``close()`` drains everything queued.
     """
 
-    def __init__(self, recorder):
+    #: Quiet time kept free before each deadline, and the most the writer does in one go.
+    GUARD_S = 0.0015
+    SLICE = 16
+
+    def __init__(self, recorder, next_deadline=None):
         self._rec = recorder
         self._q: "deque" = deque()
+        self._next_deadline = next_deadline or (lambda: None)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._drain_loop, name="recorder-queue", daemon=True)
         self._thread.start()
@@ -484,24 +492,34 @@ class _QueuedRecorder:
     def event(self, t_ns, kind, vehicle_id, message, **data):
         self._q.append((self._rec.event, (t_ns, kind, vehicle_id, message), data))
 
-    def _drain(self) -> None:
+    def _drain(self, polite: bool = True) -> None:
         q = self._q
+        monotonic = time.monotonic
         while q:
-            fn, args, kwargs = q.popleft()
-            try:
-                fn(*args, **kwargs) if kwargs else fn(*args)
-            except Exception:  # noqa: BLE001 - a bad record must not stop the flight
-                pass
+            if polite:
+                deadline = self._next_deadline()
+                if deadline is not None:
+                    wait = deadline - monotonic()
+                    if 0.0 < wait < self.GUARD_S:
+                        time.sleep(wait + 0.0005)  # let the I/O thread have the interpreter
+            for _ in range(self.SLICE):
+                if not q:
+                    break
+                fn, args, kwargs = q.popleft()
+                try:
+                    fn(*args, **kwargs) if kwargs else fn(*args)
+                except Exception:  # noqa: BLE001 - a bad record must not stop the flight
+                    pass
 
     def _drain_loop(self) -> None:
         while not self._stop.wait(0.02):
             self._drain()
-        self._drain()
+        self._drain(polite=False)
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join(5.0)
-        self._drain()
+        self._drain(polite=False)
 
 
 class _NullRecorder:
@@ -521,7 +539,7 @@ class Fleet:
         self.plan = plan
         self.mission = plan.mission
         self.opt = options
-        self.rec = _QueuedRecorder(recorder) if recorder is not None else _NullRecorder()
+        self.rec = _QueuedRecorder(recorder, self._next_deadline) if recorder is not None else _NullRecorder()
         self.out = out if out is not None else sys.stderr
         self.sampler = FleetSampler(plan)
         self.radius_m = float(getattr(self.mission, "radius_m", 0.0))
@@ -567,6 +585,15 @@ class Fleet:
             self.vehicles.append(v)
             self._by_link_sysid[(id(link), l.system_id)] = v
         return LinkLoop(list(self._links.values()), self._on_frames)
+
+    def _next_deadline(self) -> float | None:
+        """The I/O loop's next deadline (monotonic s), read from any thread."""
+        loop = getattr(self, "loop", None)
+        jobs = loop._jobs if loop is not None else None
+        try:
+            return jobs[0].deadline if jobs else None
+        except IndexError:
+            return None
 
     # --- lifecycle ----------------------------------------------------------------------------
     #: Vehicles per send group. A big fleet's setpoints go out in groups spread evenly over the
