@@ -143,11 +143,14 @@ def show(plan_file: str, output: str | None) -> None:
               help="The synchronised start is this far ahead of the moment all are at their starts (s).")
 @click.option("--status", type=click.Choice(["auto", "live", "lines", "off"]), default="auto", show_default=True,
               help="Live table (TTY), progress lines, or nothing, on stderr.")
+@click.option("--realtime", is_flag=True,
+              help="Run the streaming thread at a real-time priority (Linux, needs CAP_SYS_NICE): "
+                   "no late setpoints on a loaded machine.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def upload(plan_file, connect, sysid, autopilot_ports, instance_base, rate_hz, record, on_finish,
            abort_action, dry_run, backend, signing_key, link_timeout, max_tracking_error,
            heartbeat_timeout, ready_timeout, ground_tolerance, start_tolerance, start_lead, status,
-           as_json) -> None:
+           realtime, as_json) -> None:
     """Fly PLAN_FILE: connect, preflight, arm, take off, start together, stream, land; report."""
     from groundstation.mavlink.fleet import FlightOptions, upload_command
 
@@ -155,7 +158,7 @@ def upload(plan_file, connect, sysid, autopilot_ports, instance_base, rate_hz, r
                             link_timeout_s=link_timeout, max_tracking_error_m=max_tracking_error,
                             heartbeat_timeout_s=heartbeat_timeout, ready_timeout_s=ready_timeout,
                             ground_tolerance_m=ground_tolerance, start_tolerance_m=start_tolerance,
-                            start_lead_s=start_lead, dry_run=dry_run, status=status)
+                            start_lead_s=start_lead, dry_run=dry_run, status=status, realtime=realtime)
     sys.exit(upload_command(plan_file, connect=connect, sysid=sysid, autopilot_ports=autopilot_ports,
                             instance_base=instance_base, record=record, backend=backend,
                             signing_key_file=signing_key, as_json=as_json, options=options))

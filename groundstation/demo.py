@@ -2,8 +2,8 @@
 
 One command shows the whole product: ``plan_mission`` on missions/demo.yaml (five vehicles
 crossing a pentagon), ``write_plan_mcap`` to ``DIR/plan.mcap``, the loopback simulator started
-in-process (``SimFleet``, PX4 dialect unless ``--autopilot ardupilot``), ``fly`` with a
-``FlightRecorder`` on ``DIR/flight.mcap`` exactly as ``gs upload`` would, then the ``gs replay``
+in-process (``SimFleet``, PX4 dialect unless ``--autopilot ardupilot``), ``fly`` recording to
+``DIR/flight.mcap`` exactly as ``gs upload --record`` does, then the ``gs replay``
 summary of that recording. Takes about 25 s.
 """
 
@@ -22,11 +22,11 @@ DEMO_MISSION = Path(__file__).resolve().parent.parent / "missions" / "demo.yaml"
 def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: str | None = None,
                  instance_base: int = 0, as_json: bool = False, out=None) -> int:
     """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4)."""
-    from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
+    from groundstation.mavlink.fleet import FlightOptions, RecorderProcess, fly, resolve_links
     from groundstation.mavlink.sim import SimFleet
     from groundstation.mission import load_mission
     from groundstation.planning import plan_mission
-    from groundstation.recording import FlightRecorder, write_plan_mcap
+    from groundstation.recording import write_plan_mcap
     from groundstation.replay import replay_file
 
     err = out if out is not None else sys.stderr
@@ -51,15 +51,16 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
     write_plan_mcap(plan_path, plan)
     say(f"planned in {time.monotonic() - t_start:.1f} s -> {plan_path}")
 
+    recorder = RecorderProcess(flight_path, plan)  # as gs upload --record does
     say(f"starting the loopback simulator ({autopilot}, {len(plan.ids)} vehicles)")
     sim = SimFleet(mission, autopilot=autopilot, instance_base=instance_base)
     sim.start()
     try:
         links = resolve_links(plan, autopilot_ports=autopilot, instance_base=instance_base)
-        with FlightRecorder(flight_path, plan) as recorder:
-            report = fly(plan, links, FlightOptions(status="lines" if not _tty(err) else "auto"),
-                         recorder=recorder, out=err)
+        report = fly(plan, links, FlightOptions(status="lines" if not _tty(err) else "auto"),
+                     recorder=recorder, out=err)
     finally:
+        recorder.close()
         sim.stop()
     say(f"flown in {report.duration_s:.1f} s -> {flight_path}")
     say(report.format())

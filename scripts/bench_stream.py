@@ -4,16 +4,18 @@
 For each (N, rate): ``gs sim`` runs the N vehicles (PX4 dialect) in a *separate* process, so the
 CPU measured here is the uploader's alone; this process flies a plan through ``fleet.fly`` exactly
 as ``gs upload --record`` does (real UDP sockets, real MAVLink 2 bytes, every frame recorded to an
-MCAP file). Measured over the plan phase only (from the synchronised start to the end of the
+MCAP file by the recorder process). Measured over the plan phase only (from the synchronised start to the end of the
 plan, when every vehicle is streamed to):
 
 - achieved rate: setpoints sent per vehicle per second;
 - send-time error: for each send group (``Fleet.SEND_GROUP`` = 20 vehicles, groups spread over
   the period, each on its own deadline and sampled at it), the time of its last send minus its
   deadline: p50 / p99 / max (ms);
-- dropped: setpoints never sent: deadlines missed (the scheduler skips a send group's tick only
-  if it falls a whole period behind) times the group size, plus sends that failed;
-- CPU: process time (user + system, all threads) per wall second;
+- dropped: setpoints never sent in the plan phase: every send group's deadlines in the window
+  times its size, minus the setpoints sent (the scheduler skips a group's tick only if it falls
+  a whole period behind; a failed send counts too);
+- CPU: process time (user + system, all threads) per wall second, of the flight's process plus
+  its recorder process (``RecorderProcess``, as ``gs upload --record`` runs it);
 - telemetry: MAVLink frames received (and recorded) per second;
 - machine load: the 1-minute load average (os.getloadavg) around the row: the benchmark shares
   the machine with whatever else runs, and the sim alone keeps one core partly busy.
@@ -40,9 +42,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("MAVLINK20", "1")
 
-from groundstation.mavlink.fleet import Fleet, FlightOptions, fly, resolve_links  # noqa: E402
+from groundstation.mavlink.fleet import Fleet, FlightOptions, RecorderProcess, fly, resolve_links  # noqa: E402
 from groundstation.mission import Mission, Vehicle, mission_to_dict  # noqa: E402
-from groundstation.recording import FlightRecorder  # noqa: E402
 from groundstation.trajectory import Plan, Trajectory  # noqa: E402
 
 
@@ -69,15 +70,21 @@ def grid_plan(n: int, duration_s: float) -> Plan:
 class _Measured(Fleet):
     """The same fleet, with counters read at the start and the end of the plan phase."""
 
+    def _cpu(self) -> float:
+        """This process and, if the recording runs in its own process, that one too."""
+        child = self.rec.cpu_s() if isinstance(self.rec, RecorderProcess) else 0.0
+        return time.process_time() + child
+
     def follow_plan(self) -> None:
         self.pause(max(0.0, self.t0 - time.monotonic()))
-        self.bench = {"cpu0": time.process_time(), "wall0": time.monotonic(), "rx0": self.stats.rx_frames}
+        self.bench = {"cpu0": self._cpu(), "wall0": time.monotonic(), "rx0": self.stats.rx_frames}
         super().follow_plan()
         b = self.bench
-        b["cpu1"], b["wall1"], b["rx1"] = time.process_time(), time.monotonic(), self.stats.rx_frames
+        b["cpu1"], b["wall1"], b["rx1"] = self._cpu(), time.monotonic(), self.stats.rx_frames
 
 
-def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record: bool = True) -> dict:
+def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record: bool = True,
+        realtime: bool = False) -> dict:
     import yaml
 
     load0 = os.getloadavg()[0]
@@ -99,9 +106,9 @@ def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record:
 
         links = resolve_links(plan, autopilot_ports="px4", instance_base=base)
         options = FlightOptions(rate_hz=rate_hz, status="off", start_lead_s=2.0, takeoff_timeout_s=120,
-                                ready_timeout_s=60)
-        if record:
-            with FlightRecorder(tmp / f"flight-{n}-{rate_hz:g}.mcap", plan) as rec:
+                                ready_timeout_s=60, realtime=realtime)
+        if record:  # as gs upload --record does: the recorder in its own process
+            with RecorderProcess(tmp / f"flight-{n}-{rate_hz:g}.mcap", plan) as rec:
                 report = fly(plan, links, options, recorder=rec, fleet_class=Fleet_)
         else:
             report = fly(plan, links, options, fleet_class=Fleet_)
@@ -117,14 +124,16 @@ def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record:
     last = np.asarray(s.last_error_s)[inside] * 1e3
     first = np.asarray(s.first_error_s)[inside] * 1e3
     sent = int(np.asarray(s.sent_per_tick)[inside].sum())
-    expected = int(round(wall * rate_hz)) * n
+    # every send group's grid points within the plan phase, times its size
+    expected = sum(size * (math.floor((b["wall1"] - t0) / period) - math.ceil((b["wall0"] - t0) / period) + 1)
+                   for t0, period, size in fleet.group_grid)
     return {
         "vehicles": n, "rate_hz": rate_hz, "wall_s": wall,
         "achieved_hz": sent / n / wall, "sent": sent, "expected": expected,
         "p50_ms": float(np.percentile(last, 50)), "p99_ms": float(np.percentile(last, 99)),
         "first_p99_ms": float(np.percentile(first, 99)), "max_ms": float(last.max()),
-        "missed_deadlines": s.missed, "send_failures": s.send_failures,
-        "dropped": s.missed * math.ceil(n / math.ceil(n / Fleet.SEND_GROUP)) + s.send_failures,
+        "missed_deadlines_whole_flight": s.missed, "send_failures": s.send_failures,
+        "dropped": expected - sent,
         "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall,
         "rx_per_s": (b["rx1"] - b["rx0"]) / wall, "aborted": report.aborted,
         "load": max(load0, os.getloadavg()[0]),
@@ -138,13 +147,15 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=15.0, help="plan duration (s)")
     ap.add_argument("--instance-base", type=int, default=50)
     ap.add_argument("--no-record", action="store_true", help="fly without a flight recording")
+    ap.add_argument("--realtime", action="store_true", help="gs upload --realtime (I/O thread SCHED_RR)")
     args = ap.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as d:
         for rate in [float(r) for r in args.rates.split(",")]:
             for n in [int(v) for v in args.vehicles.split(",")]:
                 try:
-                    r = run(n, rate, args.duration, args.instance_base, Path(d), record=not args.no_record)
+                    r = run(n, rate, args.duration, args.instance_base, Path(d), record=not args.no_record,
+                            realtime=args.realtime)
                 except Exception as e:  # noqa: BLE001 - one failed row must not hide the others
                     print(f"# {n} vehicles at {rate:g} Hz FAILED: {e}", file=sys.stderr, flush=True)
                     continue
@@ -153,7 +164,8 @@ def main() -> None:
     cpu = _cpu_model()
     print(f"Machine: {os.cpu_count()} cores, {cpu}, Python {platform.python_version()}; "
           f"plan phase of {args.duration:g} s per row, sim in a separate process, "
-          f"recording {'off' if args.no_record else 'on'}.\n")
+          f"recording {'off' if args.no_record else 'on'}"
+          f"{', I/O thread at real-time priority (--realtime)' if args.realtime else ''}.\n")
     print("| vehicles | rate Hz | achieved Hz/vehicle | send error p50 ms | p99 ms | max ms | "
           "dropped setpoints | CPU s/s | telemetry rx+recorded msg/s | machine load |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")

@@ -80,6 +80,7 @@ class FlightOptions:
     position_record_hz: float = 10.0
     position_record_budget_hz: float = 500.0
     status: str = "auto"  # "auto" | "live" | "lines" | "off"
+    realtime: bool = False  # the I/O thread at a real-time priority (Linux, CAP_SYS_NICE)
 
 
 @dataclass(frozen=True)
@@ -522,6 +523,158 @@ class _QueuedRecorder:
         self._drain(polite=False)
 
 
+class RecorderProcess:
+    """A ``FlightRecorder`` running in a child process, with the same methods.
+
+    The flight's own process only appends records to a list; a sender thread ships them every
+    ``batch_s`` (20 ms) as one pickled batch down the child's stdin, and the child writes them
+    with ``FlightRecorder`` (MCAP chunks, zstd, fsync once a second). Encoding MCAP costs about
+    8 us per frame and 70 us per decoded position in Python; in the child it competes neither
+    for the flight's interpreter lock nor for its deadlines (200 vehicles at 20 Hz: p99 send
+    error 2 ms instead of 20 ms, docs/performance.md).
+
+    The child ignores SIGINT and SIGTERM (Ctrl-C reaches the whole process group; the flight
+    handles it and then closes the recording) and finishes the file when its stdin closes: after
+    ``close()``, and also when the flight's process dies, even by ``kill -9``, so such a file
+    then has its summary and footer too (minus the last batch in flight).
+    """
+
+    def __init__(self, path, plan, batch_s: float = 0.02):
+        import pickle
+        import subprocess
+
+        self.path = str(path)
+        self._pickle = pickle
+        env = dict(os.environ)
+        root = str(__import__("pathlib").Path(__file__).resolve().parents[2])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        self._proc = subprocess.Popen(
+            [sys.executable, "-c", "from groundstation.mavlink.fleet import _recorder_child; _recorder_child()"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+        self._send(("open", self.path, plan))
+        answer = self._proc.stdout.readline().decode("utf-8", "replace").strip()
+        if answer != "ok":
+            self._proc.wait(5)
+            raise InputError(answer or f"{self.path}: the recorder process did not start")
+        self._buf: deque = deque()
+        self._stop = threading.Event()
+        self._batch_s = float(batch_s)
+        self._lock = threading.Lock()
+        self._thread = threading.Thread(target=self._ship_loop, name="recorder-ship", daemon=True)
+        self._thread.start()
+
+    def _send(self, obj) -> None:
+        data = self._pickle.dumps(obj, protocol=self._pickle.HIGHEST_PROTOCOL)
+        self._proc.stdin.write(len(data).to_bytes(4, "little") + data)
+        self._proc.stdin.flush()
+
+    def mavlink(self, vehicle_id, direction, raw, t_ns):
+        self._buf.append((0, vehicle_id, direction, raw, t_ns))
+
+    def position(self, vehicle_id, t_ns, position_enu_m, velocity_enu_mps=None, setpoint_enu_m=None):
+        self._buf.append((1, vehicle_id, t_ns, tuple(map(float, position_enu_m)),
+                          None if velocity_enu_mps is None else tuple(map(float, velocity_enu_mps)),
+                          None if setpoint_enu_m is None else tuple(map(float, setpoint_enu_m))))
+
+    def fix(self, vehicle_id, t_ns, lat_deg, lon_deg, alt_m):
+        self._buf.append((2, vehicle_id, t_ns, float(lat_deg), float(lon_deg), float(alt_m)))
+
+    def event(self, t_ns, kind, vehicle_id, message, **data):
+        self._buf.append((3, t_ns, kind, vehicle_id, message, data))
+
+    def _ship(self) -> None:
+        buf = self._buf
+        items = [buf.popleft() for _ in range(len(buf))]
+        if items:
+            with self._lock:
+                try:
+                    self._send(("batch", items))
+                except (BrokenPipeError, OSError, ValueError):
+                    pass  # the child is gone: nothing more can be recorded
+
+    def _ship_loop(self) -> None:
+        while not self._stop.wait(self._batch_s):
+            self._ship()
+
+    def cpu_s(self) -> float:
+        """User + system CPU seconds the child has used so far (Linux /proc; 0 elsewhere)."""
+        try:
+            fields = open(f"/proc/{self._proc.pid}/stat").read().rsplit(")", 1)[1].split()
+            return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, IndexError, ValueError):
+            return 0.0
+
+    def close(self) -> None:
+        """Ship what is left, let the child finish the file, wait for it. Safe to call twice."""
+        if self._proc.stdin.closed:
+            return
+        self._stop.set()
+        self._thread.join(5.0)
+        self._ship()
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self._proc.wait(30)
+        except Exception:  # noqa: BLE001 - never hang the exit on the recorder
+            self._proc.kill()
+
+    def __enter__(self) -> "RecorderProcess":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _recorder_child() -> None:
+    """The child of ``RecorderProcess``: length-prefixed pickles on stdin -> ``FlightRecorder``."""
+    import pickle
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    from groundstation.errors import GroundstationError
+    from groundstation.recording import FlightRecorder
+
+    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
+
+    def read():
+        head = stdin.read(4)
+        if len(head) < 4:
+            return None
+        data = stdin.read(int.from_bytes(head, "little"))
+        return pickle.loads(data) if data else None
+
+    first = read()
+    try:
+        rec = FlightRecorder(first[1], first[2])
+    except (GroundstationError, OSError) as e:
+        stdout.write(f"{e}\n".encode())
+        stdout.flush()
+        return
+    stdout.write(b"ok\n")
+    stdout.flush()
+    calls = (rec.mavlink, rec.position, rec.fix)
+    try:
+        while True:
+            try:
+                msg = read()
+            except (EOFError, pickle.UnpicklingError, ValueError):
+                break
+            if msg is None:
+                break
+            for item in msg[1]:
+                try:
+                    if item[0] == 3:
+                        rec.event(item[1], item[2], item[3], item[4], **item[5])
+                    else:
+                        calls[item[0]](*item[1:])
+                except Exception:  # noqa: BLE001 - one bad record must not lose the rest
+                    pass
+    finally:
+        rec.close()
+
+
 class _NullRecorder:
     def mavlink(self, *a, **k): pass
     def position(self, *a, **k): pass
@@ -539,7 +692,12 @@ class Fleet:
         self.plan = plan
         self.mission = plan.mission
         self.opt = options
-        self.rec = _QueuedRecorder(recorder, self._next_deadline) if recorder is not None else _NullRecorder()
+        if recorder is None:
+            self.rec = _NullRecorder()
+        elif isinstance(recorder, RecorderProcess):
+            self.rec = recorder  # already non-blocking: records are shipped to its process
+        else:
+            self.rec = _QueuedRecorder(recorder, self._next_deadline)
         self.out = out if out is not None else sys.stderr
         self.sampler = FleetSampler(plan)
         self.radius_m = float(getattr(self.mission, "radius_m", 0.0))
@@ -584,7 +742,7 @@ class Fleet:
             v = VehicleState(i, l.vehicle_id, link, l.system_id, l.url)
             self.vehicles.append(v)
             self._by_link_sysid[(id(link), l.system_id)] = v
-        return LinkLoop(list(self._links.values()), self._on_frames)
+        return LinkLoop(list(self._links.values()), self._on_frames, realtime=self.opt.realtime)
 
     def _next_deadline(self) -> float | None:
         """The I/O loop's next deadline (monotonic s), read from any thread."""
@@ -603,6 +761,10 @@ class Fleet:
 
     def start(self) -> None:
         self.loop.start()
+        if self.opt.realtime:
+            self.loop.call_and_wait(lambda: None)  # the thread has tried by now
+            if self.loop.realtime_error:
+                self._status.say(f"--realtime: not available ({self.loop.realtime_error}); normal priority")
         self.loop.every(1.0, self._send_heartbeats, name="heartbeat")
         self.loop.every(0.1, self._watchdog, name="watchdog")
         period = 1.0 / self.opt.rate_hz
@@ -612,7 +774,9 @@ class Fleet:
         self._groups = [self.vehicles[g * size:(g + 1) * size] for g in range(count)]
         self._group_rows = [np.array([v.index for v in grp]) for grp in self._groups]
         self._batches: dict[int, tuple] = {}
+        self._seen_missed: dict[int, int] = {}
         t_first = time.monotonic() + 0.01
+        self.group_grid = [(t_first + g * period / count, period, len(grp)) for g, grp in enumerate(self._groups)]
         self._stream_jobs = [
             self.loop.every(period, (lambda g: lambda deadline: self._stream_tick(g, deadline))(g),
                             start_s=t_first + g * period / count, name=f"stream{g}")
@@ -789,12 +953,23 @@ class Fleet:
                                                      p, vel, acc, v.yaw_rad)))
                 for v, p, vel, acc in self.targets(deadline, group)]
 
+    def _count_missed(self, group: int, streaming: bool) -> None:
+        """Deadlines this group's job skipped since last time; they count only while streaming."""
+        job = self._stream_jobs[group] if group < len(self._stream_jobs) else None
+        if job is None:
+            return
+        new = job.missed - self._seen_missed.get(group, 0)
+        self._seen_missed[group] = job.missed
+        if streaming:
+            self.stats.missed += new
+
     def _stream_tick(self, group: int, deadline: float) -> None:
         batch = self._batches.get(group)
         if batch is None or batch[0] != deadline or batch[1] != self._generation:
             frames = self._build_batch(deadline, group)
         else:
             frames = batch[2]
+        self._count_missed(group, bool(frames))
         if frames:
             first = last = None
             sent = 0
@@ -821,8 +996,7 @@ class Fleet:
             st.last_error_s.append(last - deadline)
 
     def _fleet_tick(self, deadline: float) -> None:
-        """Once a period, between the groups' deadlines: missed-deadline count, closest approach."""
-        self.stats.missed = sum(job.missed for job in self._stream_jobs)
+        """Once a period, between the groups' deadlines: the closest approach."""
         if self.watch_tracking:
             self._closest_approach()
 
@@ -1489,13 +1663,19 @@ def _signals_raise():
 
 @contextmanager
 def _prompt_switching():
-    """Hand the GIL over within 0.5 ms so the I/O thread keeps its deadlines."""
+    """Hand the GIL over within 0.5 ms so the I/O thread keeps its deadlines; and keep the
+    garbage collector's full passes short: everything that exists once the fleet is set up is
+    moved out of its sight (``gc.freeze``), so a full collection in flight (it holds the
+    interpreter for its whole length: 30 ms with 100 vehicles) only looks at what is new."""
+    import gc
+
     old = sys.getswitchinterval()
     sys.setswitchinterval(0.0005)
     try:
-        yield
+        yield lambda: (gc.collect(), gc.freeze())
     finally:
         sys.setswitchinterval(old)
+        gc.unfreeze()
 
 
 def fly(plan: Plan, links: list[VehicleLink], options: FlightOptions, recorder=None,
@@ -1507,7 +1687,7 @@ def fly(plan: Plan, links: list[VehicleLink], options: FlightOptions, recorder=N
     transport: ``Fleet`` (pymavlink, our sockets) or ``mavsdk_backend.MavsdkFleet``.
     """
     fleet = fleet_class(plan, links, options, recorder, signing_key, out)
-    with _signals_raise(), _prompt_switching():
+    with _signals_raise(), _prompt_switching() as settle_memory:
         fleet.start()
         try:
             fleet.wait_for_heartbeats()           # 1. who is there, which autopilot
@@ -1518,6 +1698,7 @@ def fly(plan: Plan, links: list[VehicleLink], options: FlightOptions, recorder=N
                 raise FlightAborted("preflight failed: " + "; ".join(str(c)[5:] for c in failed))
             if options.dry_run:
                 return fleet.report()
+            settle_memory()
             fleet.arm_and_take_off()              # 3. arm, take off, go to the starts
             fleet.go_to_starts()
             fleet.start_together()                # 4. common start, stream the plan
@@ -1568,7 +1749,7 @@ def upload_command(plan_file: str, *, connect=(), sysid=(), autopilot_ports: str
     """``gs upload``: fly a plan file; print the report on stdout. Exit 0, or raise (exit 2/4)."""
     import json
 
-    from groundstation.recording import FlightRecorder, read_plan_mcap
+    from groundstation.recording import read_plan_mcap
 
     opt = options or FlightOptions()
     if opt.rate_hz <= 0 or opt.rate_hz > 100:
@@ -1584,7 +1765,7 @@ def upload_command(plan_file: str, *, connect=(), sysid=(), autopilot_ports: str
         from groundstation.mavlink.link import load_signing_key
 
         key = load_signing_key(signing_key_file)
-    recorder = FlightRecorder(record, plan) if record else None
+    recorder = RecorderProcess(record, plan) if record else None
     report = None
     try:
         if backend == "mavsdk":

@@ -352,8 +352,11 @@ class LinkLoop:
     Exceptions in callbacks stop the loop and are re-raised by ``check()``.
     """
 
-    def __init__(self, links: list[Link], on_frames: Callable[[Link, list, int], None]):
+    def __init__(self, links: list[Link], on_frames: Callable[[Link, list, int], None],
+                 realtime: bool = False):
         self.links = list(links)
+        self.realtime = realtime
+        self.realtime_error: str | None = None
         self.on_frames = on_frames
         self._sel = selectors.DefaultSelector()  # epoll: the cost of a wake-up is what is ready
         for link in self.links:
@@ -446,6 +449,8 @@ class LinkLoop:
 
     def _run(self) -> None:
         self.ident = threading.get_ident()
+        if self.realtime:
+            self._go_realtime()
         sleep, monotonic = time.sleep, time.monotonic
         try:
             while not self._stop.is_set():
@@ -483,6 +488,18 @@ class LinkLoop:
                     sleep(self.COALESCE_S)
         except BaseException as e:  # noqa: BLE001 - surfaced by check() in the flight thread
             self.error = e
+
+    def _go_realtime(self) -> None:
+        """Give this thread (only) a real-time priority, SCHED_RR 10 (Linux; needs CAP_SYS_NICE).
+
+        On a loaded machine the scheduler may leave a normal thread off the CPU for tens of
+        milliseconds, longer than a 20 Hz period; a real-time thread runs as soon as its deadline
+        is due. It sleeps in epoll between deadlines, so it cannot starve the machine.
+        """
+        try:
+            os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(10))
+        except (AttributeError, PermissionError, OSError) as e:
+            self.realtime_error = f"{type(e).__name__}: {e}"
 
     def _unregister(self, link: Link) -> None:
         try:

@@ -301,6 +301,7 @@ class MavsdkFleet(Fleet):
             last = time.monotonic()
             first = first if first is not None else last
             sent += 1
+        self._count_missed(group, sent > 0)
         if sent:
             self._record_tick(deadline, first, last, sent)
 
