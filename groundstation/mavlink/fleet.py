@@ -74,11 +74,11 @@ class FlightOptions:
     settle_s: float = 1.0  # hold at the goals this long before measuring the goal error
     min_battery_pct: float = 20.0
     dry_run: bool = False
-    #: Decoded positions in the recording, per vehicle (raw frames are all recorded): this rate,
-    #: but at most ``position_record_budget_hz`` for the whole fleet (a decoded position is three
-    #: JSON messages: a 200-vehicle fleet gets 2.5 Hz each).
+    #: Decoded positions (and WGS-84 fixes) in the recording, per vehicle (the raw frames are
+    #: all recorded): this rate, but at most ``position_record_budget_hz`` for the whole fleet
+    #: (a decoded position is three JSON messages, ~70 us to write: 100 vehicles get 2.5 Hz).
     position_record_hz: float = 10.0
-    position_record_budget_hz: float = 500.0
+    position_record_budget_hz: float = 250.0
     status: str = "auto"  # "auto" | "live" | "lines" | "off"
     realtime: bool = False  # the I/O thread at a real-time priority (Linux, CAP_SYS_NICE)
 
@@ -321,6 +321,7 @@ class VehicleState:
     closest_to: str | None = None
     goal_error_m: float | None = None
     next_record_t: float = 0.0
+    next_fix_t: float = 0.0
 
     @property
     def landed(self) -> bool:
@@ -869,7 +870,9 @@ class Fleet:
     def _on_global_position(self, v: VehicleState, msg, now: float, t_ns: int) -> None:
         v.global_position = GeoPoint(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
         v.heading_rad = yaw_from_heading_cdeg(msg.hdg)
-        self.rec.fix(v.id, t_ns, v.global_position.lat_deg, v.global_position.lon_deg, v.global_position.alt_m)
+        if now >= v.next_fix_t:
+            v.next_fix_t = now + self._record_period_s
+            self.rec.fix(v.id, t_ns, v.global_position.lat_deg, v.global_position.lon_deg, v.global_position.alt_m)
 
     def _on_origin(self, v: VehicleState, msg, now: float, t_ns: int) -> None:
         origin = GeoPoint(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
