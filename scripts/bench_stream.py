@@ -70,17 +70,18 @@ def grid_plan(n: int, duration_s: float) -> Plan:
 class _Measured(Fleet):
     """The same fleet, with counters read at the start and the end of the plan phase."""
 
-    def _cpu(self) -> float:
-        """This process and, if the recording runs in its own process, that one too."""
-        child = self.rec.cpu_s() if isinstance(self.rec, RecorderProcess) else 0.0
-        return time.process_time() + child
+    def _rec_cpu(self) -> float:
+        """CPU seconds of the recorder process (0 without one)."""
+        return self.rec.cpu_s() if isinstance(self.rec, RecorderProcess) else 0.0
 
     def follow_plan(self) -> None:
         self.pause(max(0.0, self.t0 - time.monotonic()))
-        self.bench = {"cpu0": self._cpu(), "wall0": time.monotonic(), "rx0": self.stats.rx_frames}
+        self.bench = {"cpu0": time.process_time(), "rcpu0": self._rec_cpu(), "wall0": time.monotonic(),
+                      "rx0": self.stats.rx_frames}
         super().follow_plan()
         b = self.bench
-        b["cpu1"], b["wall1"], b["rx1"] = self._cpu(), time.monotonic(), self.stats.rx_frames
+        b["cpu1"], b["rcpu1"], b["wall1"] = time.process_time(), self._rec_cpu(), time.monotonic()
+        b["rx1"] = self.stats.rx_frames
 
 
 def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record: bool = True,
@@ -134,7 +135,7 @@ def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record:
         "first_p99_ms": float(np.percentile(first, 99)), "max_ms": float(last.max()),
         "missed_deadlines_whole_flight": s.missed, "send_failures": s.send_failures,
         "dropped": expected - sent,
-        "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall,
+        "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall, "recorder_cpu_per_s": (b["rcpu1"] - b["rcpu0"]) / wall,
         "rx_per_s": (b["rx1"] - b["rx0"]) / wall, "aborted": report.aborted,
         "load": max(load0, os.getloadavg()[0]),
     }
@@ -167,11 +168,13 @@ def main() -> None:
           f"recording {'off' if args.no_record else 'on'}"
           f"{', I/O thread at real-time priority (--realtime)' if args.realtime else ''}.\n")
     print("| vehicles | rate Hz | achieved Hz/vehicle | send error p50 ms | p99 ms | max ms | "
-          "dropped setpoints | CPU s/s | telemetry rx+recorded msg/s | machine load |")
+          "dropped setpoints | CPU s/s flight + recorder | telemetry rx+recorded msg/s | machine load |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
+        cpu = r["cpu_per_s"] + r["recorder_cpu_per_s"]
         print(f"| {r['vehicles']} | {r['rate_hz']:g} | {r['achieved_hz']:.2f} | {r['p50_ms']:.2f} | "
-              f"{r['p99_ms']:.2f} | {r['max_ms']:.2f} | {r['dropped']} | {r['cpu_per_s']:.2f} | "
+              f"{r['p99_ms']:.2f} | {r['max_ms']:.2f} | {r['dropped']} | {cpu:.2f} = "
+              f"{r['cpu_per_s']:.2f} + {r['recorder_cpu_per_s']:.2f} | "
               f"{r['rx_per_s']:.0f} | {r['load']:.1f} |" + (f" aborted: {r['aborted']}" if r["aborted"] else ""))
 
 
