@@ -1708,9 +1708,13 @@ def fly(plan: Plan, links: list[VehicleLink], options: FlightOptions, recorder=N
             fleet.follow_plan()                   # 5. (the watchdog aborts on silence/stray)
             fleet.finish()                        # 6. hold at the goals or land
             return fleet.report()
-        except (FlightAborted, KeyboardInterrupt) as why:
-            reason = str(why) if isinstance(why, FlightAborted) else \
-                f"interrupted ({why.args[0] if why.args else 'SIGINT'})"
+        except (FlightAborted, KeyboardInterrupt, Exception) as why:
+            if isinstance(why, FlightAborted):
+                reason = str(why)
+            elif isinstance(why, KeyboardInterrupt):
+                reason = f"interrupted ({why.args[0] if why.args else 'SIGINT'})"
+            else:  # a bug or an unexpected failure: the vehicles still get the abort policy
+                reason = f"internal error: {type(why).__name__}: {why}"
             then = ""
             try:
                 fleet.run_abort(reason)
@@ -1721,6 +1725,8 @@ def fly(plan: Plan, links: list[VehicleLink], options: FlightOptions, recorder=N
                 then = f"; then {e}"
             error = FlightAborted((fleet.abort_reason or reason) + then)
             error.report = fleet.report()
+            if not isinstance(why, (FlightAborted, KeyboardInterrupt)):
+                raise error from why  # keep the traceback of what went wrong
             raise error from None
         finally:
             fleet.close()
