@@ -1771,7 +1771,7 @@ def upload_command(plan_file: str, *, connect=(), sysid=(), autopilot_ports: str
                           parse_assignments(sysid, "--sysid", int), autopilot_ports, instance_base)
     key = None
     if signing_key_file is not None:
-        from groundstation.mavlink.link import load_signing_key
+        from groundstation.mavlink.signing_key import load_signing_key
 
         key = load_signing_key(signing_key_file)
     recorder = RecorderProcess(record, plan) if record else None

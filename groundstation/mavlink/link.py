@@ -19,7 +19,6 @@ passphrase whose SHA-256 is the key (MAVProxy's ``signing setup`` convention).
 
 from __future__ import annotations
 
-import hashlib
 import heapq
 import os
 import selectors
@@ -28,7 +27,6 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -84,25 +82,6 @@ def parse_url(url: str) -> Endpoint:
                          "tcp:HOST:PORT")
     host = host.strip("[]") or ("0.0.0.0" if scheme == "udpin" else "127.0.0.1")
     return Endpoint(scheme, host, int(port))
-
-
-def load_signing_key(path) -> bytes:
-    """Read a 32-byte MAVLink 2 signing key (raw, hex, or a passphrase hashed with SHA-256)."""
-    try:
-        data = Path(path).read_bytes()
-    except OSError as e:
-        raise InputError(f"--signing-key {path}: {e.strerror or e}") from None
-    if len(data) == 32:
-        return data
-    text = data.decode("utf-8", "replace").strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    if not text:
-        raise InputError(f"--signing-key {path}: the key file is empty")
-    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 def signing_timestamp(now_s: float | None = None) -> int:
