@@ -68,6 +68,11 @@ class SCPSettings:
     max_add_back_rounds: int = 4
     #: while the worst violation exceeds this fraction of R, QPs are solved to 1e-2 only
     coarse_violation_fraction: float = 0.25
+    #: OSQP tolerance (eps_abs = eps_rel) of the QPs: coarse while far from feasible, then
+    #: ``qp_eps`` while the effort still changes by more than 1 % per iteration, then final
+    qp_eps_coarse: float = 1e-2
+    qp_eps: float = 1e-3
+    qp_eps_final: float = 1e-4
     #: "joint": pair rows couple both vehicles (one QP whose KKT factor fills in with the number
     #: of interacting pairs); "split": each pair row is split into two one-vehicle rows that
     #: each take half of the required separation change (block-diagonal QP, cost linear in N);
@@ -645,7 +650,10 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         res = type("Warm", (), {"x": L.pack(it.p, it.v, it.a), "y": None, "rho": None, "iterations": 0})()
     rho = settings.trust_region_m if settings.trust_region_m is not None else max(2.0 * R, 1.0)
     report(0, it, rho, True, 0, res.iterations, 1e-6)
-    x_warm, y_warm, rho_osqp = res.x, res.y, res.rho
+    # OSQP's step size is not carried over from the first QP: without separation rows it settles
+    # near 1e-2, and started there the first QP with rows needed 2-3x the iterations of
+    # OSQP's default (performance.md, "step size")
+    x_warm, y_warm, rho_osqp = res.x, res.y, None
     prev_keys = np.zeros(0, dtype=np.int64)
     prev_y_rows: dict[int, np.ndarray] = {}
     prev_y_slack = np.zeros(0)
@@ -658,9 +666,9 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     iteration = 0
     while not converged and iteration < settings.max_iterations:
         iteration += 1
-        eps = 1e-3 if last_change > 0.01 else 1e-4
+        eps = settings.qp_eps if last_change > 0.01 else settings.qp_eps_final
         if it.max_violation_m > settings.coarse_violation_fraction * R:
-            eps = 1e-2  # far from feasible: the QP only has to point the way
+            eps = settings.qp_eps_coarse  # far from feasible: the QP only has to point the way
         elif it.max_violation_m > 0 and it.max_violation_m < 1e-2 * R:
             eps = 1e-5
         margin = settings.prune_margin_factor * min(rho, R)
