@@ -119,6 +119,9 @@ def show(plan_file: str, output: str | None) -> None:
                                       "auto uses the ArduPilot TCP port when something listens there.")
 @click.option("--instance-base", type=int, default=0, show_default=True,
               help="Instance number n of the first vehicle (ports and system ids).")
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Address of the default ports (e.g. the 127.x.y.z a `gs sim --host` runs on, or a "
+                   "SITL machine's address).")
 @click.option("--rate", "rate_hz", type=float, default=20.0, show_default=True, help="Setpoint rate (Hz).")
 @click.option("--record", type=click.Path(dir_okay=False), default=None, help="Flight MCAP to write.")
 @click.option("--on-finish", type=click.Choice(["hold", "land"]), default="land", show_default=True)
@@ -147,7 +150,7 @@ def show(plan_file: str, output: str | None) -> None:
               help="Run the streaming thread at a real-time priority (Linux, needs CAP_SYS_NICE): "
                    "no late setpoints on a loaded machine.")
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
-def upload(plan_file, connect, sysid, autopilot_ports, instance_base, rate_hz, record, on_finish,
+def upload(plan_file, connect, sysid, autopilot_ports, instance_base, host, rate_hz, record, on_finish,
            abort_action, dry_run, backend, signing_key, link_timeout, max_tracking_error,
            heartbeat_timeout, ready_timeout, ground_tolerance, start_tolerance, start_lead, status,
            realtime, as_json) -> None:
@@ -160,7 +163,7 @@ def upload(plan_file, connect, sysid, autopilot_ports, instance_base, rate_hz, r
                             ground_tolerance_m=ground_tolerance, start_tolerance_m=start_tolerance,
                             start_lead_s=start_lead, dry_run=dry_run, status=status, realtime=realtime)
     sys.exit(upload_command(plan_file, connect=connect, sysid=sysid, autopilot_ports=autopilot_ports,
-                            instance_base=instance_base, record=record, backend=backend,
+                            instance_base=instance_base, host=host, record=record, backend=backend,
                             signing_key_file=signing_key, as_json=as_json, options=options))
 
 
@@ -188,13 +191,15 @@ def replay(flight_file, as_json, plot_file, to_url, speed) -> None:
               help="Mission to fly instead of missions/demo.yaml.")
 @click.option("--instance-base", type=int, default=0, show_default=True,
               help="Instance number of the first simulated vehicle (ports, system ids).")
+@click.option("--host", default="127.0.0.1", show_default=True,
+              help="Loopback address of the simulator's sockets (another 127.x.y.z keeps it apart).")
 @click.option("--json", "as_json", is_flag=True, help="Print the replay summary as JSON on stdout.")
-def demo(output_dir, autopilot, mission_file, instance_base, as_json) -> None:
+def demo(output_dir, autopilot, mission_file, instance_base, host, as_json) -> None:
     """Plan missions/demo.yaml, fly it in the loopback simulator with recording, print the replay."""
     from groundstation.demo import demo_command
 
     sys.exit(demo_command(output_dir, autopilot=autopilot, mission_file=mission_file,
-                          instance_base=instance_base, as_json=as_json))
+                          instance_base=instance_base, host=host, as_json=as_json))
 
 
 @cli.command()

@@ -20,7 +20,7 @@ DEMO_MISSION = Path(__file__).resolve().parent.parent / "missions" / "demo.yaml"
 
 
 def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: str | None = None,
-                 instance_base: int = 0, as_json: bool = False, out=None) -> int:
+                 instance_base: int = 0, host: str = "127.0.0.1", as_json: bool = False, out=None) -> int:
     """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4)."""
     from groundstation.mavlink.fleet import FlightOptions, RecorderProcess, fly, resolve_links
     from groundstation.mavlink.sim import SimFleet
@@ -53,10 +53,10 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
 
     recorder = RecorderProcess(flight_path, plan)  # as gs upload --record does
     say(f"starting the loopback simulator ({autopilot}, {len(plan.ids)} vehicles)")
-    sim = SimFleet(mission, autopilot=autopilot, instance_base=instance_base)
+    sim = SimFleet(mission, autopilot=autopilot, instance_base=instance_base, host=host)
     sim.start()
     try:
-        links = resolve_links(plan, autopilot_ports=autopilot, instance_base=instance_base)
+        links = resolve_links(plan, autopilot_ports=autopilot, instance_base=instance_base, host=host)
         report = fly(plan, links, FlightOptions(status="lines" if not _tty(err) else "auto"),
                      recorder=recorder, out=err)
     finally:

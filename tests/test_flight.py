@@ -1,8 +1,10 @@
 """Flying plans against the loopback simulator: real sockets, real MAVLink 2 bytes, real MCAP files.
 
 Every test starts its own ``SimFleet`` on its own instance range (ports 14540+n / 5760+10n and
-system ids n+1 never collide between tests) and flies a short hand-built plan: four vehicles in
-lanes 0.8 m apart, neighbours passing each other head-on, T = 3 s. ``gs upload`` runs as a
+system ids n+1 never collide between tests) on the loopback address ``HOST``, not 127.0.0.1, so
+that a demo or a benchmark on the same machine cannot answer in its place. Each flies a short
+hand-built plan: four vehicles in lanes 0.8 m apart, neighbours passing each other head-on,
+T = 3 s. ``gs upload`` runs as a
 subprocess where the behaviour under test is the command's (exit codes, signals, kill -9).
 """
 
@@ -31,6 +33,9 @@ LANE_M = 0.8  # neighbouring lanes: the plan's closest approach is exactly this
 #: How far the loopback sim's tracking may take two vehicles inside their planned separation.
 SIM_TRACKING_TOLERANCE_M = 0.1
 ORIGIN = Origin(47.3977, 8.5456, 488.0)
+#: The flights' loopback address: DESIGN.md's ports, apart from anything else on 127.0.0.1 (a
+#: `gs demo`, a benchmark or another test run on a shared machine); `gs sim/upload/demo --host`.
+HOST = "127.0.0.8"
 
 
 def rest_to_rest(vehicle_id: str, start, goal, duration_s: float, step_s: float = 0.1) -> Trajectory:
@@ -82,7 +87,7 @@ def free_base(preferred: int, autopilot: str = "px4", count: int = 4) -> int:
                     continue
                 with socket.socket(socket.AF_INET, kind) as s:
                     try:
-                        s.bind(("127.0.0.1", port))
+                        s.bind((HOST, port))
                     except OSError:
                         return False
         return True
@@ -141,9 +146,9 @@ def test_four_vehicles_reach_their_goals_and_keep_apart(tmp_path, autopilot, bas
     setpoints must be converted into each vehicle's own local NED through WGS-84."""
     plan = lanes_plan()
     base = free_base(base, autopilot)
-    with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, ekf_delay_s=0.5,
+    with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, host=HOST, ekf_delay_s=0.5,
                   ekf_origin=ekf_origin) as sim:
-        links = resolve_links(plan, autopilot_ports=autopilot, instance_base=base)
+        links = resolve_links(plan, autopilot_ports=autopilot, instance_base=base, host=HOST)
         with FlightRecorder(tmp_path / "flight.mcap", plan) as rec:
             report = fly(plan, links, FlightOptions(**FAST), recorder=rec)
         truth = {s.vehicle_id: s for s in sim.snapshot()}
@@ -173,8 +178,8 @@ def test_packet_loss_of_20_percent_still_completes(autopilot, base):
     done because the telemetry shows the vehicle taking off."""
     plan = lanes_plan()
     base = free_base(base, autopilot)
-    with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, loss=0.2, seed=7, ekf_delay_s=0.3) as sim:
-        report = fly(plan, resolve_links(plan, autopilot_ports=autopilot, instance_base=base), FlightOptions(**FAST))
+    with SimFleet(plan.mission, autopilot=autopilot, instance_base=base, host=HOST, loss=0.2, seed=7, ekf_delay_s=0.3) as sim:
+        report = fly(plan, resolve_links(plan, autopilot_ports=autopilot, instance_base=base, host=HOST), FlightOptions(**FAST))
         assert sim.stats.packets_dropped_out > 100
     assert report.aborted is None
     assert all(v.goal_error_m < 0.2 for v in report.vehicles), report.format()
@@ -183,7 +188,7 @@ def test_packet_loss_of_20_percent_still_completes(autopilot, base):
 def _start_upload(tmp_path, plan, base, *extra):
     plan_file = tmp_path / "plan.mcap"
     write_plan_mcap(plan_file, plan)
-    return subprocess.Popen(gs("upload", plan_file, "--autopilot-ports", "px4", "--instance-base", base,
+    return subprocess.Popen(gs("upload", plan_file, "--autopilot-ports", "px4", "--instance-base", base, "--host", HOST,
                                "--record", tmp_path / "flight.mcap", "--status", "lines", "--start-lead", 1.5,
                                *extra),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(), cwd=REPO)
@@ -205,7 +210,7 @@ def test_silent_vehicle_makes_the_others_hold_and_land_and_upload_exits_4(tmp_pa
     plan = lanes_plan()
     # uav2 goes silent 5.5 s after it is armed: climb 1.2 m, 1.5 s of setpoints before OFFBOARD,
     # 1.5 s lead: the plan runs from about 4.5 s to 7.5 s after arming
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base, silence=["uav2@5.5"]) as sim:
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST, silence=["uav2@5.5"]) as sim:
         proc = _start_upload(tmp_path, plan, base)
         out, err = proc.communicate(timeout=90)
         others = ["uav1", "uav3", "uav4"]
@@ -238,7 +243,7 @@ def test_silent_vehicle_makes_the_others_hold_and_land_and_upload_exits_4(tmp_pa
 def test_sigint_runs_the_abort_and_leaves_a_finished_recording(tmp_path):
     base = free_base(140, "px4")
     plan = lanes_plan(duration_s=6.0)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base) as sim:
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST) as sim:
         proc = _start_upload(tmp_path, plan, base)
         _wait_for_plan_start(sim, proc)
         time.sleep(2.5)  # mid-plan (1.5 s lead, then 1 s into the 6 s plan)
@@ -257,7 +262,7 @@ def test_sigint_runs_the_abort_and_leaves_a_finished_recording(tmp_path):
 def test_kill_9_leaves_a_readable_recording(tmp_path):
     base = free_base(150, "px4")
     plan = lanes_plan(duration_s=6.0)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base) as sim:
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST) as sim:
         proc = _start_upload(tmp_path, plan, base)
         _wait_for_plan_start(sim, proc)
         time.sleep(2.5)
@@ -278,9 +283,9 @@ def test_kill_9_leaves_a_readable_recording(tmp_path):
 def test_a_straying_vehicle_aborts_and_with_abort_hold_everyone_brakes_and_holds():
     base = free_base(220, "px4")
     plan = lanes_plan()
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base) as sim:
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST) as sim:
         with pytest.raises(FlightAborted) as e:
-            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
+            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
                 FlightOptions(max_tracking_error_m=0.02, abort="hold", **FAST))
         time.sleep(0.5)
         snap = sim.snapshot()
@@ -308,10 +313,10 @@ def test_signed_link_works_both_ways(tmp_path):
     plan = lanes_plan()
     key_file = tmp_path / "key.hex"
     key_file.write_text(KEY.hex() + "\n")
-    with SimFleet(plan.mission, autopilot="ardupilot", instance_base=base, signing_key=KEY, ekf_delay_s=0.2):
+    with SimFleet(plan.mission, autopilot="ardupilot", instance_base=base, host=HOST, signing_key=KEY, ekf_delay_s=0.2):
         write_plan_mcap(tmp_path / "plan.mcap", plan)
         r = subprocess.run(gs("upload", tmp_path / "plan.mcap", "--autopilot-ports", "ardupilot",
-                              "--instance-base", base, "--signing-key", key_file, "--dry-run", "--json"),
+                              "--instance-base", base, "--host", HOST, "--signing-key", key_file, "--dry-run", "--json"),
                            capture_output=True, text=True, env=env(), cwd=REPO, timeout=60)
     assert r.returncode == 0, r.stderr
     assert '"dry_run": true' in r.stdout and '"ok": false' not in r.stdout
@@ -321,9 +326,9 @@ def test_signed_link_works_both_ways(tmp_path):
 def test_with_signing_unsigned_or_wrongly_signed_telemetry_is_dropped(tmp_path, vehicle_key):
     plan = lanes_plan()
     base = free_base(170 if vehicle_key is None else 175)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base, signing_key=vehicle_key):
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST, signing_key=vehicle_key):
         with pytest.raises(FlightAborted) as e:
-            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
+            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
                 FlightOptions(heartbeat_timeout_s=2.0, status="off"), signing_key=KEY)
     text = str(e.value)
     assert "no heartbeat from uav1, uav2, uav3, uav4" in text
@@ -340,9 +345,9 @@ def test_dry_run_fails_when_a_vehicle_is_not_below_its_start(tmp_path):
     moved = Mission("moved", plan.mission.duration_s, RADIUS_M,
                     (Vehicle("uav1", np.array([0.0, -1.2, 1.5]), plan.mission.vehicles[0].goal_m),
                      *plan.mission.vehicles[1:]), step_s=0.1, origin=ORIGIN)
-    with SimFleet(moved, autopilot="px4", instance_base=base):  # uav1 stands 2 m from below its start
+    with SimFleet(moved, autopilot="px4", instance_base=base, host=HOST):  # uav1 stands 2 m from below its start
         with pytest.raises(FlightAborted) as e:
-            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
+            fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
                 FlightOptions(dry_run=True, status="off"))
     assert "uav1: below start" in str(e.value)
     assert "uav2" not in str(e.value)
@@ -354,9 +359,9 @@ def test_missing_vehicle_is_named_and_exits_4(tmp_path):
     base = free_base(185, "px4")
     plan = lanes_plan()
     write_plan_mcap(tmp_path / "plan.mcap", plan)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base, vehicles=3):  # no uav4
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST, vehicles=3):  # no uav4
         r = subprocess.run(gs("upload", tmp_path / "plan.mcap", "--autopilot-ports", "px4", "--instance-base", base,
-                              "--heartbeat-timeout", 2, "--status", "off"),
+                              "--host", HOST, "--heartbeat-timeout", 2, "--status", "off"),
                            capture_output=True, text=True, env=env(), cwd=REPO, timeout=60)
     assert r.returncode == 4
     last = r.stderr.strip().splitlines()[-1]
@@ -368,9 +373,9 @@ def test_mavsdk_backend_flies_px4(tmp_path):
     plan = lanes_plan()
     from groundstation.mavlink.mavsdk_backend import fly_mavsdk
 
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base):
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST):
         with FlightRecorder(tmp_path / "flight.mcap", plan) as rec:
-            report = fly_mavsdk(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
+            report = fly_mavsdk(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
                                 FlightOptions(**FAST), recorder=rec)
     assert report.aborted is None
     assert all(v.goal_error_m < 0.2 and v.landed for v in report.vehicles), report.format()
@@ -379,7 +384,8 @@ def test_mavsdk_backend_flies_px4(tmp_path):
 
 
 def test_gs_demo_plans_flies_records_and_summarises(tmp_path):
-    r = subprocess.run(gs("demo", "-o", tmp_path / "out", "--instance-base", free_base(200, "px4", count=5)),
+    r = subprocess.run(gs("demo", "-o", tmp_path / "out", "--instance-base", free_base(200, "px4", count=5),
+                          "--host", HOST),
                        capture_output=True, text=True, env=env(), cwd=tmp_path, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert (tmp_path / "out" / "plan.mcap").stat().st_size > 0

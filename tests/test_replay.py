@@ -25,7 +25,7 @@ from groundstation.replay import analyse_flight, resend
 from groundstation.trajectory import Plan, Trajectory
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_flight import free_base  # noqa: E402
+from test_flight import HOST, free_base  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 LANE_M = 0.8
@@ -54,9 +54,9 @@ def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("replay") / "flight.mcap"
     plan = _plan()
     base = free_base(210)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base):
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST):
         with FlightRecorder(path, plan) as rec:
-            report = fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
+            report = fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
                          FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"), recorder=rec)
     report.system_ids = {base + 1, base + 2, base + 3, base + 4}
     return path, report
@@ -116,10 +116,10 @@ def test_replay_of_an_aborted_flight_names_the_reason(tmp_path):
     plan = _plan()
     path = tmp_path / "aborted.mcap"
     base = free_base(215)
-    with SimFleet(plan.mission, autopilot="px4", instance_base=base, silence=["uav3@5.5"]):
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST, silence=["uav3@5.5"]):
         with FlightRecorder(path, plan) as rec:
             with pytest.raises(Exception):
-                fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base),
+                fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
                     FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"), recorder=rec)
     report = analyse_flight(read_flight(path))
     assert len(report.aborts) == 1

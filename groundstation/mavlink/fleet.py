@@ -92,14 +92,14 @@ class VehicleLink:
     system_id: int
 
 
-def px4_default_url(instance: int) -> str:
+def px4_default_url(instance: int, host: str = "127.0.0.1") -> str:
     """PX4 SITL (and ``gs sim --autopilot px4``): instance i sends to UDP 14540 + i."""
-    return f"udpin:127.0.0.1:{14540 + instance}"
+    return f"udpin:{host}:{14540 + instance}"
 
 
-def ardupilot_default_url(instance: int) -> str:
+def ardupilot_default_url(instance: int, host: str = "127.0.0.1") -> str:
     """ArduPilot SITL (and ``gs sim --autopilot ardupilot``): instance i serves TCP 5760 + 10 i."""
-    return f"tcp:127.0.0.1:{5760 + 10 * instance}"
+    return f"tcp:{host}:{5760 + 10 * instance}"
 
 
 def _tcp_listening(url: str, timeout_s: float = 0.2) -> bool:
@@ -115,12 +115,12 @@ def _tcp_listening(url: str, timeout_s: float = 0.2) -> bool:
 
 def resolve_links(plan: Plan, connect: dict[str, str] | None = None,
                   system_ids: dict[str, int] | None = None, autopilot_ports: str = "auto",
-                  instance_base: int = 0) -> list[VehicleLink]:
+                  instance_base: int = 0, host: str = "127.0.0.1") -> list[VehicleLink]:
     """Each plan vehicle's URL and system id.
 
     URL: ``connect[id]`` (``--connect ID=URL``), else the mission vehicle's ``connection``, else
-    the loopback default for instance ``instance_base + i``: PX4's ``udpin:127.0.0.1:14540+n`` or
-    ArduPilot's ``tcp:127.0.0.1:5760+10n``; with ``autopilot_ports="auto"`` the ArduPilot TCP port
+    the loopback default for instance ``instance_base + i`` on ``host`` (``--host``): PX4's
+    ``udpin:HOST:14540+n`` or ArduPilot's ``tcp:HOST:5760+10n``; with ``autopilot_ports="auto"`` the ArduPilot TCP port
     is used when something listens on it, else the PX4 UDP port. System id: ``system_ids[id]``,
     else ``n + 1`` (both SITLs' convention).
     """
@@ -138,12 +138,13 @@ def resolve_links(plan: Plan, connect: dict[str, str] | None = None,
         n = instance_base + i
         url = connect.get(vid) or getattr(mission_vehicles.get(vid), "connection", None)
         if not url:
+            px4_url, ardupilot_url = px4_default_url(n, host), ardupilot_default_url(n, host)
             if autopilot_ports == "px4":
-                url = px4_default_url(n)
+                url = px4_url
             elif autopilot_ports == "ardupilot":
-                url = ardupilot_default_url(n)
+                url = ardupilot_url
             else:
-                url = ardupilot_default_url(n) if _tcp_listening(ardupilot_default_url(n)) else px4_default_url(n)
+                url = ardupilot_url if _tcp_listening(ardupilot_url) else px4_url
         parse_url(url)  # validate now: exit 2 with the URL named
         sysid = int(system_ids.get(vid, n + 1))
         if not 1 <= sysid <= 254:
@@ -1752,9 +1753,9 @@ def parse_assignments(values, option: str, convert=str) -> dict:
 
 
 def upload_command(plan_file: str, *, connect=(), sysid=(), autopilot_ports: str = "auto",
-                   instance_base: int = 0, record: str | None = None, backend: str = "pymavlink",
-                   signing_key_file: str | None = None, as_json: bool = False,
-                   options: FlightOptions | None = None) -> int:
+                   instance_base: int = 0, host: str = "127.0.0.1", record: str | None = None,
+                   backend: str = "pymavlink", signing_key_file: str | None = None,
+                   as_json: bool = False, options: FlightOptions | None = None) -> int:
     """``gs upload``: fly a plan file; print the report on stdout. Exit 0, or raise (exit 2/4)."""
     import json
 
@@ -1768,7 +1769,7 @@ def upload_command(plan_file: str, *, connect=(), sysid=(), autopilot_ports: str
             raise InputError(f"--{name.replace('_', '-')}: expected hold or land, got {getattr(opt, name)!r}")
     plan = read_plan_mcap(plan_file)
     links = resolve_links(plan, parse_assignments(connect, "--connect"),
-                          parse_assignments(sysid, "--sysid", int), autopilot_ports, instance_base)
+                          parse_assignments(sysid, "--sysid", int), autopilot_ports, instance_base, host)
     key = None
     if signing_key_file is not None:
         from groundstation.mavlink.signing_key import load_signing_key
