@@ -33,7 +33,7 @@ def own_optima(pb: PlanningProblem, settings: SCPSettings) -> np.ndarray:
     res = solve_qp(qp, settings.solver, eps=1e-6, polish=True)
     if not res.ok:
         raise InfeasibleError(diagnose_limits(pb, settings))
-    return _reintegrate(pb, Layout(N, K).unpack(res.x)[2])[2]
+    return _reintegrate(pb, Layout(N, K, pb.step_s).unpack(res.x)[2])[2]
 
 
 def priority_order(pb: PlanningProblem) -> np.ndarray:

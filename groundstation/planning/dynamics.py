@@ -6,23 +6,32 @@ size grows linearly with ``N K``. For vehicle ``i``, step ``k`` and axis ``d`` t
 
     p[i, k, d]   k = 0..K      positions      (block P)
     v[i, k, d]   k = 0..K      velocities     (block V)
-    a[i, k, d]   k = 0..K-1    accelerations  (block A), a_k held constant on [t_k, t_k+1)
 
-Equality rows are the exact discretisation (seed report eqs. 1-2)::
+The acceleration ``a_k``, held constant on ``[t_k, t_k+1)``, is not a variable of its own: it is
+the velocity difference ``a_k = (v[k+1] - v[k]) / h`` (seed report eq. 2). Substituting it into
+the position update (eq. 1), ``p[k+1] = p[k] + h v[k] + h^2/2 a_k``, gives the one equality row
+per step and axis::
 
-    p[k+1] - p[k] - h v[k] - h^2/2 a[k] = 0
-    v[k+1] - v[k] - h a[k]               = 0
+    p[k+1] - p[k] - h/2 (v[k] + v[k+1]) = 0
 
-Bounds (one identity row per variable) carry the boundary conditions ``p_0 = start``,
-``p_K = goal``, ``v_0 = v_K = 0``, ``a_0 = 0`` (start and end at rest and at hover), the per-axis
-boxes (eqs. 19-24) and the trust region on positions. Jerk rows ``|a_k - a_{k-1}| <= h j_max``
-(eq. 25) for ``k = 1..K-1``; the step to the final hover ``a_K = 0`` is the bound
-``|a_{K-1}| <= h j_max``.
+This is the same discretisation as eqs. 1-2 with ``a`` as a variable, with a third fewer
+variables and half the equality rows. It matters for speed: once separation rows couple the
+vehicles, OSQP's KKT factor carries every vehicle's variables and dynamics multipliers across
+each time step, and that count (9 per vehicle and step instead of 12) sets the fill
+(docs/planner.md, "Performance").
 
-The objective is the control effort ``h * sum_i sum_k ||a_i[k]||^2`` (the integral of
-``||a||^2``). The seed report's ``sum ||a + g||^2`` (eq. 7) equals ``sum ||a||^2 + 2 g . sum a +
-const``; with ``v_0 = v_K = 0`` we have ``sum_k a_k = (v_K - v_0) / h = 0``, so the two objectives
-differ by a constant and have the same minimiser.
+Bounds (one identity row per variable) carry the boundary conditions ``p_0 = p_1 = start``,
+``p_K = goal``, ``v_0 = v_1 = v_K = 0`` (at rest and, with ``v_0 = v_1``, ``a_0 = 0``: at
+hover), the per-axis position and velocity boxes (eqs. 19-22) and the trust region on positions.
+Acceleration rows ``(v[k+1] - v[k]) / h`` for ``k = 0..K-1`` carry the acceleration box
+(eqs. 23-24); jerk rows ``(v[k+1] - 2 v[k] + v[k-1]) / h = a_k - a_{k-1}`` for ``k = 1..K-1``
+carry ``|a_k - a_{k-1}| <= h j_max`` (eq. 25); the step to the final hover ``a_K = 0`` is the
+acceleration bound ``|a_{K-1}| <= h j_max``. Both kinds of row are scaled by ``ROW_SCALE``.
+
+The objective is the control effort ``h * sum_i sum_k ||a_i[k]||^2 = (1/h) sum ||v[k+1] -
+v[k]||^2`` (the integral of ``||a||^2``). The seed report's ``sum ||a + g||^2`` (eq. 7) equals
+``sum ||a||^2 + 2 g . sum a + const``; with ``v_0 = v_K = 0`` we have ``sum_k a_k = (v_K - v_0) /
+h = 0``, so the two objectives differ by a constant and have the same minimiser.
 """
 
 from __future__ import annotations
@@ -33,25 +42,29 @@ import numpy as np
 import scipy.sparse as sp
 
 
+#: Acceleration and jerk rows are multiplied by this (and their bounds with them): the same
+#: constraints, better conditioned for OSQP. Unscaled (1/h = 5 per coefficient) the 16-swap took
+#: 4,875 ADMM iterations in all and swap~ 16 2,425; scaled by 0.01 (or anything from 0.002 to
+#: 0.04), 1,500 and 1,825 (docs/performance.md).
+ROW_SCALE = 0.01
+
+
 @dataclass(frozen=True)
 class Layout:
-    """Index arithmetic for the decision vector of ``N`` vehicles over ``K`` steps."""
+    """Index arithmetic for the decision vector of ``N`` vehicles over ``K`` steps of ``step_s``."""
 
     num_vehicles: int
     num_steps: int
+    step_s: float
 
     @property
     def n_p(self) -> int:
         return self.num_vehicles * (self.num_steps + 1) * 3
 
     @property
-    def n_a(self) -> int:
-        return self.num_vehicles * self.num_steps * 3
-
-    @property
     def n_state(self) -> int:
-        """Number of p, v and a variables (slack variables come after them)."""
-        return 2 * self.n_p + self.n_a
+        """Number of p and v variables (slack variables come after them)."""
+        return 2 * self.n_p
 
     def p(self, i, k, d=0):
         return (np.asarray(i) * (self.num_steps + 1) + np.asarray(k)) * 3 + np.asarray(d)
@@ -59,92 +72,108 @@ class Layout:
     def v(self, i, k, d=0):
         return self.n_p + self.p(i, k, d)
 
-    def a(self, i, k, d=0):
-        return 2 * self.n_p + (np.asarray(i) * self.num_steps + np.asarray(k)) * 3 + np.asarray(d)
-
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Split ``x`` into p (N, K+1, 3), v (N, K+1, 3), a (N, K, 3)."""
+        """Split ``x`` into p (N, K+1, 3), v (N, K+1, 3) and the accelerations a (N, K, 3)."""
         N, K = self.num_vehicles, self.num_steps
         p = x[: self.n_p].reshape(N, K + 1, 3)
         v = x[self.n_p: 2 * self.n_p].reshape(N, K + 1, 3)
-        a = x[2 * self.n_p: self.n_state].reshape(N, K, 3)
-        return p, v, a
+        return p, v, np.diff(v, axis=1) / self.step_s
 
-    def pack(self, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
-        return np.concatenate([p.ravel(), v.ravel(), a.ravel()])
+    def pack(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.concatenate([p.ravel(), v.ravel()])
 
 
-def dynamics_rows(layout: Layout, step_s: float) -> sp.csr_matrix:
-    """Equality rows ``D x = 0`` of the discretised double integrator (eqs. 1-2)."""
-    N, K, h = layout.num_vehicles, layout.num_steps, float(step_s)
-    i, k, d = np.meshgrid(np.arange(N), np.arange(K), np.arange(3), indexing="ij")
-    i, k, d = i.ravel(), k.ravel(), d.ravel()
+def _steps(layout: Layout, first_k: int, last_k: int):
+    """Flat (i, k, d) index arrays over vehicles, steps ``first_k..last_k`` and axes."""
+    i, k, d = np.meshgrid(np.arange(layout.num_vehicles), np.arange(first_k, last_k + 1), np.arange(3),
+                          indexing="ij")
+    return i.ravel(), k.ravel(), d.ravel()
+
+
+def dynamics_rows(layout: Layout) -> sp.csr_matrix:
+    """Equality rows ``D x = 0``: ``p[k+1] - p[k] - h/2 (v[k] + v[k+1])`` for ``k = 0..K-1``
+    (eqs. 1-2 with ``a_k = (v[k+1] - v[k]) / h``)."""
+    h = float(layout.step_s)
+    i, k, d = _steps(layout, 0, layout.num_steps - 1)
     m = i.size
-    rows_p = np.arange(m)
-    rows_v = m + np.arange(m)
+    r = np.arange(m)
     one = np.ones(m)
-    rows = np.concatenate([rows_p, rows_p, rows_p, rows_p, rows_v, rows_v, rows_v])
-    cols = np.concatenate([
-        layout.p(i, k + 1, d), layout.p(i, k, d), layout.v(i, k, d), layout.a(i, k, d),
-        layout.v(i, k + 1, d), layout.v(i, k, d), layout.a(i, k, d),
-    ])
-    vals = np.concatenate([one, -one, -h * one, -0.5 * h * h * one, one, -one, -h * one])
-    return sp.csr_matrix((vals, (rows, cols)), shape=(2 * m, layout.n_state))
-
-
-def jerk_rows(layout: Layout) -> sp.csr_matrix:
-    """Rows ``a_k - a_{k-1}`` for ``k = 1..K-1`` (eq. 25; bounds ``+-h j_max`` are set by the caller)."""
-    N, K = layout.num_vehicles, layout.num_steps
-    i, k, d = np.meshgrid(np.arange(N), np.arange(1, K), np.arange(3), indexing="ij")
-    i, k, d = i.ravel(), k.ravel(), d.ravel()
-    m = i.size
-    rows = np.concatenate([np.arange(m), np.arange(m)])
-    cols = np.concatenate([layout.a(i, k, d), layout.a(i, k - 1, d)])
-    vals = np.concatenate([np.ones(m), -np.ones(m)])
+    rows = np.concatenate([r, r, r, r])
+    cols = np.concatenate([layout.p(i, k + 1, d), layout.p(i, k, d), layout.v(i, k, d), layout.v(i, k + 1, d)])
+    vals = np.concatenate([one, -one, -0.5 * h * one, -0.5 * h * one])
     return sp.csr_matrix((vals, (rows, cols)), shape=(m, layout.n_state))
 
 
-def jerk_bounds(layout: Layout, step_s: float, jerk_max_mps3: np.ndarray) -> np.ndarray:
-    """Upper bound ``h j_max`` (per axis) for every jerk row, in ``jerk_rows`` order."""
+def acceleration_rows(layout: Layout) -> sp.csr_matrix:
+    """Rows ``a_k = (v[k+1] - v[k]) / h`` for ``k = 0..K-1``, times ``ROW_SCALE`` (bounds from
+    ``acceleration_bounds``)."""
+    h = float(layout.step_s)
+    i, k, d = _steps(layout, 0, layout.num_steps - 1)
+    m = i.size
+    rows = np.concatenate([np.arange(m), np.arange(m)])
+    cols = np.concatenate([layout.v(i, k + 1, d), layout.v(i, k, d)])
+    vals = np.concatenate([np.full(m, 1.0 / h), np.full(m, -1.0 / h)]) * ROW_SCALE
+    return sp.csr_matrix((vals, (rows, cols)), shape=(m, layout.n_state))
+
+
+def jerk_rows(layout: Layout) -> sp.csr_matrix:
+    """Rows ``a_k - a_{k-1} = (v[k+1] - 2 v[k] + v[k-1]) / h`` for ``k = 1..K-1``, times
+    ``ROW_SCALE`` (eq. 25; bounds ``+-h j_max`` from ``jerk_bounds``)."""
+    h = float(layout.step_s)
+    i, k, d = _steps(layout, 1, layout.num_steps - 1)
+    m = i.size
+    r = np.arange(m)
+    rows = np.concatenate([r, r, r])
+    cols = np.concatenate([layout.v(i, k + 1, d), layout.v(i, k, d), layout.v(i, k - 1, d)])
+    vals = np.concatenate([np.full(m, 1.0 / h), np.full(m, -2.0 / h), np.full(m, 1.0 / h)]) * ROW_SCALE
+    return sp.csr_matrix((vals, (rows, cols)), shape=(m, layout.n_state))
+
+
+def jerk_bounds(layout: Layout, jerk_max_mps3: np.ndarray) -> np.ndarray:
+    """Upper bound ``h j_max`` (per axis, times ``ROW_SCALE``) of every jerk row, in ``jerk_rows`` order."""
     N, K = layout.num_vehicles, layout.num_steps
-    return np.tile(step_s * np.asarray(jerk_max_mps3, float), N * (K - 1))
+    return np.tile(layout.step_s * np.asarray(jerk_max_mps3, float), N * (K - 1)) * ROW_SCALE
 
 
-def state_bounds(layout: Layout, starts_m: np.ndarray, goals_m: np.ndarray, step_s: float,
-                 position_min_m, position_max_m, velocity_max_mps, acceleration_max_mps2,
-                 jerk_max_mps3) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds for every p, v, a variable: boundary conditions and boxes.
+def state_bounds(layout: Layout, starts_m: np.ndarray, goals_m: np.ndarray, position_min_m,
+                 position_max_m, velocity_max_mps) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds for every p and v variable: boundary conditions and boxes.
 
-    ``p_0 = p_1 = start`` (at rest with ``a_0 = 0``), ``p_K = goal``, ``v_0 = v_1 = v_K = 0``,
-    ``a_0 = 0``; boxes on the other samples; ``|a_{K-1}| <= min(a_max, h j_max)`` (the final
-    hover ``a_K = 0`` seen through the jerk limit).
+    ``p_0 = p_1 = start`` (at rest with ``a_0 = 0``), ``p_K = goal``, ``v_0 = v_1 = v_K = 0``;
+    boxes on the other samples.
     """
     N, K = layout.num_vehicles, layout.num_steps
     shape = (N, K + 1, 3)
     pmin = np.broadcast_to(np.asarray(position_min_m, float), shape).copy()
     pmax = np.broadcast_to(np.asarray(position_max_m, float), shape).copy()
     vmax = np.broadcast_to(np.asarray(velocity_max_mps, float), shape).copy()
-    amax = np.broadcast_to(np.asarray(acceleration_max_mps2, float), (N, K, 3)).copy()
     for k in (0, 1):
         pmin[:, k] = pmax[:, k] = starts_m
     pmin[:, K] = pmax[:, K] = goals_m
     vmin = -vmax
     for k in (0, 1, K):
         vmin[:, k] = vmax[:, k] = 0.0
-    amin = -amax
-    amin[:, 0] = amax[:, 0] = 0.0
-    last = np.minimum(amax[:, K - 1], step_s * np.asarray(jerk_max_mps3, float))
-    amax[:, K - 1], amin[:, K - 1] = last, -last
-    lower = np.concatenate([pmin.ravel(), vmin.ravel(), amin.ravel()])
-    upper = np.concatenate([pmax.ravel(), vmax.ravel(), amax.ravel()])
-    return lower, upper
+    return np.concatenate([pmin.ravel(), vmin.ravel()]), np.concatenate([pmax.ravel(), vmax.ravel()])
 
 
-def effort_hessian(layout: Layout, step_s: float, num_slack: int = 0) -> sp.csc_matrix:
-    """``P`` with ``x^T P x / 2 = h sum ||a||^2``: ``2h`` on every acceleration, zero elsewhere."""
-    diag = np.zeros(layout.n_state + num_slack)
-    diag[2 * layout.n_p: layout.n_state] = 2.0 * step_s
-    return sp.diags(diag, format="csc")
+def acceleration_bounds(layout: Layout, acceleration_max_mps2, jerk_max_mps3) -> np.ndarray:
+    """Upper bound of every acceleration row (the lower is its negative; times ``ROW_SCALE``), in
+    ``acceleration_rows`` order: ``a_max``, except ``a_0 = 0`` (hover at the start) and ``|a_{K-1}| <= min(a_max,
+    h j_max)`` (the final hover ``a_K = 0`` seen through the jerk limit)."""
+    N, K = layout.num_vehicles, layout.num_steps
+    amax = np.broadcast_to(np.asarray(acceleration_max_mps2, float), (N, K, 3)).copy()
+    amax[:, 0] = 0.0
+    amax[:, K - 1] = np.minimum(amax[:, K - 1], layout.step_s * np.asarray(jerk_max_mps3, float))
+    return amax.ravel() * ROW_SCALE
+
+
+def effort_hessian(layout: Layout, num_slack: int = 0) -> sp.csc_matrix:
+    """``P`` with ``x^T P x / 2 = h sum ||a||^2 = (1/h) sum ||v[k+1] - v[k]||^2``: ``(2/h) G^T G``
+    with ``G = h a`` the velocity differences."""
+    G = acceleration_rows(layout) * layout.step_s / ROW_SCALE
+    P = (2.0 / layout.step_s) * (G.T @ G)
+    P.resize((layout.n_state + num_slack, layout.n_state + num_slack))
+    return sp.csc_matrix(P)
 
 
 def effort(accelerations_mps2: np.ndarray, step_s: float) -> float:

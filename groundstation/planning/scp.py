@@ -40,9 +40,9 @@ import scipy.sparse as sp
 
 from groundstation.errors import InfeasibleError
 from groundstation.planning import collisions as col
-from groundstation.planning.dynamics import (Layout, dynamics_rows, effort, effort_hessian,
-                                             jerk_bounds, jerk_rows, project_end_conditions,
-                                             state_bounds)
+from groundstation.planning.dynamics import (Layout, acceleration_bounds, acceleration_rows,
+                                             dynamics_rows, effort, effort_hessian, jerk_bounds,
+                                             jerk_rows, project_end_conditions, state_bounds)
 from groundstation.planning.qp import QPProblem, solve_qp
 from groundstation.trajectory import integrate
 
@@ -430,24 +430,26 @@ def split_pair_rows(rows: SegmentRows, it: Iterate, step_s: float) -> SegmentRow
 class FleetQP:
     """Static QP pieces built once (dynamics, bounds, jerk) plus per-iteration separation rows.
 
-    Row order: dynamics equalities, one bound row per state variable, jerk rows, then per
+    Row order: dynamics equalities, one bound row per state variable, acceleration rows, jerk
+    rows (``dynamics.py``), then per
     iteration the separation rows followed by one bound row per slack. Slack variables follow
     the state variables.
     """
 
     def __init__(self, pb: PlanningProblem):
         self.pb = pb
-        self.layout = Layout(pb.num_vehicles, pb.num_steps)
+        self.layout = Layout(pb.num_vehicles, pb.num_steps, pb.step_s)
         L = self.layout
-        self.static_A = sp.vstack([dynamics_rows(L, pb.step_s), sp.identity(L.n_state, format="csr"),
-                                   jerk_rows(L)], format="csr")
-        self.n_dyn = 2 * pb.num_vehicles * pb.num_steps * 3
-        self.lower, self.upper = state_bounds(L, pb.starts_m, pb.goals_m, pb.step_s, pb.position_min_m,
-                                              pb.position_max_m, pb.velocity_max_mps,
-                                              pb.acceleration_max_mps2, pb.jerk_max_mps3)
-        jb = jerk_bounds(L, pb.step_s, pb.jerk_max_mps3)
-        self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -jb])
-        self.static_u = np.concatenate([np.zeros(self.n_dyn), self.upper, jb])
+        self.static_A = sp.vstack([dynamics_rows(L), sp.identity(L.n_state, format="csr"),
+                                   acceleration_rows(L), jerk_rows(L)], format="csr")
+        self.n_dyn = pb.num_vehicles * pb.num_steps * 3
+        self.lower, self.upper = state_bounds(L, pb.starts_m, pb.goals_m, pb.position_min_m,
+                                              pb.position_max_m, pb.velocity_max_mps)
+        ab = acceleration_bounds(L, pb.acceleration_max_mps2, pb.jerk_max_mps3)
+        jb = jerk_bounds(L, pb.jerk_max_mps3)
+        self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -ab, -jb])
+        self.static_u = np.concatenate([np.zeros(self.n_dyn), self.upper, ab, jb])
+        self.P = effort_hessian(L)
         self.n_static = self.static_A.shape[0]
         # interior positions (k = 2..K-1) get the trust region
         N, K = pb.num_vehicles, pb.num_steps
@@ -522,8 +524,9 @@ class FleetQP:
         l = np.concatenate([l, rhs, np.zeros(M)])
         u = np.concatenate([u, np.full(rhs.size, np.inf), np.full(M, np.inf)])
         q = np.concatenate([np.zeros(L.n_state), np.full(M, weight)])
-        P = effort_hessian(L, self.pb.step_s, M)
-        return QPProblem(P, q, A, l, u), soft, need[soft]
+        P = self.P.copy()
+        P.resize((L.n_state + M, L.n_state + M))
+        return QPProblem(sp.csc_matrix(P), q, A, l, u), soft, need[soft]
 
     def slack_guess(self, rows: SegmentRows, it: Iterate) -> np.ndarray:
         """Slack needed by the iterate itself: ``max_m (rhs - g . b_m)^+`` per segment."""
@@ -643,11 +646,11 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
                 cand = make_iterate(pb, *_reintegrate(pb, a_w))
                 if cand.violation < it.violation:
                     it = cand
-                    res = type("Warm", (), {"x": L.pack(it.p, it.v, it.a), "y": None, "rho": None,
+                    res = type("Warm", (), {"x": L.pack(it.p, it.v), "y": None, "rho": None,
                                             "iterations": res.iterations})()
     else:
         it = make_iterate(pb, *_reintegrate(pb, np.asarray(initial_a, float)))
-        res = type("Warm", (), {"x": L.pack(it.p, it.v, it.a), "y": None, "rho": None, "iterations": 0})()
+        res = type("Warm", (), {"x": L.pack(it.p, it.v), "y": None, "rho": None, "iterations": 0})()
     rho = settings.trust_region_m if settings.trust_region_m is not None else max(2.0 * R, 1.0)
     report(0, it, rho, True, 0, res.iterations, 1e-6)
     # OSQP's step size is not carried over from the first QP: without separation rows it settles
