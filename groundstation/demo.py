@@ -22,7 +22,8 @@ DEMO_MISSION = Path(__file__).resolve().parent.parent / "missions" / "demo.yaml"
 def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: str | None = None,
                  instance_base: int = 0, host: str = "127.0.0.1", as_json: bool = False, out=None) -> int:
     """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4)."""
-    from groundstation.mavlink.fleet import FlightOptions, RecorderProcess, fly, resolve_links
+    from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
+    from groundstation.mavlink.recorder_process import RecorderProcess
     from groundstation.mavlink.sim import SimFleet
     from groundstation.mission import load_mission
     from groundstation.planning import plan_mission

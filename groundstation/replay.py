@@ -166,14 +166,15 @@ def flown_tracks(flight: Flight) -> dict[str, Track]:
 
     From ``/mavlink/<id>/rx``: every LOCAL_POSITION_NED, converted to the mission frame with
     the vehicle's EKF origin as recorded (the ``EKF origin`` events) exactly as the flight did
-    (``fleet.FrameTransform``); positions before the origin was known are skipped when the
+    (``setpoints.FrameTransform``); positions before the origin was known are skipped when the
     mission has an ``origin``. Vehicles without raw frames (``--backend mavsdk``) use the decoded
     positions the recorder wrote (``/vehicles/<id>/state``, decimated).
     """
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-    from groundstation.mavlink.fleet import FrameTransform, GeoPoint
+    from groundstation.mavlink.fleet import GeoPoint
+    from groundstation.mavlink.setpoints import FrameTransform
 
     plan = flight.plan
     mission_origin = getattr(plan.mission, "origin", None) if plan is not None else None

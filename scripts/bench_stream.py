@@ -42,7 +42,8 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 os.environ.setdefault("MAVLINK20", "1")
 
-from groundstation.mavlink.fleet import Fleet, FlightOptions, RecorderProcess, fly, resolve_links  # noqa: E402
+from groundstation.mavlink.fleet import Fleet, FlightOptions, fly, resolve_links  # noqa: E402
+from groundstation.mavlink.recorder_process import RecorderProcess  # noqa: E402
 from groundstation.mission import Mission, Vehicle, mission_to_dict  # noqa: E402
 from groundstation.trajectory import Plan, Trajectory  # noqa: E402
 

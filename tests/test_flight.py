@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 from groundstation.errors import FlightAborted
-from groundstation.mavlink.fleet import FleetSampler, FlightOptions, FrameTransform, fly, resolve_links
+from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
+from groundstation.mavlink.setpoints import FleetSampler, FrameTransform
 from groundstation.mavlink.sim import SimFleet
 from groundstation.mission import Mission, Origin, Vehicle
 from groundstation.recording import FlightRecorder, read_flight, write_plan_mcap

@@ -8,15 +8,10 @@ plan, hold or land at the goals, report. Every ``FlightAborted`` (a silent vehic
 from its setpoint, Ctrl-C/SIGTERM, a failed step) runs one abort policy: every vehicle brakes to a
 hold at its current position, then the others land (or hold), and the reason names the vehicle.
 
-Streaming (DESIGN.md, frames): setpoints are ``Trajectory.sample`` exactly at each deadline's plan
-time (``FleetSampler`` does the same arithmetic for the whole fleet at once), converted from the
-mission's ENU to each vehicle's own local NED exactly once, here at the MAVLink edge
-(``FrameTransform``). When the mission has an ``origin`` and a vehicle reports its EKF origin
-(GPS_GLOBAL_ORIGIN), the conversion goes through WGS-84: both local frames are Cartesian tangent
-frames of the same ellipsoid, so mission ENU -> vehicle NED is an exact rigid motion
-``p_ned = A p_enu + b`` (rotation and offset computed once per vehicle through ECEF with pymap3d);
-velocities and accelerations rotate with ``A``. Without a mission origin the mission frame *is*
-each vehicle's local frame.
+Streaming (DESIGN.md, frames): setpoints are the plan sampled exactly at each deadline's plan
+time and converted from the mission's ENU into each vehicle's own local NED exactly once, at the
+MAVLink edge (``setpoints.py``). Recording runs off the critical path (``recorder_process.py``);
+the status table is ``status_view.py``.
 
 Threads: one ``LinkLoop`` thread does all I/O for the fleet (receive, GCS heartbeat at 1 Hz,
 setpoints at ``rate_hz`` on absolute deadlines, the watchdog); the flight thread (the caller)
@@ -31,7 +26,6 @@ import signal
 import sys
 import threading
 import time
-from collections import deque
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
@@ -46,6 +40,9 @@ from groundstation.mavlink.autopilots import (  # noqa: E402
     ONE_SHOT_MESSAGES, UNUSED_STREAMS, Autopilot, Command, autopilot_from_heartbeat,
     is_armed, is_vehicle_heartbeat, telemetry_rates_hz, yaw_from_heading_cdeg)
 from groundstation.mavlink.link import Link, LinkLoop, parse_url  # noqa: E402
+from groundstation.mavlink.recorder_process import RecorderProcess, _NullRecorder, _QueuedRecorder  # noqa: E402
+from groundstation.mavlink.setpoints import FleetSampler, FrameTransform  # noqa: E402
+from groundstation.mavlink.status_view import StatusView, battery_text  # noqa: E402
 from groundstation.trajectory import Plan  # noqa: E402
 
 M = mavlink2
@@ -156,107 +153,6 @@ def resolve_links(plan: Plan, connect: dict[str, str] | None = None,
             raise InputError(f"vehicles {out[pairs.index(pair)].vehicle_id} and {out[j].vehicle_id} "
                              f"both use system id {pair[1]} on {pair[0]}")
     return out
-
-
-# =============================================================================================
-# Frames and exact sampling
-# =============================================================================================
-
-
-def _ecef_rotation(lat_deg: float, lon_deg: float) -> np.ndarray:
-    """R with ``enu = R @ (ecef - ecef_origin)`` at a geodetic origin (WGS-84 tangent frame)."""
-    phi, lam = math.radians(lat_deg), math.radians(lon_deg)
-    sp, cp, sl, cl = math.sin(phi), math.cos(phi), math.sin(lam), math.cos(lam)
-    return np.array([[-sl, cl, 0.0], [-sp * cl, -sp * sl, cp], [cp * cl, cp * sl, sp]])
-
-
-_ENU_TO_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-
-
-@dataclass(frozen=True)
-class FrameTransform:
-    """Mission ENU -> one vehicle's local NED: ``p_ned = A @ p_enu + b``, vectors ``A @ v``.
-
-    ``A`` is orthonormal, so the inverse is ``p_enu = A.T @ (p_ned - b)``. The identity swap
-    (``north = y, east = x, down = -z``) when the mission frame is the vehicle's local frame.
-    """
-
-    A: np.ndarray
-    b: np.ndarray
-
-    @classmethod
-    def swap(cls) -> "FrameTransform":
-        return cls(_ENU_TO_NED.copy(), np.zeros(3))
-
-    @classmethod
-    def between(cls, mission_origin, vehicle_origin) -> "FrameTransform":
-        """Exact on WGS-84: mission ENU about ``mission_origin`` -> NED about ``vehicle_origin``."""
-        import pymap3d
-
-        if (float(mission_origin.lat_deg), float(mission_origin.lon_deg), float(mission_origin.alt_m)) == \
-                (float(vehicle_origin.lat_deg), float(vehicle_origin.lon_deg), float(vehicle_origin.alt_m)):
-            return cls.swap()
-        ra = _ecef_rotation(mission_origin.lat_deg, mission_origin.lon_deg)
-        rb = _ecef_rotation(vehicle_origin.lat_deg, vehicle_origin.lon_deg)
-        xa = np.array(pymap3d.geodetic2ecef(mission_origin.lat_deg, mission_origin.lon_deg, mission_origin.alt_m))
-        xb = np.array(pymap3d.geodetic2ecef(vehicle_origin.lat_deg, vehicle_origin.lon_deg, vehicle_origin.alt_m))
-        rot = rb @ ra.T
-        return cls(_ENU_TO_NED @ rot, _ENU_TO_NED @ (rb @ (xa - xb)))
-
-    def to_ned(self, p_enu) -> np.ndarray:
-        return self.A @ np.asarray(p_enu, float) + self.b
-
-    def vector_to_ned(self, v_enu) -> np.ndarray:
-        return self.A @ np.asarray(v_enu, float)
-
-    def to_enu(self, p_ned) -> np.ndarray:
-        return self.A.T @ (np.asarray(p_ned, float) - self.b)
-
-    def vector_to_enu(self, v_ned) -> np.ndarray:
-        return self.A.T @ np.asarray(v_ned, float)
-
-
-class FleetSampler:
-    """``Trajectory.sample`` for every vehicle of a plan at one time, in one numpy operation.
-
-    Same arithmetic as ``Trajectory.sample`` (``p = p_k + v_k tau + a_k tau^2 / 2``, ``v = v_k +
-    a_k tau``, ``a = a_k``; at the goal after ``T``), so the results are identical to the
-    per-vehicle call; the fleet call costs what one call does. Before 0 the vehicle is at rest at
-    its start and the acceleration is zero too (plans have ``a_0 = 0`` anyway, DESIGN.md).
-    """
-
-    def __init__(self, plan: Plan):
-        self.step_s = plan.step_s
-        self.K = plan.trajectories[0].num_steps
-        self.P = plan.positions_m()
-        self.V = plan.velocities_mps()
-        self.A = plan.accelerations_mps2()
-        self.A_held = self.A.copy()
-        self.A_held[:, -1] = 0.0
-        self._P, self._V, self._A = self.P.tolist(), self.V.tolist(), self.A_held.tolist()
-
-    def position(self, row: int, t_s: float) -> tuple[float, float, float]:
-        """Position only, of one vehicle, as Python floats (the same arithmetic, per axis)."""
-        h, K = self.step_s, self.K
-        k = min(max(int(math.floor(t_s / h + 1e-12)), 0), K)
-        tau = 0.0 if (t_s < 0 or k == K) else min(max(t_s - k * h, 0.0), h)
-        p, v, a = self._P[row][k], self._V[row][k], self._A[row][k]
-        return (p[0] + v[0] * tau + 0.5 * a[0] * tau * tau, p[1] + v[1] * tau + 0.5 * a[1] * tau * tau,
-                p[2] + v[2] * tau + 0.5 * a[2] * tau * tau)
-
-    def sample(self, t_s: float, rows=slice(None)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        h, K = self.step_s, self.K
-        k = min(max(int(math.floor(t_s / h + 1e-12)), 0), K)
-        tau = min(max(t_s - k * h, 0.0), h)
-        if t_s < 0 or k == K:
-            tau = 0.0
-        a = self.A_held[rows, k]
-        v0 = self.V[rows, k]
-        p = self.P[rows, k] + v0 * tau + 0.5 * a * tau * tau
-        v = v0 + a * tau
-        if t_s < 0:  # at rest at the start: no feed-forward before the plan begins
-            return p, v, np.zeros_like(a)
-        return p, v, a.copy()
 
 
 # =============================================================================================
@@ -458,230 +354,6 @@ def _open_vehicle_links(links: list[VehicleLink], signing_key: bytes | None) -> 
 # =============================================================================================
 # The fleet: state, I/O callbacks, and the flight steps
 # =============================================================================================
-
-
-class _QueuedRecorder:
-    """Hands recording calls to a writer thread, so the I/O thread never waits for the file.
-
-    (``FlightRecorder`` is thread-safe but flushes and fsyncs under its lock once a second; a
-    setpoint deadline must not wait for a disk.) The writer also stays out of the I/O thread's
-    way in Python's GIL: it works in short slices between the I/O loop's deadlines
-    (``next_deadline()``), so a send group is never kept waiting for the interpreter while a
-    chunk of MCAP is being built. ``close()`` drains everything queued.
-    """
-
-    #: Quiet time kept free before each deadline, and the most the writer does in one go.
-    GUARD_S = 0.0015
-    SLICE = 16
-
-    def __init__(self, recorder, next_deadline=None):
-        self._rec = recorder
-        self._q: "deque" = deque()
-        self._next_deadline = next_deadline or (lambda: None)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._drain_loop, name="recorder-queue", daemon=True)
-        self._thread.start()
-
-    def mavlink(self, vehicle_id, direction, raw, t_ns):
-        self._q.append((self._rec.mavlink, (vehicle_id, direction, raw, t_ns), None))
-
-    def position(self, vehicle_id, t_ns, position_enu_m, velocity_enu_mps=None, setpoint_enu_m=None):
-        self._q.append((self._rec.position, (vehicle_id, t_ns, position_enu_m, velocity_enu_mps,
-                                             setpoint_enu_m), None))
-
-    def fix(self, vehicle_id, t_ns, lat_deg, lon_deg, alt_m):
-        self._q.append((self._rec.fix, (vehicle_id, t_ns, lat_deg, lon_deg, alt_m), None))
-
-    def event(self, t_ns, kind, vehicle_id, message, **data):
-        self._q.append((self._rec.event, (t_ns, kind, vehicle_id, message), data))
-
-    def _drain(self, polite: bool = True) -> None:
-        q = self._q
-        monotonic = time.monotonic
-        while q:
-            if polite:
-                deadline = self._next_deadline()
-                if deadline is not None:
-                    wait = deadline - monotonic()
-                    if 0.0 < wait < self.GUARD_S:
-                        time.sleep(wait + 0.0005)  # let the I/O thread have the interpreter
-            for _ in range(self.SLICE):
-                if not q:
-                    break
-                fn, args, kwargs = q.popleft()
-                try:
-                    fn(*args, **kwargs) if kwargs else fn(*args)
-                except Exception:  # noqa: BLE001 - a bad record must not stop the flight
-                    pass
-
-    def _drain_loop(self) -> None:
-        while not self._stop.wait(0.02):
-            self._drain()
-        self._drain(polite=False)
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(5.0)
-        self._drain(polite=False)
-
-
-class RecorderProcess:
-    """A ``FlightRecorder`` running in a child process, with the same methods.
-
-    The flight's own process only appends records to a list; a sender thread ships them every
-    ``batch_s`` (20 ms) as one pickled batch down the child's stdin, and the child writes them
-    with ``FlightRecorder`` (MCAP chunks, zstd, fsync once a second). Encoding MCAP costs about
-    8 us per frame and 70 us per decoded position in Python; in the child it competes neither
-    for the flight's interpreter lock nor for its deadlines (200 vehicles at 20 Hz: p99 send
-    error 2 ms instead of 20 ms, docs/performance.md).
-
-    The child ignores SIGINT and SIGTERM (Ctrl-C reaches the whole process group; the flight
-    handles it and then closes the recording) and finishes the file when its stdin closes: after
-    ``close()``, and also when the flight's process dies, even by ``kill -9``, so such a file
-    then has its summary and footer too (minus the last batch in flight).
-    """
-
-    def __init__(self, path, plan, batch_s: float = 0.02):
-        import pickle
-        import subprocess
-
-        self.path = str(path)
-        self._pickle = pickle
-        env = dict(os.environ)
-        root = str(__import__("pathlib").Path(__file__).resolve().parents[2])
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-        self._proc = subprocess.Popen(
-            [sys.executable, "-c", "from groundstation.mavlink.fleet import _recorder_child; _recorder_child()"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
-        self._send(("open", self.path, plan))
-        answer = self._proc.stdout.readline().decode("utf-8", "replace").strip()
-        if answer != "ok":
-            self._proc.wait(5)
-            raise InputError(answer or f"{self.path}: the recorder process did not start")
-        self._buf: deque = deque()
-        self._stop = threading.Event()
-        self._batch_s = float(batch_s)
-        self._lock = threading.Lock()
-        self._thread = threading.Thread(target=self._ship_loop, name="recorder-ship", daemon=True)
-        self._thread.start()
-
-    def _send(self, obj) -> None:
-        data = self._pickle.dumps(obj, protocol=self._pickle.HIGHEST_PROTOCOL)
-        self._proc.stdin.write(len(data).to_bytes(4, "little") + data)
-        self._proc.stdin.flush()
-
-    def mavlink(self, vehicle_id, direction, raw, t_ns):
-        self._buf.append((0, vehicle_id, direction, raw, t_ns))
-
-    def position(self, vehicle_id, t_ns, position_enu_m, velocity_enu_mps=None, setpoint_enu_m=None):
-        self._buf.append((1, vehicle_id, t_ns, tuple(map(float, position_enu_m)),
-                          None if velocity_enu_mps is None else tuple(map(float, velocity_enu_mps)),
-                          None if setpoint_enu_m is None else tuple(map(float, setpoint_enu_m))))
-
-    def fix(self, vehicle_id, t_ns, lat_deg, lon_deg, alt_m):
-        self._buf.append((2, vehicle_id, t_ns, float(lat_deg), float(lon_deg), float(alt_m)))
-
-    def event(self, t_ns, kind, vehicle_id, message, **data):
-        self._buf.append((3, t_ns, kind, vehicle_id, message, data))
-
-    def _ship(self) -> None:
-        buf = self._buf
-        items = [buf.popleft() for _ in range(len(buf))]
-        if items:
-            with self._lock:
-                try:
-                    self._send(("batch", items))
-                except (BrokenPipeError, OSError, ValueError):
-                    pass  # the child is gone: nothing more can be recorded
-
-    def _ship_loop(self) -> None:
-        while not self._stop.wait(self._batch_s):
-            self._ship()
-
-    def cpu_s(self) -> float:
-        """User + system CPU seconds the child has used so far (Linux /proc; 0 elsewhere)."""
-        try:
-            fields = open(f"/proc/{self._proc.pid}/stat").read().rsplit(")", 1)[1].split()
-            return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-        except (OSError, IndexError, ValueError):
-            return 0.0
-
-    def close(self) -> None:
-        """Ship what is left, let the child finish the file, wait for it. Safe to call twice."""
-        if self._proc.stdin.closed:
-            return
-        self._stop.set()
-        self._thread.join(5.0)
-        self._ship()
-        try:
-            self._proc.stdin.close()
-        except OSError:
-            pass
-        try:
-            self._proc.wait(30)
-        except Exception:  # noqa: BLE001 - never hang the exit on the recorder
-            self._proc.kill()
-
-    def __enter__(self) -> "RecorderProcess":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-
-def _recorder_child() -> None:
-    """The child of ``RecorderProcess``: length-prefixed pickles on stdin -> ``FlightRecorder``."""
-    import pickle
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    from groundstation.errors import GroundstationError
-    from groundstation.recording import FlightRecorder
-
-    stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
-
-    def read():
-        head = stdin.read(4)
-        if len(head) < 4:
-            return None
-        data = stdin.read(int.from_bytes(head, "little"))
-        return pickle.loads(data) if data else None
-
-    first = read()
-    try:
-        rec = FlightRecorder(first[1], first[2])
-    except (GroundstationError, OSError) as e:
-        stdout.write(f"{e}\n".encode())
-        stdout.flush()
-        return
-    stdout.write(b"ok\n")
-    stdout.flush()
-    calls = (rec.mavlink, rec.position, rec.fix)
-    try:
-        while True:
-            try:
-                msg = read()
-            except (EOFError, pickle.UnpicklingError, ValueError):
-                break
-            if msg is None:
-                break
-            for item in msg[1]:
-                try:
-                    if item[0] == 3:
-                        rec.event(item[1], item[2], item[3], item[4], **item[5])
-                    else:
-                        calls[item[0]](*item[1:])
-                except Exception:  # noqa: BLE001 - one bad record must not lose the rest
-                    pass
-    finally:
-        rec.close()
-
-
-class _NullRecorder:
-    def mavlink(self, *a, **k): pass
-    def position(self, *a, **k): pass
-    def fix(self, *a, **k): pass
-    def event(self, *a, **k): pass
 
 
 class Fleet:
@@ -1244,7 +916,7 @@ class Fleet:
             problems = self.readiness(v)
             checks.append(Check(v.id, "ready", not problems, "; ".join(problems) or
                                 f"{v.autopilot.name}, mode {v.mode}, battery "
-                                f"{_fmt_battery(v)}" + (", EKF origin known" if v.ekf_origin else "")))
+                                f"{battery_text(v)}" + (", EKF origin known" if v.ekf_origin else "")))
             if v.battery_pct is not None:
                 checks.append(Check(v.id, "battery", v.battery_pct >= self.opt.min_battery_pct,
                                     f"{v.battery_pct:.0f} % (minimum {self.opt.min_battery_pct:.0f} %)"))
@@ -1525,122 +1197,12 @@ def _result_name(result) -> str:
     return names[result].name if result in names else str(result)
 
 
-def _fmt_battery(v: VehicleState) -> str:
-    if v.battery_pct is not None:
-        return f"{v.battery_pct:.0f} %"
-    return f"{v.battery_v:.1f} V" if v.battery_v is not None else "?"
-
-
 def _z(v: VehicleState) -> str:
     return "?" if v.position_enu is None else f"{v.position_enu[2]:.2f} m"
 
 
 def _dist(v: VehicleState, p) -> str:
     return "?" if v.position_enu is None else f"{np.linalg.norm(v.position_enu - p):.2f} m"
-
-
-# =============================================================================================
-# Status on stderr
-# =============================================================================================
-
-
-class StatusView:
-    """A live table per vehicle (rich, on a TTY) or a progress line every few seconds."""
-
-    MAX_ROWS = 24
-
-    def __init__(self, fleet: Fleet, mode: str, out):
-        self.fleet = fleet
-        self.out = out
-        tty = hasattr(out, "isatty") and out.isatty()
-        self.mode = ("live" if tty else "lines") if mode == "auto" else mode
-        self._live = None
-        self._last = 0.0
-        self._console = None
-        if self.mode == "live":
-            try:
-                from rich.console import Console
-                from rich.live import Live
-
-                self._console = Console(file=out)
-                self._live = Live(self._table(), console=self._console, refresh_per_second=4,
-                                  transient=False)
-                self._live.start()
-            except Exception:  # noqa: BLE001 - fall back to plain lines
-                self.mode = "lines"
-
-    def say(self, text: str) -> None:
-        if self.mode == "off":
-            return
-        if self._live is not None:
-            self._live.console.print(text)
-        else:
-            print(f"[gs] {text}", file=self.out, flush=True)
-
-    def _rows(self):
-        f = self.fleet
-        now = time.monotonic()
-        rows = []
-        for v in f.vehicles:
-            hb = "-" if v.last_rx is None else f"{now - v.last_rx:.1f}s"
-            err = "-"
-            if v.position_enu is not None and v.stream == "plan" and f.t0 is not None:
-                sp = f.sampler.sample(now - f.t0, v.index)[0]
-                err = f"{np.linalg.norm(v.position_enu - sp):.2f}"
-            elif v.position_enu is not None and v.stream == "hold" and v.hold_ned is not None:
-                err = f"{np.linalg.norm(v.position_ned - v.hold_ned):.2f}"
-            rows.append((v.id, hb, v.mode, "armed" if v.armed else "-", err, _fmt_battery(v),
-                         "LOST" if v.lost else ""))
-        return rows
-
-    def _table(self):
-        from rich.table import Table
-
-        t = Table(title=self._title(), expand=False)
-        for col in ("vehicle", "link age", "mode", "armed", "pos err m", "battery", "note"):
-            t.add_column(col)
-        rows = self._rows()
-        for r in rows[: self.MAX_ROWS]:
-            t.add_row(*r)
-        if len(rows) > self.MAX_ROWS:
-            t.add_row(f"... {len(rows) - self.MAX_ROWS} more", "", "", "", "", "", "")
-        return t
-
-    def _title(self) -> str:
-        f = self.fleet
-        if f.t0 is None:
-            return "groundstation: preparing"
-        t = time.monotonic() - f.t0
-        return f"groundstation: plan time {t:+.1f} s of {f.plan.duration_s:.1f} s"
-
-    def update(self) -> None:
-        now = time.monotonic()
-        if self.mode == "live" and self._live is not None:
-            if now - self._last >= 0.25:
-                self._last = now
-                self._live.update(self._table())
-        elif self.mode == "lines" and now - self._last >= 2.0:
-            self._last = now
-            rows = self._rows()
-            worst = max((r for r in rows if r[4] != "-"), key=lambda r: float(r[4]), default=None)
-            armed = sum(1 for r in rows if r[3] == "armed")
-            modes = sorted({r[2] for r in rows})
-            line = f"{self._title()}: {armed}/{len(rows)} armed, modes {','.join(modes)}"
-            if worst is not None:
-                line += f", worst position error {worst[4]} m ({worst[0]})"
-            lost = [r[0] for r in rows if r[6]]
-            if lost:
-                line += f", LOST {','.join(lost)}"
-            print(f"[gs] {line}", file=self.out, flush=True)
-
-    def close(self) -> None:
-        if self._live is not None:
-            try:
-                self._live.update(self._table())
-                self._live.stop()
-            except Exception:  # noqa: BLE001
-                pass
-            self._live = None
 
 
 # =============================================================================================

@@ -173,7 +173,6 @@ def closest_approach(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float,
     ``search_radius_m`` (default: no limit beyond what the KD-tree search needs) are not
     examined for the minimum; with two or fewer vehicles or none near, distance is ``inf``.
     """
-    N = p.shape[0]
     r = search_radius_m if search_radius_m is not None else radius_m
     i, j, k = candidate_pair_segments(p, v, step_s, r, scale)
     if i.size == 0:

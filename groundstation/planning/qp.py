@@ -157,7 +157,7 @@ def _solve_qpsolvers(pb: QPProblem, name: str, x0, eps) -> QPResult:
         kwargs = dict(eps_abs=eps, eps_rel=eps)
     try:
         sol = qpsolvers.solve_problem(problem, solver=name, initvals=x0, **kwargs)
-    except Exception as e:  # solver-specific failures: report, don't crash the SCP loop
+    except Exception:  # solver-specific failures: report, don't crash the SCP loop
         return QPResult(None, None, "failed", 0, time.perf_counter() - t0)
     dt = time.perf_counter() - t0
     if sol.x is None or not np.all(np.isfinite(sol.x)):
