@@ -69,7 +69,8 @@ class SCPSettings:
     #: while the worst violation exceeds this fraction of R, QPs are solved to 1e-2 only
     coarse_violation_fraction: float = 0.25
     #: OSQP tolerance (eps_abs = eps_rel) of the QPs: coarse while far from feasible, then
-    #: ``qp_eps`` while the effort still changes by more than 1 % per iteration, then final
+    #: ``qp_eps`` while the effort still changes by more than 1 % per iteration, then final (and
+    #: final while the worst violation is below 1 % of R)
     qp_eps_coarse: float = 1e-2
     qp_eps: float = 1e-3
     qp_eps_final: float = 1e-4
@@ -673,7 +674,9 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         if it.max_violation_m > settings.coarse_violation_fraction * R:
             eps = settings.qp_eps_coarse  # far from feasible: the QP only has to point the way
         elif it.max_violation_m > 0 and it.max_violation_m < 1e-2 * R:
-            eps = 1e-5
+            # nearly safe: close the last millimetres accurately (at 1e-5 one QP of the 32-swap
+            # took 4,475 ADMM iterations; at 1e-4 the whole plan took 1,425)
+            eps = settings.qp_eps_final
         margin = settings.prune_margin_factor * min(rho, R)
         ci, cj, ck = col.candidate_pair_segments(it.p, it.v, pb.step_s, R_eff + margin, pb.scale)
         dist, _ = col.pair_segment_distances(it.p, it.v, it.a, pb.step_s, ci, cj, ck, pb.scale)
