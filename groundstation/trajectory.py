@@ -90,7 +90,7 @@ class Trajectory:
         p = self.position_m[k] + v0 * tau + 0.5 * a * tau * tau
         v = v0 + a * tau
         a = a.copy()
-        a[k == K] = 0.0
+        a[(k == K) | (t < 0)] = 0.0  # at rest: no feed-forward before the start or after the goal
         if scalar:
             return p[0], v[0], a[0]
         return p, v, a

@@ -88,6 +88,18 @@ def test_closed_form_positions_equal_forward_simulation():
     np.testing.assert_allclose(p2[-1] + [1.0, -2.0, 3.0], tr.position_m[-1])
 
 
+def test_sampling_outside_the_plan_is_at_rest_at_the_start_or_the_goal():
+    a = np.zeros((10, 3))
+    a[0] = [1.0, -2.0, 0.5]  # a hand-built trajectory need not hover at k = 0
+    a[5] = [-1.0, 2.0, -0.5]
+    tr = Trajectory.from_accelerations("x", [1.0, 2.0, 3.0], a, 0.1)
+    for t, end in ((-0.5, 0), (-1e-9, 0), (tr.duration_s + 2.0, -1)):
+        p, v, acc = tr.sample(t)
+        np.testing.assert_allclose(p, tr.position_m[end])
+        np.testing.assert_allclose(v, tr.velocity_mps[end])
+        assert np.all(acc == 0.0), (t, acc)
+
+
 def test_exact_segment_minimum_matches_dense_sampling():
     rng = np.random.default_rng(2)
     d0, dv, da = rng.normal(size=(500, 3)), rng.normal(size=(500, 3)), 4 * rng.normal(size=(500, 3))
