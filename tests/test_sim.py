@@ -492,14 +492,21 @@ def test_px4_offboard_loss_holds_then_lands_and_disarms():
     with Sim(mission([0, 0, 1]), autopilot="px4", instance_base=k,
                   params={"COM_FAIL_ACT_T": 0.5, "COM_DISARM_LAND": 0.3}) as fleet:
         gcs = Gcs(fleet)
-        send = lambda: gcs.setpoint((0, 0, -0.5), mask=POSITION_ONLY)  # noqa: E731
+        last_sent = [0.0]
+
+        def send():
+            gcs.setpoint((0, 0, -0.5), mask=POSITION_ONLY)
+            last_sent[0] = time.monotonic()
+
         for _ in range(11):
             send()
             time.sleep(0.1)
         gcs.command(ML.MAV_CMD_DO_SET_MODE, 1, PX4_OFFBOARD)
         gcs.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         gcs.wait("LOCAL_POSITION_NED", lambda m: m.z < -0.3, timeout=4.0, during=send)
-        t_lost = time.monotonic()  # the ground station stops streaming (COM_OF_LOSS_T = 1 s)
+        # the ground station stops streaming (COM_OF_LOSS_T = 1 s): the loss counts from the last
+        # setpoint sent, which can be up to one send interval before the wait above returned
+        t_lost = last_sent[0]
         gcs.wait("STATUSTEXT", lambda m: "offboard" in m.text and "holding" in m.text, timeout=2.0)
         assert 0.95 < time.monotonic() - t_lost < 1.2
         hb = gcs.fresh_heartbeat()
