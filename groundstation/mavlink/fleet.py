@@ -421,11 +421,7 @@ class Fleet:
     def _next_deadline(self) -> float | None:
         """The I/O loop's next deadline (monotonic s), read from any thread."""
         loop = getattr(self, "loop", None)
-        jobs = loop._jobs if loop is not None else None
-        try:
-            return jobs[0].deadline if jobs else None
-        except IndexError:
-            return None
+        return loop.next_deadline() if loop is not None else None
 
     # --- lifecycle ----------------------------------------------------------------------------
     #: Vehicles per send group. A big fleet's setpoints go out in groups spread evenly over the

@@ -366,6 +366,13 @@ class LinkLoop:
         self.call_soon(add)
         return job
 
+    def next_deadline(self) -> float | None:
+        """The earliest job deadline (monotonic s), or None; safe to read from any thread."""
+        try:
+            return self._jobs[0].deadline if self._jobs else None
+        except IndexError:  # emptied by the loop thread in between
+            return None
+
     def call_soon(self, fn: Callable[[], None]) -> None:
         self._soon.append(fn)
         if threading.get_ident() != self.ident:

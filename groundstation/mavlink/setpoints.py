@@ -87,26 +87,26 @@ class FleetSampler:
         self.K = plan.trajectories[0].num_steps
         self.P = plan.positions_m()
         self.V = plan.velocities_mps()
-        self.A = plan.accelerations_mps2()
-        self.A_held = self.A.copy()
+        self.A_held = plan.accelerations_mps2().copy()  # held: zero at the goal (k = K)
         self.A_held[:, -1] = 0.0
         self._P, self._V, self._A = self.P.tolist(), self.V.tolist(), self.A_held.tolist()
 
-    def position(self, row: int, t_s: float) -> tuple[float, float, float]:
-        """Position only, of one vehicle, as Python floats (the same arithmetic, per axis)."""
+    def _step(self, t_s: float) -> tuple[int, float]:
+        """Step ``k`` holding ``t_s`` and the time ``tau`` into it (0 before the start and at the goal)."""
         h, K = self.step_s, self.K
         k = min(max(int(math.floor(t_s / h + 1e-12)), 0), K)
         tau = 0.0 if (t_s < 0 or k == K) else min(max(t_s - k * h, 0.0), h)
+        return k, tau
+
+    def position(self, row: int, t_s: float) -> tuple[float, float, float]:
+        """Position only, of one vehicle, as Python floats (the same arithmetic, per axis)."""
+        k, tau = self._step(t_s)
         p, v, a = self._P[row][k], self._V[row][k], self._A[row][k]
         return (p[0] + v[0] * tau + 0.5 * a[0] * tau * tau, p[1] + v[1] * tau + 0.5 * a[1] * tau * tau,
                 p[2] + v[2] * tau + 0.5 * a[2] * tau * tau)
 
     def sample(self, t_s: float, rows=slice(None)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        h, K = self.step_s, self.K
-        k = min(max(int(math.floor(t_s / h + 1e-12)), 0), K)
-        tau = min(max(t_s - k * h, 0.0), h)
-        if t_s < 0 or k == K:
-            tau = 0.0
+        k, tau = self._step(t_s)
         a = self.A_held[rows, k]
         v0 = self.V[rows, k]
         p = self.P[rows, k] + v0 * tau + 0.5 * a * tau * tau

@@ -167,13 +167,11 @@ def acceleration_bounds(layout: Layout, acceleration_max_mps2, jerk_max_mps3) ->
     return amax.ravel() * ROW_SCALE
 
 
-def effort_hessian(layout: Layout, num_slack: int = 0) -> sp.csc_matrix:
+def effort_hessian(layout: Layout) -> sp.csc_matrix:
     """``P`` with ``x^T P x / 2 = h sum ||a||^2 = (1/h) sum ||v[k+1] - v[k]||^2``: ``(2/h) G^T G``
     with ``G = h a`` the velocity differences."""
     G = acceleration_rows(layout) * layout.step_s / ROW_SCALE
-    P = (2.0 / layout.step_s) * (G.T @ G)
-    P.resize((layout.n_state + num_slack, layout.n_state + num_slack))
-    return sp.csc_matrix(P)
+    return sp.csc_matrix((2.0 / layout.step_s) * (G.T @ G))
 
 
 def effort(accelerations_mps2: np.ndarray, step_s: float) -> float:

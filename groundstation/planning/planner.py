@@ -85,8 +85,8 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
 
     ``method``: ``scp`` (joint SCP, the seed formulation), ``split`` (SCP with each pair row split
     between the two vehicles), ``hybrid`` (split until collision-free, then joint), ``decoupled``
-    (prioritised SCP), or ``auto`` (``scp`` for small fleets, ``hybrid`` for large ones, the others
-    as fallbacks). Whatever the method, the result is
+    (prioritised SCP), ``roundabout`` (hybrid from the roundabout warm start), or ``auto``
+    (``scp`` for small fleets, ``roundabout`` for large ones, the others as fallbacks). Whatever the method, the result is
     verified independently (``verify.py``) before it is returned; a failing method falls back to
     the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
     when the limits make a vehicle's move impossible or no method finds a safe plan.

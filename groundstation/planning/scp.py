@@ -525,9 +525,8 @@ class FleetQP:
         l = np.concatenate([l, rhs, np.zeros(M)])
         u = np.concatenate([u, np.full(rhs.size, np.inf), np.full(M, np.inf)])
         q = np.concatenate([np.zeros(L.n_state), np.full(M, weight)])
-        P = self.P.copy()
-        P.resize((L.n_state + M, L.n_state + M))
-        return QPProblem(sp.csc_matrix(P), q, A, l, u), soft, need[soft]
+        P = sp.block_diag((self.P, sp.csc_matrix((M, M))), format="csc")  # slacks: no quadratic term
+        return QPProblem(P, q, A, l, u), soft, need[soft]
 
     def slack_guess(self, rows: SegmentRows, it: Iterate) -> np.ndarray:
         """Slack needed by the iterate itself: ``max_m (rhs - g . b_m)^+`` per segment."""
