@@ -195,15 +195,20 @@ def _start_upload(tmp_path, plan, base, *extra):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(), cwd=REPO)
 
 
-def _wait_for_plan_start(sim: SimFleet, proc, timeout_s: float = 30.0) -> None:
-    """Until every simulated vehicle is in OFFBOARD (the upload is streaming the plan)."""
+def _wait_until_mid_plan(sim: SimFleet, plan: Plan, proc, progress_m: float = 0.4,
+                         timeout_s: float = 40.0) -> None:
+    """Until every simulated vehicle has flown ``progress_m`` of its planned move (ground truth,
+    not the mode: in OFFBOARD the upload may still be taking off or waiting for the start)."""
+    starts, goals = plan.positions_m()[:, 0], plan.positions_m()[:, -1]
+    unit = (goals - starts) / np.linalg.norm(goals - starts, axis=1, keepdims=True)
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         assert proc.poll() is None, proc.communicate()
-        if all(s.mode == "OFFBOARD" for s in sim.snapshot()):
+        p = np.array([s.position_enu_m for s in sim.snapshot()])
+        if np.all(np.einsum("ij,ij->i", p - starts, unit) > progress_m):
             return
-        time.sleep(0.05)
-    raise AssertionError("the upload never reached OFFBOARD")
+        time.sleep(0.02)
+    raise AssertionError("the vehicles never got under way on the plan")
 
 
 def test_silent_vehicle_makes_the_others_hold_and_land_and_upload_exits_4(tmp_path):
@@ -246,8 +251,7 @@ def test_sigint_runs_the_abort_and_leaves_a_finished_recording(tmp_path):
     plan = lanes_plan(duration_s=6.0)
     with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST) as sim:
         proc = _start_upload(tmp_path, plan, base)
-        _wait_for_plan_start(sim, proc)
-        time.sleep(2.5)  # mid-plan (1.5 s lead, then 1 s into the 6 s plan)
+        _wait_until_mid_plan(sim, plan, proc)  # about 1.4 s into the 6 s plan
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
         assert landed(sim, plan.ids)
@@ -265,8 +269,7 @@ def test_kill_9_leaves_a_readable_recording(tmp_path):
     plan = lanes_plan(duration_s=6.0)
     with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST) as sim:
         proc = _start_upload(tmp_path, plan, base)
-        _wait_for_plan_start(sim, proc)
-        time.sleep(2.5)
+        _wait_until_mid_plan(sim, plan, proc)
         killed_ns = time.time_ns()
         proc.kill()
         proc.communicate(timeout=10)
