@@ -41,6 +41,11 @@ class InfeasibleError(GroundstationError):
     exit_code = 3
 
 
+class LimitsInfeasibleError(InfeasibleError):
+    """The limits alone (position box, velocity, acceleration, jerk) admit no rest-to-rest
+    trajectory for some vehicle: no planning method can do better (exit 3)."""
+
+
 class FlightAborted(GroundstationError):
     """A flight was aborted (exit 4); the message gives the reason (which vehicle, what happened)."""
 

@@ -14,7 +14,9 @@ from groundstation.errors import InfeasibleError
 from groundstation.mission import Mission, Vehicle, mission_to_dict
 from groundstation.planning import plan_mission
 from groundstation.planning.assignment import assign_goals
+from groundstation.planning.decoupled import solve_decoupled
 from groundstation.planning.duration import with_duration
+from groundstation.planning.planner import problem_from_mission
 from groundstation.planning.verify import verify_plan
 from groundstation.scenarios import TRANSITION_RADIUS_M, transition_mission
 
@@ -44,7 +46,7 @@ def test_transition_generator_is_deterministic():
     assert not np.array_equal(a.starts_m, transition_mission(8, 8).starts_m)
 
 
-@pytest.mark.parametrize("method", ["scp", "split", "decoupled"])
+@pytest.mark.parametrize("method", ["scp", "split", "decoupled", "refine"])
 def test_each_method_returns_a_verified_plan_or_a_clear_failure(method):
     m = transition_mission(6, 11)
     try:
@@ -54,6 +56,19 @@ def test_each_method_returns_a_verified_plan_or_a_clear_failure(method):
         return
     assert plan.stats["method"] == method
     assert verify_plan(plan).ok
+
+
+def test_decoupled_repairs_a_vehicle_boxed_in_by_higher_priorities():
+    """transition_mission(8, 1): with fixed priorities one vehicle finds no way past those planned
+    before it; re-planned jointly with the one it conflicts with, the fleet plans and verifies."""
+    pb = problem_from_mission(transition_mission(8, 1))
+    with pytest.raises(InfeasibleError, match="apart"):
+        solve_decoupled(pb, max_group=1)
+    stages = []
+    solve_decoupled(pb, progress=stages.append)
+    assert stages[-1]["repairs"] >= 1
+    plan = plan_mission(transition_mission(8, 1), method="decoupled")
+    assert plan.stats["method"] == "decoupled" and verify_plan(plan).ok
 
 
 def test_assign_goals_minimises_squared_distance_and_is_recorded():

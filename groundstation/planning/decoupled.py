@@ -6,6 +6,13 @@ fixed moving obstacles, so each QP has one vehicle's variables (its KKT factoris
 its cost does not grow with N). Optional Gauss-Seidel sweeps then re-plan each vehicle against
 all the others' current plans, which can only lower its own effort while staying safe.
 
+Repair (the classic failure of fixed priorities is a vehicle that cannot get out of the way of
+those planned before it: a nearly stationary one in the middle of a crowd): when a vehicle's
+subproblem finds no safe plan, the planned vehicle it comes closest to joins it and the two are
+re-planned *jointly* against everyone else (a small joint SCP that shares the avoidance); if that
+fails too, the next conflicting vehicle joins, up to ``MAX_GROUP`` vehicles. The planned set stays
+mutually collision-free throughout: a group is planned against all planned vehicles outside it.
+
 The result is collision-free in continuous time when every subproblem succeeds; the caller
 verifies it independently all the same.
 """
@@ -17,23 +24,33 @@ from dataclasses import replace
 
 import numpy as np
 
-from groundstation.errors import InfeasibleError
+from groundstation.errors import InfeasibleError, LimitsInfeasibleError
+from groundstation.planning import collisions as col
 from groundstation.planning.scp import (FleetQP, Iterate, PlanningProblem, SCPResult, SCPSettings,
-                                        SegmentRows, _reintegrate, diagnose_limits, solve_scp)
+                                        SegmentRows, _reintegrate, diagnose_limits, make_iterate,
+                                        solve_scp)
 from groundstation.planning.dynamics import Layout
 from groundstation.planning.qp import solve_qp
 
 
 def own_optima(pb: PlanningProblem, settings: SCPSettings) -> np.ndarray:
-    """Each vehicle's minimum-effort trajectory ignoring the others: (N, K, 3) accelerations."""
-    fq = FleetQP(replace(pb, others=(), other_ids=()))
+    """Each vehicle's minimum-effort trajectory ignoring the others: (N, K, 3) accelerations.
+
+    One small QP per vehicle rather than one block-diagonal QP for the fleet: the same optima,
+    but at 1e-6 the fleet QP's ADMM and polish cost grows with the whole fleet (7 s for 100
+    vehicles at K = 100) while N small ones take a fraction of that."""
     N, K = pb.num_vehicles, pb.num_steps
-    zero = Iterate(np.zeros((N, K + 1, 3)), np.zeros((N, K + 1, 3)), np.zeros((N, K, 3)), 0.0, 0.0, 0.0, ())
-    qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
-    res = solve_qp(qp, settings.solver, eps=1e-6, polish=True)
-    if not res.ok:
-        raise InfeasibleError(diagnose_limits(pb, settings))
-    return _reintegrate(pb, Layout(N, K, pb.step_s).unpack(res.x)[2])[2]
+    a = np.zeros((N, K, 3))
+    zero = Iterate(np.zeros((1, K + 1, 3)), np.zeros((1, K + 1, 3)), np.zeros((1, K, 3)), 0.0, 0.0, 0.0, ())
+    for n in range(N):
+        fq = FleetQP(replace(pb, starts_m=pb.starts_m[n:n + 1], goals_m=pb.goals_m[n:n + 1],
+                             ids=(), others=(), other_ids=()))
+        qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
+        res = solve_qp(qp, settings.solver, eps=1e-6, polish=True)
+        if not res.ok:
+            raise LimitsInfeasibleError(diagnose_limits(pb, settings))
+        a[n] = Layout(1, K, pb.step_s).unpack(res.x)[2][0]
+    return _reintegrate(pb, a)[2]
 
 
 def priority_order(pb: PlanningProblem) -> np.ndarray:
@@ -42,42 +59,80 @@ def priority_order(pb: PlanningProblem) -> np.ndarray:
     return np.lexsort((np.arange(pb.num_vehicles), -np.round(dist, 9)))
 
 
-def _single(pb: PlanningProblem, n: int, others: list[int], a: np.ndarray, p, v) -> PlanningProblem:
-    idx = np.asarray(others, dtype=int)
+#: Largest group re-planned jointly when a vehicle alone finds no safe plan.
+MAX_GROUP = 6
+#: SCP iterations per subproblem: a stuck subproblem stagnates within a dozen iterations (it
+#: keeps the same small violation), so more only delay the repair.
+SUB_ITERATIONS = 25
+
+
+def _subproblem(pb: PlanningProblem, group: list[int], others: list[int], a: np.ndarray, p, v) -> PlanningProblem:
+    """The vehicles ``group`` to plan, with ``others`` as fixed moving obstacles."""
+    g, idx = np.asarray(group, dtype=int), np.asarray(others, dtype=int)
     fixed = (p[idx], v[idx], a[idx]) if idx.size else ()
-    return replace(pb, starts_m=pb.starts_m[n:n + 1], goals_m=pb.goals_m[n:n + 1],
-                   ids=(pb.ids[n],) if pb.ids else (), others=fixed,
-                   other_ids=tuple(pb.ids[j] for j in idx) if pb.ids else ())
+    motion = col.segment_motion_bound(p[idx], v[idx], pb.step_s, pb.scale) if idx.size else None
+    return replace(pb, starts_m=pb.starts_m[g], goals_m=pb.goals_m[g],
+                   ids=tuple(pb.ids[n] for n in g) if pb.ids else (), others=fixed,
+                   other_ids=tuple(pb.ids[j] for j in idx) if pb.ids else (), others_motion=motion)
+
+
+def plan_with_repair(pb: PlanningProblem, n: int, planned: list[int], a: np.ndarray, p, v,
+                     settings: SCPSettings, max_group: int = MAX_GROUP) -> tuple[list[int], SCPResult]:
+    """Plan vehicle ``n`` against the ``planned`` ones; if it finds no safe plan, re-plan it
+    jointly with the planned vehicle it conflicts with, growing the group one conflict at a
+    time up to ``max_group``. Returns the group (``n`` first) and its result; raises the last
+    ``InfeasibleError`` when even the largest group fails."""
+    group = [int(n)]
+    sub = _subproblem(pb, group, planned, a, p, v)
+    it = make_iterate(sub, p[group], v[group], a[group])
+    if it.max_violation_m == 0.0:  # its own optimum (the start) already avoids everyone planned
+        return group, SCPResult(it.a, it.p, it.v, [], converged=True, solve_time_s=0.0, qp_solves=0)
+    while True:
+        others = [j for j in planned if j not in group]
+        try:
+            return group, solve_scp(_subproblem(pb, group, others, a, p, v), settings, initial_a=a[group])
+        except InfeasibleError as e:
+            worst = getattr(e, "worst", ())
+            if len(group) >= max_group or not worst or worst[0] != "other":
+                raise
+            group.append(int(others[worst[2]]))
 
 
 def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
-                    sweeps: int = 0, order: np.ndarray | None = None) -> SCPResult:
-    """Prioritised SCP, then ``sweeps`` Gauss-Seidel passes; raises InfeasibleError naming the
-    vehicle whose subproblem found no safe plan."""
+                    sweeps: int = 0, order: np.ndarray | None = None, max_group: int = MAX_GROUP) -> SCPResult:
+    """Prioritised SCP with group repair (``max_group = 1``: none), then ``sweeps`` Gauss-Seidel
+    passes; raises InfeasibleError naming the vehicles whose (largest) group found no safe plan."""
     t0 = time.perf_counter()
     a = own_optima(pb, settings)
     p, v, a = _reintegrate(pb, a)
     order = priority_order(pb) if order is None else order
+    sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SUB_ITERATIONS))
     history = []
     qp_solves = 1
     planned: list[int] = []
-    passes = [("priority", order)] + [("sweep", order)] * sweeps
-    for label, seq in passes:
-        for n in seq:
-            others = planned if label == "priority" else [j for j in range(pb.num_vehicles) if j != n]
-            sub = _single(pb, n, others, a, p, v)
-            res = solve_scp(sub, settings, initial_a=a[n:n + 1])
-            qp_solves += res.qp_solves
-            if label == "priority" or res.accelerations_mps2 is not None:
-                a[n], p[n], v[n] = res.accelerations_mps2[0], res.positions_m[0], res.velocities_mps[0]
-            if label == "priority":
-                planned.append(int(n))
-        effort = float(np.sum(a * a) * pb.step_s)
-        entry = dict(iteration=len(history), objective=effort, max_violation_m=0.0, trust_region_m=None,
-                     time_s=time.perf_counter() - t0, accepted=True, rows=0, qp_iterations=0,
-                     eps=None, stage=label)
+    repairs = 0
+
+    def report(label):
+        entry = dict(iteration=len(history), objective=float(np.sum(a * a) * pb.step_s), max_violation_m=0.0,
+                     trust_region_m=None, time_s=time.perf_counter() - t0, accepted=True, rows=0,
+                     qp_iterations=0, eps=None, stage=label, repairs=repairs)
         history.append(entry)
         if progress is not None:
             progress(entry)
+
+    for n in order:
+        group, res = plan_with_repair(pb, int(n), planned, a, p, v, sub_settings, max_group)
+        qp_solves += res.qp_solves
+        repairs += len(group) > 1
+        a[group], p[group], v[group] = res.accelerations_mps2, res.positions_m, res.velocities_mps
+        planned.append(int(n))
+    report("priority")
+    for _ in range(sweeps):
+        for n in order:  # each vehicle against all the others; starts from a safe plan, stays safe
+            others = [j for j in range(pb.num_vehicles) if j != n]
+            res = solve_scp(_subproblem(pb, [int(n)], others, a, p, v), sub_settings, initial_a=a[n:n + 1])
+            qp_solves += res.qp_solves
+            a[n], p[n], v[n] = res.accelerations_mps2[0], res.positions_m[0], res.velocities_mps[0]
+        report("sweep")
     return SCPResult(a, p, v, history, converged=True, solve_time_s=time.perf_counter() - t0,
                      qp_solves=qp_solves)

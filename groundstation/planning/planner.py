@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from groundstation.errors import InfeasibleError, InputError
+from groundstation.errors import InfeasibleError, InputError, LimitsInfeasibleError
 from groundstation.mission import Cylinder, Mission, Sphere
 from groundstation.planning.scp import PlanningProblem, SCPSettings, solve_scp
 from groundstation.trajectory import Plan, Trajectory
@@ -42,14 +42,18 @@ def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> Plan
         spheres=spheres, cylinders=cylinders, ids=tuple(mission.ids))
 
 
-METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled")
+METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine")
 
-#: Above this many vehicles ``auto`` starts with the hybrid SCP (split rows until the iterate is
-#: collision-free, joint rows after) from the roundabout warm start (where three or more straight
-#: paths meet, vehicles veer right onto a circle): the joint QP's factorisation fills in with the
-#: number of interacting pairs, which is largest in the first iterations; the roundabout start
-#: avoids that crowd at the cost of effort (docs/planner.md, performance.md).
+#: Above this many vehicles the joint SCP's first coupled QP (from straight lines that collide) is
+#: the expensive one (31 s of 69 s for 50 vehicles at K = 100), so ``auto`` first plans the fleet
+#: decoupled (prioritised SCP with group repair: collision-free in seconds, cost linear in N) and
+#: refines that plan with the joint SCP (``refine``: the same effort as the joint SCP, in less
+#: time). Above ``AUTO_REFINE_MAX_VEHICLES`` even the joint refinement's QPs are too large and the
+#: decoupled plan is the answer. Where the decoupled plan fails (a crowd meeting at one point:
+#: antipodal swaps) the chain goes on to the hybrid SCP from the roundabout warm start
+#: (docs/planner.md, performance.md).
 AUTO_JOINT_MAX_VEHICLES = 24
+AUTO_REFINE_MAX_VEHICLES = 64
 
 
 def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
@@ -63,10 +67,16 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
         return solve_scp(pb, replace(settings, coupling="split"), progress=progress)
     if method == "hybrid":
         return solve_scp(pb, replace(settings, coupling="hybrid"), progress=progress)
-    if method == "roundabout":  # hybrid from the roundabout warm start; auto runs it first for large fleets
+    if method == "roundabout":  # hybrid from the roundabout warm start; auto's fallback for large fleets
         return solve_scp(pb, replace(settings, coupling="hybrid", warm_start="roundabout"), progress=progress)
     if method == "decoupled":
-        return solve_decoupled(pb, settings, progress=progress, sweeps=1)
+        return solve_decoupled(pb, settings, progress=progress)
+    if method == "refine":  # the joint SCP started from the decoupled plan (collision-free)
+        start = solve_decoupled(pb, settings, progress=progress)
+        res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress,
+                        initial_a=start.accelerations_mps2)
+        return replace(res, iterations=start.iterations + res.iterations, qp_solves=start.qp_solves + res.qp_solves,
+                       solve_time_s=start.solve_time_s + res.solve_time_s)
     raise InputError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
 
 
@@ -76,7 +86,9 @@ def method_chain(method: str, num_vehicles: int) -> list[str]:
         return [method]
     if num_vehicles <= AUTO_JOINT_MAX_VEHICLES:
         return ["scp", "hybrid", "split", "decoupled"]
-    return ["roundabout", "hybrid", "split", "decoupled"]
+    if num_vehicles <= AUTO_REFINE_MAX_VEHICLES:
+        return ["refine", "roundabout", "hybrid", "split"]
+    return ["decoupled", "roundabout", "hybrid", "split"]
 
 
 def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
@@ -85,8 +97,9 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
 
     ``method``: ``scp`` (joint SCP, the seed formulation), ``split`` (SCP with each pair row split
     between the two vehicles), ``hybrid`` (split until collision-free, then joint), ``decoupled``
-    (prioritised SCP), ``roundabout`` (hybrid from the roundabout warm start), or ``auto``
-    (``scp`` for small fleets, ``roundabout`` for large ones, the others as fallbacks). Whatever the method, the result is
+    (prioritised SCP with group repair), ``refine`` (joint SCP from the decoupled plan),
+    ``roundabout`` (hybrid from the roundabout warm start), or ``auto`` (``scp`` up to 24
+    vehicles, ``refine`` up to 64, ``decoupled`` beyond, the others as fallbacks). Whatever the method, the result is
     verified independently (``verify.py``) before it is returned; a failing method falls back to
     the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
     when the limits make a vehicle's move impossible or no method finds a safe plan.
@@ -115,10 +128,10 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     for name in method_chain(method, len(mission.vehicles)):
         try:
             result = _run(name, pb, settings, progress)
+        except LimitsInfeasibleError:
+            raise  # no method can beat an infeasible limit
         except InfeasibleError as e:
             errors.append((name, e))
-            if "limits" in str(e):  # no method can beat an infeasible limit
-                raise
             continue
         trajectories = [
             Trajectory.from_accelerations(v.id, v.start_m, result.accelerations_mps2[n], mission.step_s)

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from groundstation.errors import InfeasibleError
+from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning import collisions as col
 from groundstation.planning.dynamics import (Layout, acceleration_bounds, acceleration_rows,
                                              dynamics_rows, effort, effort_hessian, jerk_bounds,
@@ -105,6 +105,9 @@ class PlanningProblem:
     #: (M, K+1, 3), (M, K+1, 3), (M, K, 3), and their ids; the planned vehicles must avoid them.
     others: tuple = ()
     other_ids: tuple = ()
+    #: ``collisions.segment_motion_bound`` of the fixed vehicles, (M, K), if the caller computed it
+    #: once for the subproblem (the fixed trajectories do not change within it).
+    others_motion: np.ndarray | None = None
 
     @property
     def num_vehicles(self) -> int:
@@ -181,7 +184,7 @@ def _other_segments(pb: PlanningProblem, p, v, a, radius_m: float):
     op, ov, oa = pb.others
     e, h = pb.scale, pb.step_s
     motion = col.segment_motion_bound(p, v, h, e)  # (N, K)
-    omotion = col.segment_motion_bound(op, ov, h, e)  # (M, K)
+    omotion = pb.others_motion if pb.others_motion is not None else col.segment_motion_bound(op, ov, h, e)
     d = (p[:, None, :-1] - op[None, :, :-1]) * e  # (N, M, K, 3)
     dist0 = np.linalg.norm(d, axis=-1)
     reach = radius_m + motion[:, None, :] + omotion[None, :, :]
@@ -634,7 +637,7 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         res = solve_qp(qp, settings.solver, eps=1e-6, polish=True)
         qp_solves += 1
         if not res.ok:
-            raise InfeasibleError(diagnose_limits(pb, settings))
+            raise LimitsInfeasibleError(diagnose_limits(pb, settings))
         it = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x)[2]))
         if settings.warm_start == "roundabout" and it.max_violation_m > 0.0:
             from groundstation.planning.warmstart import roundabout_targets, track
@@ -762,20 +765,31 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
 
     final = it if it.max_violation_m == 0.0 else best_feasible
     if final is None:
-        kind, a_idx, b_idx, t, d = it.worst
-        name = lambda n: pb.ids[n] if pb.ids else f"vehicle {n}"  # noqa: E731
-        if kind == "other":
-            other = pb.other_ids[b_idx] if pb.other_ids else f"fixed vehicle {b_idx}"
-            raise InfeasibleError(
-                f"no collision-free plan found after {iteration} SCP iterations: {name(a_idx)} and "
-                f"{other} come {d:.3f} m apart at t = {t:.2f} s (radius of avoidance {R:g} m)")
-        if kind == "pair":
-            raise InfeasibleError(
-                f"no collision-free plan found after {iteration} SCP iterations: {name(a_idx)} and "
-                f"{name(b_idx)} come {d:.3f} m apart at t = {t:.2f} s (radius of avoidance {R:g} m); "
-                f"try a longer duration_s, a smaller radius_m, or looser limits")
-        raise InfeasibleError(
-            f"no obstacle-free plan found after {iteration} SCP iterations: {name(a_idx)} is "
-            f"{-d:.3f} m inside obstacle {b_idx} at t = {t:.2f} s")
+        raise _no_safe_plan(pb, it, iteration)
     return SCPResult(final.a, final.p, final.v, history, converged=converged,
                      solve_time_s=time.perf_counter() - t_start, qp_solves=qp_solves)
+
+
+def _no_safe_plan(pb: PlanningProblem, it: Iterate, iteration: int) -> InfeasibleError:
+    """The error for a loop that ended without a collision-free iterate, naming its worst
+    violation; ``.worst`` carries ``it.worst`` (kind, index, other index, t, distance) for
+    callers that repair (decoupled.py)."""
+    R = pb.radius_m
+    kind, a_idx, b_idx, t, d = it.worst
+    name = lambda n: pb.ids[n] if pb.ids else f"vehicle {n}"  # noqa: E731
+    if kind == "other":
+        other = pb.other_ids[b_idx] if pb.other_ids else f"fixed vehicle {b_idx}"
+        error = InfeasibleError(
+            f"no collision-free plan found after {iteration} SCP iterations: {name(a_idx)} and "
+            f"{other} come {d:.3f} m apart at t = {t:.2f} s (radius of avoidance {R:g} m)")
+    elif kind == "pair":
+        error = InfeasibleError(
+            f"no collision-free plan found after {iteration} SCP iterations: {name(a_idx)} and "
+            f"{name(b_idx)} come {d:.3f} m apart at t = {t:.2f} s (radius of avoidance {R:g} m); "
+            f"try a longer duration_s, a smaller radius_m, or looser limits")
+    else:
+        error = InfeasibleError(
+            f"no obstacle-free plan found after {iteration} SCP iterations: {name(a_idx)} is "
+            f"{-d:.3f} m inside obstacle {b_idx} at t = {t:.2f} s")
+    error.worst = it.worst
+    return error
