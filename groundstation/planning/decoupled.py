@@ -64,6 +64,11 @@ MAX_GROUP = 6
 #: SCP iterations per subproblem: a stuck subproblem stagnates within a dozen iterations (it
 #: keeps the same small violation), so more only delay the repair.
 SUB_ITERATIONS = 25
+#: ... and one that has not reduced its worst violation by 5 % in this many iterations is handed
+#: to the repair at once.
+STALL_ITERATIONS = 5
+#: The subproblems' QPs are small: after this many OSQP iterations Clarabel takes over (qp.py).
+INTERIOR_POINT_AFTER = 1500
 
 
 def _subproblem(pb: PlanningProblem, group: list[int], others: list[int], a: np.ndarray, p, v) -> PlanningProblem:
@@ -106,7 +111,8 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
     a = own_optima(pb, settings)
     p, v, a = _reintegrate(pb, a)
     order = priority_order(pb) if order is None else order
-    sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SUB_ITERATIONS))
+    sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SUB_ITERATIONS),
+                           stall_iterations=STALL_ITERATIONS, interior_point_after=INTERIOR_POINT_AFTER)
     history = []
     qp_solves = 1
     planned: list[int] = []

@@ -54,12 +54,31 @@ def available_solvers() -> list[str]:
     return ["osqp"] + [f"qpsolvers:{s}" if s == "osqp" else s for s in qpsolvers.available_solvers]
 
 
+#: ``solve_qp(..., interior_point_after=n)`` with ``solver="osqp"``: a QP with at most this many
+#: variables that OSQP has not solved within ``n`` iterations is solved again by Clarabel's
+#: interior-point method. The decoupled subproblems (one to six vehicles) use it: there OSQP's
+#: tail is long (a tenth of their QPs took 5,000-20,000 iterations, 0.3-1 s each, and "solved" at
+#: 1e-3 could still be 2x off in objective) where Clarabel needs about 30 iterations (0.01-0.07 s)
+#: to 1e-8. The joint QPs do not: on them an interior-point factorisation per iteration costs
+#: more than OSQP's tail (12-vehicle transitions: median 0.72 s without, 0.90 s with).
+INTERIOR_POINT_MAX_VARIABLES = 4000
+
+
 def solve_qp(problem: QPProblem, solver: str = "osqp", x0: np.ndarray | None = None,
              y0: np.ndarray | None = None, rho: float | None = None, eps: float = 1e-4,
-             polish: bool = False, max_iter: int = 20000) -> QPResult:
-    """Solve ``problem`` with ``solver``; ``x0``/``y0``/``rho`` warm-start it when the solver can."""
+             polish: bool = False, max_iter: int = 20000, interior_point_after: int | None = None) -> QPResult:
+    """Solve ``problem`` with ``solver``; ``x0``/``y0``/``rho`` warm-start it when the solver can;
+    ``interior_point_after``: see ``INTERIOR_POINT_MAX_VARIABLES``."""
     if solver == "osqp":
-        return _solve_osqp(problem, x0, y0, rho, eps, polish, max_iter)
+        small = interior_point_after is not None and problem.P.shape[0] <= INTERIOR_POINT_MAX_VARIABLES
+        res = _solve_osqp(problem, x0, y0, rho, eps, polish, min(max_iter, interior_point_after) if small else max_iter)
+        if small and (res.status == "failed" or res.iterations >= interior_point_after):
+            ip = _solve_clarabel(problem)
+            if ip.ok:
+                ip.time_s += res.time_s
+                ip.iterations += res.iterations
+                return ip
+        return res
     name = solver.split(":", 1)[1] if solver.startswith("qpsolvers:") else solver
     return _solve_qpsolvers(problem, name, x0, eps)
 
@@ -109,6 +128,42 @@ def _solve_osqp(pb: QPProblem, x0, y0, rho, eps, polish, max_iter) -> QPResult:
     rho_est = getattr(res.info, "rho_estimate", None)
     return QPResult(x, y, st, int(res.info.iter), time.perf_counter() - t0,
                     float(rho_est) if rho_est is not None else None)
+
+
+def _solve_clarabel(pb: QPProblem) -> QPResult:
+    """Clarabel called directly (qpsolvers' route writes infinite bounds as +-1e20, which an
+    interior-point method cannot live with): ``l <= A x <= u`` as equality rows (zero cone) and
+    one-sided rows ``A x <= u``, ``-A x <= -l`` (non-negative cone). Duals are mapped back to
+    OSQP's convention (``P x + q + A^T y = 0``: positive at an upper bound, negative at a lower)."""
+    import clarabel
+
+    t0 = time.perf_counter()
+    A = sp.csr_matrix(pb.A)
+    lo_f, up_f = np.isfinite(pb.l), np.isfinite(pb.u)
+    eq = lo_f & up_f & (pb.l == pb.u)
+    up, lo = np.nonzero(up_f & ~eq)[0], np.nonzero(lo_f & ~eq)[0]
+    eqi = np.nonzero(eq)[0]
+    A_cl = sp.vstack([A[eqi], A[up], -A[lo]], format="csc")
+    b = np.concatenate([pb.u[eqi], pb.u[up], -pb.l[lo]])
+    cones = [clarabel.ZeroConeT(int(eqi.size)), clarabel.NonnegativeConeT(int(up.size + lo.size))]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    try:
+        sol = clarabel.DefaultSolver(sp.triu(pb.P, format="csc"), np.asarray(pb.q, float), A_cl, b, cones,
+                                     settings).solve()
+    except Exception:  # noqa: BLE001 - a solver failure is a failed QP, not a crash
+        return QPResult(None, None, "failed", 0, time.perf_counter() - t0)
+    status = str(sol.status)
+    st = "solved" if status == "Solved" else "inaccurate" if status.startswith("Almost") else "failed"
+    x = np.asarray(sol.x, float)
+    if st == "failed" or x.size != pb.P.shape[0] or not np.all(np.isfinite(x)):
+        return QPResult(None, None, "failed", int(sol.iterations), time.perf_counter() - t0)
+    z = np.asarray(sol.z, float)
+    y = np.zeros(A.shape[0])
+    y[eqi] = z[:eqi.size]
+    y[up] += z[eqi.size:eqi.size + up.size]
+    y[lo] -= z[eqi.size + up.size:]
+    return QPResult(x, y, st, int(sol.iterations), time.perf_counter() - t0)
 
 
 def split_rows(pb: QPProblem):

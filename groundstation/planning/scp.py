@@ -74,6 +74,13 @@ class SCPSettings:
     qp_eps_coarse: float = 1e-2
     qp_eps: float = 1e-3
     qp_eps_final: float = 1e-4
+    #: give up when the worst violation has not fallen by 5 % for this many iterations (None:
+    #: never; the decoupled subproblems use it: a boxed-in vehicle plateaus, and the repair, not
+    #: more iterations, is what helps)
+    stall_iterations: int | None = None
+    #: QPs OSQP has not solved in this many iterations go to an interior-point solver (small
+    #: QPs only: qp.INTERIOR_POINT_MAX_VARIABLES); None: OSQP to the end
+    interior_point_after: int | None = None
     #: "joint": pair rows couple both vehicles (one QP whose KKT factor fills in with the number
     #: of interacting pairs); "split": each pair row is split into two one-vehicle rows that
     #: each take half of the required separation change (block-diagonal QP, cost linear in N);
@@ -670,7 +677,13 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     converged = it.max_violation_m == 0.0 and res.y is not None
     last_change = np.inf
     iteration = 0
+    least_violation_m, improved_at = it.max_violation_m, 0
     while not converged and iteration < settings.max_iterations:
+        if it.max_violation_m < 0.95 * least_violation_m:
+            least_violation_m, improved_at = it.max_violation_m, iteration
+        if (settings.stall_iterations is not None and it.max_violation_m > 0.0
+                and iteration - improved_at >= settings.stall_iterations):
+            break  # stalled while still colliding
         iteration += 1
         eps = settings.qp_eps if last_change > 0.01 else settings.qp_eps_final
         if it.max_violation_m > settings.coarse_violation_fraction * R:
@@ -700,7 +713,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
                     else np.zeros(int(qrows.mask[:, m].sum())) for m in range(3)])
                 y_sl = _lookup(prev_soft_keys, prev_y_slack, qrows.keys[soft])
                 y0 = np.concatenate([y_static, y_rows, y_sl])
-            res = solve_qp(qp, settings.solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
+            res = solve_qp(qp, settings.solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5,
+                           interior_point_after=settings.interior_point_after)
             qp_solves += 1
             if not res.ok:
                 break
