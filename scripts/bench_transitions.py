@@ -48,9 +48,11 @@ def _trial(args):
     if assign:
         m = replace(m, assign_goals=True)
     t0 = time.perf_counter()
+    dt = None
     try:
-        plan = plan_mission(m, method=method)
-        ok = verify_plan(plan).ok
+        plan = plan_mission(m, method=method)  # includes its own independent verification
+        dt = time.perf_counter() - t0
+        ok = verify_plan(plan).ok  # once more, as `gs check` would (not timed)
         summary = plan_summary(plan)
         dist = float(sum(v["path_length_m"] for v in summary["vehicles"]))
         effort = plan.effort()
@@ -58,7 +60,7 @@ def _trial(args):
         reason = ""
     except InfeasibleError as e:
         ok, dist, effort, used, reason = False, float("nan"), float("nan"), "-", str(e)[:80]
-    dt = time.perf_counter() - t0
+    dt = time.perf_counter() - t0 if dt is None else dt
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     del np
     return dict(n=n, seed=seed, ok=ok, time_s=dt, distance_m=dist, effort=effort, method=used,

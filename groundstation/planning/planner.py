@@ -14,9 +14,11 @@ from groundstation.trajectory import Plan, Trajectory
 
 #: The QPs are solved to a tolerance, so the planner works with limits tightened by this
 #: fraction (and the position box by ``LIMIT_MARGIN_M``); the exported plan is then checked
-#: against the mission's exact limits.
+#: against the mission's exact limits. OSQP's relative tolerance of 1e-3 on positions of a few
+#: metres allows a few millimetres (a 200-vehicle decoupled plan came 1.6 mm past a 1 mm margin
+#: and failed verification), hence 5 mm.
 LIMIT_MARGIN = 1e-3
-LIMIT_MARGIN_M = 1e-3
+LIMIT_MARGIN_M = 5e-3
 
 
 def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> PlanningProblem:
@@ -80,12 +82,17 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
     raise InputError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
 
 
-def method_chain(method: str, num_vehicles: int) -> list[str]:
-    """The methods tried, in order: the chosen one, then the others as fallbacks (``auto``)."""
+def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[str]:
+    """The methods tried, in order: the chosen one, then the others as fallbacks (``auto``).
+    ``crowd``: three or more straight paths meet at one point (``warmstart.meets_in_a_crowd``),
+    where the decoupled plan fails (after 2-4 s on 32- and 64-swaps) and the roundabout start
+    is the one that works."""
     if method != "auto":
         return [method]
     if num_vehicles <= AUTO_JOINT_MAX_VEHICLES:
         return ["scp", "hybrid", "split", "decoupled"]
+    if crowd:
+        return ["roundabout", "hybrid", "split", "decoupled"]
     if num_vehicles <= AUTO_REFINE_MAX_VEHICLES:
         return ["refine", "roundabout", "hybrid", "split"]
     return ["decoupled", "roundabout", "hybrid", "split"]
@@ -125,7 +132,12 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     if problems:
         raise InfeasibleError("; ".join(problems))
     errors = []
-    for name in method_chain(method, len(mission.vehicles)):
+    crowd = False
+    if method == "auto" and len(mission.vehicles) > AUTO_JOINT_MAX_VEHICLES:
+        from groundstation.planning.warmstart import meets_in_a_crowd
+
+        crowd = meets_in_a_crowd(pb, settings)
+    for name in method_chain(method, len(mission.vehicles), crowd):
         try:
             result = _run(name, pb, settings, progress)
         except LimitsInfeasibleError:

@@ -53,9 +53,10 @@ def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
     return labels
 
 
-def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray | None:
+def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray,
+                       min_cluster: int = MIN_CLUSTER) -> np.ndarray | None:
     """Desired positions (N, K+1, 3) with roundabouts at the meeting points of the iterate
-    ``p, v, a``; None when no cluster of at least ``MIN_CLUSTER`` vehicles meets."""
+    ``p, v, a``; None when no cluster of at least ``min_cluster`` vehicles meets."""
     N, K1, _ = p.shape
     R, h = pb.radius_m, pb.step_s
     i, j, k = col.candidate_pair_segments(p, v, h, R, pb.scale)
@@ -83,7 +84,7 @@ def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.nd
     for lab in np.unique(labels[i]):
         members = np.nonzero(labels == lab)[0]
         n = members.size
-        if n < MIN_CLUSTER:
+        if n < min_cluster:
             continue
         edges = labels[i] == lab
         c = mid[edges].mean(axis=0)
@@ -106,7 +107,7 @@ def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.nd
             if sigma1 <= rho:  # starts or ends inside the roundabout: leave it to the SCP
                 continue
             moves.append((m, u, nr, sigma, beta, sigma1))
-        if len(moves) < MIN_CLUSTER:
+        if len(moves) < min_cluster:
             continue
         total = sum(mv[4] for mv in moves)
         s = -1.0 if total < -1e-6 * R else 1.0
@@ -118,6 +119,23 @@ def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.nd
             target[m, :, :2] = c[:2] + along + np.outer(lam, nr)
         changed = True
     return target if changed else None
+
+
+#: Smallest meeting that makes ``auto`` start large fleets with the roundabout: in a dense random
+#: fleet three or four paths meet here and there (a 50-vehicle transition instance has such
+#: clusters, and the roundabout run took 65 s where ``refine`` takes 37-50 s); a swap or a show
+#: brings a large share of the fleet to one point.
+CROWD = 8
+
+
+def meets_in_a_crowd(pb, settings) -> bool:
+    """Whether at least ``CROWD`` of the vehicles' own optima (straight rest-to-rest moves)
+    meet at one point and time, as ``roundabout_targets`` finds meetings."""
+    from groundstation.planning.decoupled import own_optima
+    from groundstation.planning.scp import _reintegrate
+
+    p, v, a = _reintegrate(pb, own_optima(pb, settings))
+    return roundabout_targets(pb, p, v, a, min_cluster=CROWD) is not None
 
 
 def track(fq, target: np.ndarray, solver: str = "osqp") -> np.ndarray | None:
