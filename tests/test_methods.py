@@ -63,7 +63,7 @@ def test_decoupled_repairs_a_vehicle_boxed_in_by_higher_priorities():
     before it; re-planned jointly with the one it conflicts with, the fleet plans and verifies."""
     pb = problem_from_mission(transition_mission(8, 1))
     with pytest.raises(InfeasibleError, match="apart"):
-        solve_decoupled(pb, max_group=1)
+        solve_decoupled(pb, max_group=1, max_restarts=0)
     stages = []
     solve_decoupled(pb, progress=stages.append)
     assert stages[-1]["repairs"] >= 1

@@ -12,6 +12,8 @@ subproblem finds no safe plan, the planned vehicle it comes closest to joins it 
 re-planned *jointly* against everyone else (a small joint SCP that shares the avoidance); if that
 fails too, the next conflicting vehicle joins, up to ``MAX_GROUP`` vehicles. The planned set stays
 mutually collision-free throughout: a group is planned against all planned vehicles outside it.
+A vehicle whose largest group still fails is moved to the front of the order and the pass
+starts again (``MAX_RESTARTS``).
 
 The result is collision-free in continuous time when every subproblem succeeds; the caller
 verifies it independently all the same.
@@ -61,6 +63,9 @@ def priority_order(pb: PlanningProblem) -> np.ndarray:
 
 #: Largest group re-planned jointly when a vehicle alone finds no safe plan.
 MAX_GROUP = 6
+#: When even that fails, the vehicle is moved to the front of the order and the pass starts
+#: again, at most this many times.
+MAX_RESTARTS = 2
 #: SCP iterations per subproblem: a stuck subproblem stagnates within a dozen iterations (it
 #: keeps the same small violation), so more only delay the repair.
 SUB_ITERATIONS = 25
@@ -104,13 +109,15 @@ def plan_with_repair(pb: PlanningProblem, n: int, planned: list[int], a: np.ndar
 
 
 def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
-                    sweeps: int = 0, order: np.ndarray | None = None, max_group: int = MAX_GROUP) -> SCPResult:
-    """Prioritised SCP with group repair (``max_group = 1``: none), then ``sweeps`` Gauss-Seidel
-    passes; raises InfeasibleError naming the vehicles whose (largest) group found no safe plan."""
+                    sweeps: int = 0, order: np.ndarray | None = None, max_group: int = MAX_GROUP,
+                    max_restarts: int = MAX_RESTARTS) -> SCPResult:
+    """Prioritised SCP with group repair (``max_group = 1``: none) and up to ``max_restarts``
+    restarts, then ``sweeps`` Gauss-Seidel passes; raises InfeasibleError naming the vehicles
+    whose (largest) group found no safe plan in the last pass."""
     t0 = time.perf_counter()
-    a = own_optima(pb, settings)
-    p, v, a = _reintegrate(pb, a)
-    order = priority_order(pb) if order is None else order
+    optima = _reintegrate(pb, own_optima(pb, settings))
+    p, v, a = (x.copy() for x in optima)
+    order = list(priority_order(pb) if order is None else order)
     sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SUB_ITERATIONS),
                            stall_iterations=STALL_ITERATIONS, interior_point_after=INTERIOR_POINT_AFTER)
     history = []
@@ -121,17 +128,31 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
     def report(label):
         entry = dict(iteration=len(history), objective=float(np.sum(a * a) * pb.step_s), max_violation_m=0.0,
                      trust_region_m=None, time_s=time.perf_counter() - t0, accepted=True, rows=0,
-                     qp_iterations=0, eps=None, stage=label, repairs=repairs)
+                     qp_iterations=0, eps=None, stage=label, repairs=repairs, restarts=restarts)
         history.append(entry)
         if progress is not None:
             progress(entry)
 
-    for n in order:
-        group, res = plan_with_repair(pb, int(n), planned, a, p, v, sub_settings, max_group)
+    restarts = 0
+    position = 0
+    while position < len(order):
+        n = int(order[position])
+        try:
+            group, res = plan_with_repair(pb, n, planned, a, p, v, sub_settings, max_group)
+        except InfeasibleError:
+            if restarts >= max_restarts:
+                raise
+            # even its largest group found no way through: plan it first and start again
+            restarts += 1
+            order = [n] + [m for m in order if m != n]
+            p, v, a = (x.copy() for x in optima)
+            planned, position = [], 0
+            continue
         qp_solves += res.qp_solves
         repairs += len(group) > 1
         a[group], p[group], v[group] = res.accelerations_mps2, res.positions_m, res.velocities_mps
-        planned.append(int(n))
+        planned.append(n)
+        position += 1
     report("priority")
     for _ in range(sweeps):
         for n in order:  # each vehicle against all the others; starts from a safe plan, stays safe

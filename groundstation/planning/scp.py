@@ -74,9 +74,9 @@ class SCPSettings:
     qp_eps_coarse: float = 1e-2
     qp_eps: float = 1e-3
     qp_eps_final: float = 1e-4
-    #: give up when the worst violation has not fallen by 5 % for this many iterations (None:
-    #: never; the decoupled subproblems use it: a boxed-in vehicle plateaus, and the repair, not
-    #: more iterations, is what helps)
+    #: give up when the worst violation (above R/100) has not fallen by 5 % for this many
+    #: iterations (None: never; the decoupled subproblems use it: a boxed-in vehicle plateaus, and
+    #: the repair, not more iterations, is what helps)
     stall_iterations: int | None = None
     #: QPs OSQP has not solved in this many iterations go to an interior-point solver (small
     #: QPs only: qp.INTERIOR_POINT_MAX_VARIABLES); None: OSQP to the end
@@ -681,9 +681,9 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     while not converged and iteration < settings.max_iterations:
         if it.max_violation_m < 0.95 * least_violation_m:
             least_violation_m, improved_at = it.max_violation_m, iteration
-        if (settings.stall_iterations is not None and it.max_violation_m > 0.0
+        if (settings.stall_iterations is not None and it.max_violation_m > 1e-2 * R
                 and iteration - improved_at >= settings.stall_iterations):
-            break  # stalled while still colliding
+            break  # stalled while still colliding (not while closing the last millimetres)
         iteration += 1
         eps = settings.qp_eps if last_change > 0.01 else settings.qp_eps_final
         if it.max_violation_m > settings.coarse_violation_fraction * R:
