@@ -71,6 +71,23 @@ def test_decoupled_repairs_a_vehicle_boxed_in_by_higher_priorities():
     assert plan.stats["method"] == "decoupled" and verify_plan(plan).ok
 
 
+def test_auto_sends_a_crowd_to_the_roundabout_and_a_scattered_fleet_to_refine():
+    """A 32-swap (every path through the centre) counts as a crowd, a 50-vehicle random transition
+    at 1/m^3 (a few 3-vehicle meetings) does not; the chain follows (docs/planner.md, Methods)."""
+    from groundstation.planning.planner import method_chain
+    from groundstation.planning.scp import SCPSettings
+    from groundstation.planning.warmstart import meets_in_a_crowd
+    from groundstation.scenarios import antipodal_swap
+
+    swap = problem_from_mission(antipodal_swap(32))
+    scattered = problem_from_mission(transition_mission(50, 0, duration_s=20.0, density_per_m3=1.0))
+    assert meets_in_a_crowd(swap, SCPSettings())
+    assert not meets_in_a_crowd(scattered, SCPSettings())
+    assert method_chain("auto", 32, crowd=True)[0] == "roundabout"
+    assert method_chain("auto", 50, crowd=False)[0] == "refine"
+    assert method_chain("auto", 100, crowd=False)[0] == "decoupled"
+
+
 def test_assign_goals_minimises_squared_distance_and_is_recorded():
     starts = np.array([[0.0, 0, 2], [2, 0, 2], [4, 0, 2]])
     goals = np.array([[4.0, 3, 2], [0, 3, 2], [2, 3, 2]])  # listed in a crossing order
