@@ -268,6 +268,23 @@ def test_ardupilot_disarms_itself_when_armed_and_not_taking_off():
         gcs.close()
 
 
+def test_ardupilot_repeated_guided_does_not_cut_a_takeoff_short():
+    """As Copter::set_mode: a request for the mode it is already in changes nothing (a ground
+    station re-sending GUIDED after a lost ack must not stop the climb)."""
+    k = indices()
+    with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:
+        gcs = Gcs(fleet)
+        gcs.command(ML.MAV_CMD_SET_MESSAGE_INTERVAL, ML.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50_000)
+        gcs.command(ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, AC_GUIDED)
+        assert gcs.command(ML.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == ML.MAV_RESULT_ACCEPTED
+        assert gcs.command(ML.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 1.2).result == ML.MAV_RESULT_ACCEPTED
+        gcs.wait("LOCAL_POSITION_NED", lambda m: m.z < -0.4, timeout=3.0)
+        assert gcs.command(ML.MAV_CMD_DO_SET_MODE, ML.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                           AC_GUIDED).result == ML.MAV_RESULT_ACCEPTED
+        gcs.wait("LOCAL_POSITION_NED", lambda m: abs(m.z + 1.2) < 0.03 and abs(m.vz) < 0.05, timeout=4.0)
+        gcs.close()
+
+
 def test_ardupilot_takes_off_only_when_armed_in_guided():
     k = indices()
     with Sim(mission([0, 0, 1]), autopilot="ardupilot", instance_base=k, ekf_delay_s=0) as fleet:

@@ -473,6 +473,11 @@ class ArduCopter(Firmware):
         if mode in (AC_AUTO, AC_CIRCLE, AC_ACRO):
             v.statustext(ML.MAV_SEVERITY_WARNING, f"Mode change failed: {name} is not simulated")
             return ML.MAV_RESULT_FAILED
+        if mode == self.mode:
+            # Copter::set_mode returns at once when already in the mode: a repeated GUIDED (a
+            # ground station re-sending after a lost ack) must not cut a takeoff short by
+            # re-entering GUIDED's hold (it did here, and the takeoff then failed for 60 s)
+            return ML.MAV_RESULT_ACCEPTED
         self._enter(mode)
         return ML.MAV_RESULT_ACCEPTED
 
