@@ -76,13 +76,14 @@ def test_auto_sends_a_crowd_to_the_roundabout_and_a_scattered_fleet_to_refine():
     at 1/m^3 (a few 3-vehicle meetings) does not; the chain follows (docs/planner.md, Methods)."""
     from groundstation.planning.planner import method_chain
     from groundstation.planning.scp import SCPSettings
+    from groundstation.planning.decoupled import own_trajectories
     from groundstation.planning.warmstart import meets_in_a_crowd
     from groundstation.scenarios import antipodal_swap
 
     swap = problem_from_mission(antipodal_swap(32))
     scattered = problem_from_mission(transition_mission(50, 0, duration_s=20.0, density_per_m3=1.0))
-    assert meets_in_a_crowd(swap, SCPSettings())
-    assert not meets_in_a_crowd(scattered, SCPSettings())
+    assert meets_in_a_crowd(swap, own_trajectories(swap, SCPSettings()))
+    assert not meets_in_a_crowd(scattered, own_trajectories(scattered, SCPSettings()))
     assert method_chain("auto", 32, crowd=True)[0] == "roundabout"
     assert method_chain("auto", 50, crowd=False)[0] == "refine"
     assert method_chain("auto", 100, crowd=False)[0] == "decoupled"

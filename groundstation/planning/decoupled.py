@@ -55,6 +55,11 @@ def own_optima(pb: PlanningProblem, settings: SCPSettings) -> np.ndarray:
     return _reintegrate(pb, a)[2]
 
 
+def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(p, v, a)`` of ``own_optima``: what the priority pass starts from."""
+    return _reintegrate(pb, own_optima(pb, settings))
+
+
 def priority_order(pb: PlanningProblem) -> np.ndarray:
     """Longest moves first (deviating them costs most); ties by mission order."""
     dist = np.linalg.norm(pb.goals_m - pb.starts_m, axis=1)
@@ -92,30 +97,32 @@ def plan_with_repair(pb: PlanningProblem, n: int, planned: list[int], a: np.ndar
     jointly with the planned vehicle it conflicts with, growing the group one conflict at a
     time up to ``max_group``. Returns the group (``n`` first) and its result; raises the last
     ``InfeasibleError`` when even the largest group fails."""
-    group = [int(n)]
-    sub = _subproblem(pb, group, planned, a, p, v)
+    group, others = [int(n)], list(planned)
+    sub = _subproblem(pb, group, others, a, p, v)
     it = make_iterate(sub, p[group], v[group], a[group])
     if it.max_violation_m == 0.0:  # its own optimum (the start) already avoids everyone planned
         return group, SCPResult(it.a, it.p, it.v, [], converged=True, solve_time_s=0.0, qp_solves=0)
     while True:
-        others = [j for j in planned if j not in group]
         try:
-            return group, solve_scp(_subproblem(pb, group, others, a, p, v), settings, initial_a=a[group])
+            return group, solve_scp(sub, settings, initial_a=a[group])
         except InfeasibleError as e:
             worst = getattr(e, "worst", ())
             if len(group) >= max_group or not worst or worst[0] != "other":
                 raise
             group.append(int(others[worst[2]]))
+            others = [j for j in planned if j not in group]
+            sub = _subproblem(pb, group, others, a, p, v)
 
 
 def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
                     sweeps: int = 0, order: np.ndarray | None = None, max_group: int = MAX_GROUP,
-                    max_restarts: int = MAX_RESTARTS) -> SCPResult:
+                    max_restarts: int = MAX_RESTARTS, optima: tuple | None = None) -> SCPResult:
     """Prioritised SCP with group repair (``max_group = 1``: none) and up to ``max_restarts``
     restarts, then ``sweeps`` Gauss-Seidel passes; raises InfeasibleError naming the vehicles
-    whose (largest) group found no safe plan in the last pass."""
+    whose (largest) group found no safe plan in the last pass. ``optima``:
+    ``own_trajectories(pb)`` if the caller has it already."""
     t0 = time.perf_counter()
-    optima = _reintegrate(pb, own_optima(pb, settings))
+    optima = own_trajectories(pb, settings) if optima is None else optima
     p, v, a = (x.copy() for x in optima)
     order = list(priority_order(pb) if order is None else order)
     sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SUB_ITERATIONS),
@@ -123,7 +130,7 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
     history = []
     qp_solves = 1
     planned: list[int] = []
-    repairs = 0
+    repairs = restarts = 0
 
     def report(label):
         entry = dict(iteration=len(history), objective=float(np.sum(a * a) * pb.step_s), max_violation_m=0.0,
@@ -133,7 +140,6 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
         if progress is not None:
             progress(entry)
 
-    restarts = 0
     position = 0
     while position < len(order):
         n = int(order[position])

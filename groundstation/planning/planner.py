@@ -49,16 +49,17 @@ METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine"
 #: Above this many vehicles the joint SCP's first coupled QP (from straight lines that collide) is
 #: the expensive one (31 s of 69 s for 50 vehicles at K = 100), so ``auto`` first plans the fleet
 #: decoupled (prioritised SCP with group repair: collision-free in seconds, cost linear in N) and
-#: refines that plan with the joint SCP (``refine``: the same effort as the joint SCP, in less
-#: time). Above ``AUTO_REFINE_MAX_VEHICLES`` even the joint refinement's QPs are too large and the
-#: decoupled plan is the answer. Where the decoupled plan fails (a crowd meeting at one point:
-#: antipodal swaps) the chain goes on to the hybrid SCP from the roundabout warm start
-#: (docs/planner.md, performance.md).
+#: refines that plan with the joint SCP (``refine``: the same effort as the joint SCP).
+#: Above ``AUTO_REFINE_MAX_VEHICLES`` even the joint refinement's QPs are too large and the
+#: decoupled plan is the answer. Where a crowd meets at one point (antipodal swaps, shows) the
+#: decoupled plan fails, so there ``auto`` starts with the hybrid SCP from the roundabout warm
+#: start instead (docs/planner.md, performance.md).
 AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
 
 
-def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
+def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, optima=None):
+    """Run one method; ``optima``: ``decoupled.own_trajectories(pb)`` when already computed."""
     from dataclasses import replace
 
     from groundstation.planning.decoupled import solve_decoupled
@@ -72,9 +73,9 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
     if method == "roundabout":  # hybrid from the roundabout warm start; auto's fallback for large fleets
         return solve_scp(pb, replace(settings, coupling="hybrid", warm_start="roundabout"), progress=progress)
     if method == "decoupled":
-        return solve_decoupled(pb, settings, progress=progress)
+        return solve_decoupled(pb, settings, progress=progress, optima=optima)
     if method == "refine":  # the joint SCP started from the decoupled plan (collision-free)
-        start = solve_decoupled(pb, settings, progress=progress)
+        start = solve_decoupled(pb, settings, progress=progress, optima=optima)
         res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress,
                         initial_a=start.accelerations_mps2)
         return replace(res, iterations=start.iterations + res.iterations, qp_solves=start.qp_solves + res.qp_solves,
@@ -84,7 +85,7 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress):
 
 def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[str]:
     """The methods tried, in order: the chosen one, then the others as fallbacks (``auto``).
-    ``crowd``: three or more straight paths meet at one point (``warmstart.meets_in_a_crowd``),
+    ``crowd``: ``warmstart.CROWD`` or more straight paths meet at one point (``meets_in_a_crowd``),
     where the decoupled plan fails (after 2-4 s on 32- and 64-swaps) and the roundabout start
     is the one that works."""
     if method != "auto":
@@ -106,7 +107,8 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     between the two vehicles), ``hybrid`` (split until collision-free, then joint), ``decoupled``
     (prioritised SCP with group repair), ``refine`` (joint SCP from the decoupled plan),
     ``roundabout`` (hybrid from the roundabout warm start), or ``auto`` (``scp`` up to 24
-    vehicles, ``refine`` up to 64, ``decoupled`` beyond, the others as fallbacks). Whatever the method, the result is
+    vehicles; above, ``roundabout`` where a crowd meets at one point, else ``refine`` up to 64
+    and ``decoupled`` beyond; the others as fallbacks). Whatever the method, the result is
     verified independently (``verify.py``) before it is returned; a failing method falls back to
     the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
     when the limits make a vehicle's move impossible or no method finds a safe plan.
@@ -132,14 +134,16 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     if problems:
         raise InfeasibleError("; ".join(problems))
     errors = []
-    crowd = False
+    crowd, optima = False, None
     if method == "auto" and len(mission.vehicles) > AUTO_JOINT_MAX_VEHICLES:
+        from groundstation.planning.decoupled import own_trajectories
         from groundstation.planning.warmstart import meets_in_a_crowd
 
-        crowd = meets_in_a_crowd(pb, settings)
+        optima = own_trajectories(pb, settings)  # computed once: the crowd check and decoupled use it
+        crowd = meets_in_a_crowd(pb, optima)
     for name in method_chain(method, len(mission.vehicles), crowd):
         try:
-            result = _run(name, pb, settings, progress)
+            result = _run(name, pb, settings, progress, optima)
         except LimitsInfeasibleError:
             raise  # no method can beat an infeasible limit
         except InfeasibleError as e:

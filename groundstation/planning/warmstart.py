@@ -128,14 +128,11 @@ def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray,
 CROWD = 8
 
 
-def meets_in_a_crowd(pb, settings) -> bool:
-    """Whether at least ``CROWD`` of the vehicles' own optima (straight rest-to-rest moves)
-    meet at one point and time, as ``roundabout_targets`` finds meetings."""
-    from groundstation.planning.decoupled import own_optima
-    from groundstation.planning.scp import _reintegrate
-
-    p, v, a = _reintegrate(pb, own_optima(pb, settings))
-    return roundabout_targets(pb, p, v, a, min_cluster=CROWD) is not None
+def meets_in_a_crowd(pb, optima) -> bool:
+    """Whether at least ``CROWD`` of the vehicles' own optima ``optima = (p, v, a)`` (straight
+    rest-to-rest moves, ``decoupled.own_trajectories``) meet at one point and time, as
+    ``roundabout_targets`` finds meetings."""
+    return roundabout_targets(pb, *optima, min_cluster=CROWD) is not None
 
 
 def track(fq, target: np.ndarray, solver: str = "osqp") -> np.ndarray | None:
