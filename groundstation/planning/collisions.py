@@ -32,40 +32,68 @@ def bezier_points(p: np.ndarray, v: np.ndarray, step_s: float) -> np.ndarray:
     return np.stack([b0, b1, b2], axis=2)
 
 
-def _cubic_roots_unit(c3, c2, c1, c0):
-    """Real roots in [0, 1] of ``c3 s^3 + c2 s^2 + c1 s + c0`` for many cubics at once.
+def _cubic_roots(b2, b1, b0):
+    """The roots of the monic cubics ``s^3 + b2 s^2 + b1 s + b0`` in closed form, (M, 3).
 
-    Returns an (M, 3) array with NaN where there is no root. Near-degenerate leading
-    coefficients fall back to the quadratic / linear formula.
+    With ``s = t - b2 / 3`` the depressed cubic ``t^3 + p t + q = 0`` has discriminant
+    ``D = (q/2)^2 + (p/3)^3``. ``D > 0``: one real root by Cardano's formula in its
+    cancellation-free form ``t = u - p / (3u)``, ``u = cbrt(-q/2 - sign(q) sqrt(D))``, and the
+    complex pair's real part ``-t/2`` in the other two columns. ``D <= 0``: three real roots,
+    ``t_m = 2 sqrt(-p/3) cos(acos(3q / (2p) sqrt(-3/p)) / 3 - 2 pi m / 3)``.
+    """
+    shift = b2 / 3.0
+    p = b1 - b2 * shift
+    q = (2.0 / 27.0) * b2 ** 3 - shift * b1 + b0
+    disc = (0.5 * q) ** 2 + (p / 3.0) ** 3
+    one = disc > 0
+    u = np.cbrt(-0.5 * q - np.copysign(np.sqrt(np.where(one, disc, 0.0)), q))
+    t1 = np.where(u != 0.0, u - p / (3.0 * np.where(u != 0.0, u, 1.0)), 0.0)
+    neg_p = np.where(p < 0, -p, 1.0)  # three real roots need p < 0 (p = 0 there: a triple root)
+    arg = np.where(p < 0, -1.5 * q / neg_p * np.sqrt(3.0 / neg_p), 0.0)
+    phi = np.arccos(np.clip(arg, -1.0, 1.0)) / 3.0
+    mag = 2.0 * np.sqrt(np.where(p < 0, neg_p / 3.0, 0.0))
+    out = np.empty((b2.size, 3))
+    for m in range(3):
+        three = mag * np.cos(phi - (2.0 * np.pi / 3.0) * m)
+        out[:, m] = np.where(one, t1 if m == 0 else -0.5 * t1, three) - shift
+    return out
+
+
+def _critical_points_unit(c3, c2, c1, c0):
+    """Candidate minimisers in [0, 1] of a quartic whose derivative is ``c3 s^3 + c2 s^2 + c1 s + c0``,
+    for many at once: (M, 3), every entry in [0, 1].
+
+    Every real root of the derivative in [0, 1] is among them (and, harmlessly, the real part of
+    a complex pair, or a clipped root outside [0, 1]: extra points can only bring a minimum
+    found by evaluation closer to the true one). Closed form where the cubic term matters
+    (``_cubic_roots``), the quadratic or linear formula where it does not, then two Newton
+    steps on the full cubic to restore the digits the closed form loses.
     """
     M = c3.shape[0]
-    out = np.full((M, 3), np.nan)
     scale = np.maximum.reduce([np.abs(c3), np.abs(c2), np.abs(c1), np.abs(c0), np.full(M, 1e-300)])
-    cubic = np.abs(c3) > 1e-10 * scale
-    if np.any(cubic):
-        b2 = c2[cubic] / c3[cubic]
-        b1 = c1[cubic] / c3[cubic]
-        b0 = c0[cubic] / c3[cubic]
-        comp = np.zeros((b0.size, 3, 3))
-        comp[:, 0, :] = -np.stack([b2, b1, b0], axis=1)
-        comp[:, 1, 0] = 1.0
-        comp[:, 2, 1] = 1.0
-        roots = np.linalg.eigvals(comp)
-        real = np.abs(roots.imag) <= 1e-7 * np.maximum(1.0, np.abs(roots.real))
-        r = np.where(real, roots.real, np.nan)
-        out[cubic] = r
-    quad = ~cubic & (np.abs(c2) > 1e-10 * scale)
-    if np.any(quad):
-        a, b, c = c2[quad], c1[quad], c0[quad]
-        disc = b * b - 4 * a * c
-        sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
-        out[quad, 0] = (-b + sq) / (2 * a)
-        out[quad, 1] = (-b - sq) / (2 * a)
-    lin = ~cubic & ~quad & (np.abs(c1) > 1e-300)
-    if np.any(lin):
-        out[lin, 0] = -c0[lin] / c1[lin]
-    out[(out < 0) | (out > 1)] = np.nan
-    return out
+    s = np.zeros((M, 3))
+    with np.errstate(all="ignore"):
+        cubic = np.abs(c3) > 1e-6 * scale
+        ci = np.nonzero(cubic)[0]
+        if ci.size:
+            s[ci] = _cubic_roots(c2[ci] / c3[ci], c1[ci] / c3[ci], c0[ci] / c3[ci])
+        li = np.nonzero(~cubic)[0]
+        if li.size:
+            a, b, c = c2[li], c1[li], c0[li]
+            quad = np.abs(a) > 1e-12 * scale[li]
+            sq = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
+            a_ = np.where(quad, a, 1.0)
+            line = np.where(np.abs(b) > 0, -c / np.where(np.abs(b) > 0, b, 1.0), 0.0)
+            s[li] = np.where(quad[:, None], np.stack([(-b + sq) / (2 * a_), (-b - sq) / (2 * a_),
+                                                      -b / (2 * a_)], axis=1), line[:, None])
+        s = np.clip(np.where(np.isfinite(s), s, 0.0), -0.5, 1.5)
+        c3, c2, c1, c0, tiny = c3[:, None], c2[:, None], c1[:, None], c0[:, None], 1e-12 * scale[:, None]
+        for _ in range(2):
+            g = ((c3 * s + c2) * s + c1) * s + c0
+            dg = (3.0 * c3 * s + 2.0 * c2) * s + c1
+            step = np.where(np.abs(dg) > tiny, g / np.where(np.abs(dg) > tiny, dg, 1.0), 0.0)
+            s = np.clip(s - np.where(np.isfinite(step), step, 0.0), -0.5, 1.5)
+    return np.clip(s, 0.0, 1.0)
 
 
 def segment_min_distance(d0: np.ndarray, dv: np.ndarray, da: np.ndarray, step_s: float,
@@ -75,7 +103,8 @@ def segment_min_distance(d0: np.ndarray, dv: np.ndarray, da: np.ndarray, step_s:
     ``d0, dv, da`` are (M, 3): relative position, velocity and (constant) acceleration at the
     segment start. With ``s = tau / h`` and ``d(s) = d0 + (h dv) s + (h^2 da / 2) s^2 = A + B s
     + C s^2``, ``d/ds ||d||^2 / 2 = 2 C.C s^3 + 3 B.C s^2 + (B.B + 2 A.C) s + A.B``; the minimum is at
-    ``s = 0``, ``s = 1`` or a real root of that cubic in (0, 1). Returns (distance, tau_s).
+    ``s = 0``, ``s = 1`` or a real root of that cubic in (0, 1) (``_critical_points_unit``).
+    Returns (distance, tau_s).
     """
     e = np.ones(3) if scale is None else scale
     A = d0 * e
@@ -85,15 +114,13 @@ def segment_min_distance(d0: np.ndarray, dv: np.ndarray, da: np.ndarray, step_s:
     c2 = 3.0 * np.einsum("md,md->m", B, C)
     c1 = np.einsum("md,md->m", B, B) + 2.0 * np.einsum("md,md->m", A, C)
     c0 = np.einsum("md,md->m", A, B)
-    roots = _cubic_roots_unit(c3, c2, c1, c0)
-    s = np.concatenate([np.zeros((A.shape[0], 1)), np.ones((A.shape[0], 1)), roots], axis=1)
-    s_filled = np.where(np.isnan(s), 0.0, s)
-    pts = A[:, None, :] + B[:, None, :] * s_filled[..., None] + C[:, None, :] * (s_filled ** 2)[..., None]
-    dist = np.linalg.norm(pts, axis=2)
-    dist[np.isnan(s)] = np.inf
-    best = np.argmin(dist, axis=1)
+    s = np.concatenate([np.zeros((A.shape[0], 1)), np.ones((A.shape[0], 1)),
+                        _critical_points_unit(c3, c2, c1, c0)], axis=1)
+    pts = A[:, None, :] + B[:, None, :] * s[..., None] + C[:, None, :] * (s * s)[..., None]
+    dist2 = np.einsum("mcd,mcd->mc", pts, pts)
+    best = np.argmin(dist2, axis=1)
     rows = np.arange(A.shape[0])
-    return dist[rows, best], s_filled[rows, best] * step_s
+    return np.sqrt(dist2[rows, best]), s[rows, best] * step_s
 
 
 def segment_motion_bound(p: np.ndarray, v: np.ndarray, step_s: float, scale: np.ndarray) -> np.ndarray:
@@ -170,19 +197,37 @@ def closest_approach(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float,
 
     Returns ``(distance_m, i, j, t_s, violations)`` where ``violations`` lists every pair segment
     closer than ``radius_m`` as arrays ``(i, j, k, distance_m, tau_s)``. Pairs farther apart than
-    ``search_radius_m`` (default: no limit beyond what the KD-tree search needs) are not
-    examined for the minimum; with two or fewer vehicles or none near, distance is ``inf``.
+    ``search_radius_m`` (default: ``radius_m``) are not examined for the minimum; with two or
+    fewer vehicles or none near, distance is ``inf``.
+
+    The search starts at ``1.25 radius_m`` and doubles up to ``search_radius_m`` only while it
+    finds nothing closer than its radius (the candidate search is complete, so a minimum below
+    the radius searched is the global one). Exact distances are computed only for segments
+    whose lower bound ``||E(p_i - p_j)|| - m_i - m_j`` does not exceed both ``radius_m`` and the
+    smallest distance seen at a sample (``candidate_pair_segments``): the others can neither
+    violate nor be the minimum.
     """
-    r = search_radius_m if search_radius_m is not None else radius_m
-    i, j, k = candidate_pair_segments(p, v, step_s, r, scale)
-    if i.size == 0:
-        empty = np.zeros(0, dtype=int)
-        return np.inf, -1, -1, 0.0, (empty, empty, empty, np.zeros(0), np.zeros(0))
-    dist, tau = pair_segment_distances(p, v, a, step_s, i, j, k, scale)
-    best = int(np.argmin(dist))
-    bad = dist < radius_m
-    return (float(dist[best]), int(i[best]), int(j[best]), float(k[best] * step_s + tau[best]),
-            (i[bad], j[bad], k[bad], dist[bad], tau[bad]))
+    r_max = search_radius_m if search_radius_m is not None else radius_m
+    r = min(1.25 * radius_m, r_max)
+    empty = np.zeros(0, dtype=int)
+    while True:
+        i, j, k = candidate_pair_segments(p, v, step_s, r, scale)
+        if i.size:
+            motion = segment_motion_bound(p, v, step_s, scale)
+            start = np.linalg.norm((p[i, k] - p[j, k]) * scale, axis=1)
+            end = np.linalg.norm((p[i, k + 1] - p[j, k + 1]) * scale, axis=1)
+            lower = start - motion[i, k] - motion[j, k]
+            need = lower <= max(radius_m, float(np.minimum(start, end).min()))
+            i, j, k = i[need], j[need], k[need]
+            dist, tau = pair_segment_distances(p, v, a, step_s, i, j, k, scale)
+            best = int(np.argmin(dist))
+            if dist[best] <= r or r >= r_max:
+                bad = dist < radius_m
+                return (float(dist[best]), int(i[best]), int(j[best]), float(k[best] * step_s + tau[best]),
+                        (i[bad], j[bad], k[bad], dist[bad], tau[bad]))
+        if r >= r_max:
+            return np.inf, -1, -1, 0.0, (empty, empty, empty, np.zeros(0), np.zeros(0))
+        r = min(2.0 * r, r_max)
 
 
 def closest_approach_per_vehicle(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float,

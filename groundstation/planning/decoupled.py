@@ -77,8 +77,18 @@ SUB_ITERATIONS = 25
 #: ... and one that has not reduced its worst violation by 5 % in this many iterations is handed
 #: to the repair at once.
 STALL_ITERATIONS = 5
-#: The subproblems' QPs are small: after this many OSQP iterations Clarabel takes over (qp.py).
-INTERIOR_POINT_AFTER = 1500
+#: The subproblems' QPs are small (one to six vehicles), and an interior-point method solves them
+#: in about 20 iterations to 1e-6 where OSQP's tail is long (a tenth took 850-20,000 ADMM
+#: iterations, and "solved" at 1e-3 could be 2x off in objective). On the 731 QPs of a
+#: 100-vehicle pass: OSQP (as the SCP calls it, warm) 9.0 s, Clarabel 12.6 s, PIQP 4.0 s; and
+#: PIQP's exact solutions let the subproblems converge in fewer QPs (530 instead of 731).
+SUBPROBLEM_SOLVER = "piqp"
+
+
+def subproblem_solver(solver: str) -> str:
+    """The QP solver of the subproblems: PIQP when the fleet's is OSQP (the default), else the
+    solver asked for."""
+    return SUBPROBLEM_SOLVER if solver == "osqp" else solver
 
 
 def _subproblem(pb: PlanningProblem, group: list[int], others: list[int], a: np.ndarray, p, v) -> PlanningProblem:
@@ -126,7 +136,7 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
     p, v, a = (x.copy() for x in optima)
     order = list(priority_order(pb) if order is None else order)
     sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SUB_ITERATIONS),
-                           stall_iterations=STALL_ITERATIONS, interior_point_after=INTERIOR_POINT_AFTER)
+                           stall_iterations=STALL_ITERATIONS, solver=subproblem_solver(settings.solver))
     history = []
     qp_solves = 1
     planned: list[int] = []

@@ -7,9 +7,11 @@ Every subproblem of the SCP loop is the QP::
 
 ``solver="osqp"`` (the default) calls OSQP directly so that both primal and dual iterates and
 the step size ``rho`` carry over from one SCP iteration to the next (qpsolvers' uniform API
-warm-starts primals only). Any other name (``clarabel``, ``cvxopt``, ``qpsolvers:osqp``, ...)
-goes through qpsolvers' ``Problem``/``solve_problem`` after splitting the rows into equalities,
-variable bounds and one-sided inequalities.
+warm-starts primals only). ``piqp`` and ``clarabel`` are called directly too (interior point:
+qpsolvers' route writes infinite bounds as +-1e20, which an interior-point method cannot live
+with). Any other name (``cvxopt``, ``qpsolvers:osqp``, ``qpsolvers:piqp``, ...) goes through
+qpsolvers' ``Problem``/``solve_problem`` after splitting the rows into equalities, variable
+bounds and one-sided inequalities.
 """
 
 from __future__ import annotations
@@ -51,34 +53,22 @@ class QPResult:
 def available_solvers() -> list[str]:
     import qpsolvers
 
-    return ["osqp"] + [f"qpsolvers:{s}" if s == "osqp" else s for s in qpsolvers.available_solvers]
-
-
-#: ``solve_qp(..., interior_point_after=n)`` with ``solver="osqp"``: a QP with at most this many
-#: variables that OSQP has not solved within ``n`` iterations is solved again by Clarabel's
-#: interior-point method. The decoupled subproblems (one to six vehicles) use it: there OSQP's
-#: tail is long (a tenth of their QPs took 5,000-20,000 iterations, 0.3-1 s each, and "solved" at
-#: 1e-3 could still be 2x off in objective) where Clarabel needs about 30 iterations (0.01-0.07 s)
-#: to 1e-8. The joint QPs do not: on them an interior-point factorisation per iteration costs
-#: more than OSQP's tail (12-vehicle transitions: median 0.72 s without, 0.90 s with).
-INTERIOR_POINT_MAX_VARIABLES = 4000
+    direct = ("osqp", "piqp", "clarabel")
+    return list(direct) + [f"qpsolvers:{s}" if s in direct else s for s in qpsolvers.available_solvers]
 
 
 def solve_qp(problem: QPProblem, solver: str = "osqp", x0: np.ndarray | None = None,
              y0: np.ndarray | None = None, rho: float | None = None, eps: float = 1e-4,
-             polish: bool = False, max_iter: int = 20000, interior_point_after: int | None = None) -> QPResult:
-    """Solve ``problem`` with ``solver``; ``x0``/``y0``/``rho`` warm-start it when the solver can;
-    ``interior_point_after``: see ``INTERIOR_POINT_MAX_VARIABLES``."""
+             polish: bool = False, max_iter: int = 20000) -> QPResult:
+    """Solve ``problem`` with ``solver``; ``x0``/``y0``/``rho`` warm-start it when the solver can
+    (OSQP). ``piqp`` and ``clarabel`` (interior point) are called directly and solve to at least
+    1e-6 whatever ``eps`` asks."""
     if solver == "osqp":
-        small = interior_point_after is not None and problem.P.shape[0] <= INTERIOR_POINT_MAX_VARIABLES
-        res = _solve_osqp(problem, x0, y0, rho, eps, polish, min(max_iter, interior_point_after) if small else max_iter)
-        if small and (res.status == "failed" or res.iterations >= interior_point_after):
-            ip = _solve_clarabel(problem)
-            if ip.ok:
-                ip.time_s += res.time_s
-                ip.iterations += res.iterations
-                return ip
-        return res
+        return _solve_osqp(problem, x0, y0, rho, eps, polish, max_iter)
+    if solver == "piqp":
+        return _solve_piqp(problem, min(eps, 1e-6))
+    if solver == "clarabel":
+        return _solve_clarabel(problem)
     name = solver.split(":", 1)[1] if solver.startswith("qpsolvers:") else solver
     return _solve_qpsolvers(problem, name, x0, eps)
 
@@ -164,6 +154,53 @@ def _solve_clarabel(pb: QPProblem) -> QPResult:
     y[up] += z[eqi.size:eqi.size + up.size]
     y[lo] -= z[eqi.size + up.size:]
     return QPResult(x, y, st, int(sol.iterations), time.perf_counter() - t0)
+
+
+def _bounds_equalities_inequalities(pb: QPProblem):
+    """``l <= A x <= u`` as PIQP takes it: ``A_eq x = b``, ``h_l <= G x <= h_u``,
+    ``x_l <= x <= x_u`` (rows with one entry become variable bounds)."""
+    A = sp.csr_matrix(pb.A)
+    n = A.shape[1]
+    nnz = np.diff(A.indptr)
+    single = np.nonzero(nnz == 1)[0]
+    cols = A.indices[A.indptr[single]]
+    coef = A.data[A.indptr[single]]
+    lo, hi = pb.l[single] / coef, pb.u[single] / coef
+    lo, hi = np.where(coef > 0, lo, hi), np.where(coef > 0, hi, lo)
+    x_l, x_u = np.full(n, -np.inf), np.full(n, np.inf)
+    np.maximum.at(x_l, cols, lo)
+    np.minimum.at(x_u, cols, hi)
+    rest = nnz > 1
+    eq = rest & (pb.l == pb.u)
+    ineq = rest & ~eq
+    return A[eq], pb.l[eq], A[ineq], pb.l[ineq], pb.u[ineq], x_l, x_u
+
+
+def _solve_piqp(pb: QPProblem, eps: float = 1e-6) -> QPResult:
+    """PIQP (proximal interior point, Schwan et al. 2023): variable bounds and two-sided rows
+    natively, about 20 iterations to ``eps`` whatever the conditioning (an interior-point method gains
+    nothing from a warm start, so none is taken and no duals are returned)."""
+    import piqp
+
+    t0 = time.perf_counter()
+    A_eq, b_eq, G, h_l, h_u, x_l, x_u = _bounds_equalities_inequalities(pb)
+    solver = piqp.SparseSolver()
+    solver.settings.verbose = False
+    solver.settings.eps_abs = eps
+    solver.settings.eps_rel = 0.1 * eps
+    try:
+        solver.setup(sp.triu(pb.P, format="csc"), np.asarray(pb.q, float), A=A_eq.tocsc(), b=b_eq,
+                     G=G.tocsc(), h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
+        status = str(solver.solve())
+    except Exception:  # noqa: BLE001 - a solver failure is a failed QP, not a crash
+        return QPResult(None, None, "failed", 0, time.perf_counter() - t0)
+    res = solver.result
+    x = np.asarray(res.x, float)
+    iters = int(res.info.iter)
+    if "SOLVED" not in status or not np.all(np.isfinite(x)):
+        st = "infeasible" if "INFEASIBLE" in status else "failed"
+        return QPResult(None, None, st, iters, time.perf_counter() - t0)
+    return QPResult(x, None, "solved", iters, time.perf_counter() - t0)
 
 
 def split_rows(pb: QPProblem):

@@ -78,9 +78,6 @@ class SCPSettings:
     #: iterations (None: never; the decoupled subproblems use it: a boxed-in vehicle plateaus, and
     #: the repair, not more iterations, is what helps)
     stall_iterations: int | None = None
-    #: QPs OSQP has not solved in this many iterations go to an interior-point solver (small
-    #: QPs only: qp.INTERIOR_POINT_MAX_VARIABLES); None: OSQP to the end
-    interior_point_after: int | None = None
     #: "joint": pair rows couple both vehicles (one QP whose KKT factor fills in with the number
     #: of interacting pairs); "split": each pair row is split into two one-vehicle rows that
     #: each take half of the required separation change (block-diagonal QP, cost linear in N);
@@ -639,6 +636,7 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     # 1. each vehicle's own optimum: the QP without separation rows
     zero = Iterate(np.zeros((L.num_vehicles, pb.num_steps + 1, 3)), np.zeros((L.num_vehicles, pb.num_steps + 1, 3)),
                    np.zeros((L.num_vehicles, pb.num_steps, 3)), 0.0, 0.0, 0.0, ())
+    own_optimum = initial_a is None  # the start is each vehicle's own optimum (until a warm start)
     if initial_a is None:
         qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
         res = solve_qp(qp, settings.solver, eps=1e-6, polish=True)
@@ -655,7 +653,7 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
                 qp_solves += 1
                 cand = make_iterate(pb, *_reintegrate(pb, a_w))
                 if cand.violation < it.violation:
-                    it = cand
+                    it, own_optimum = cand, False
                     res = type("Warm", (), {"x": L.pack(it.p, it.v), "y": None, "rho": None,
                                             "iterations": res.iterations})()
     else:
@@ -674,7 +672,7 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     weight = settings.penalty_weight
     best_feasible = it if it.max_violation_m == 0.0 else None
     # the own optima are optimal when safe; a warm start (or a given start) still has to be improved
-    converged = it.max_violation_m == 0.0 and res.y is not None
+    converged = it.max_violation_m == 0.0 and own_optimum
     last_change = np.inf
     iteration = 0
     least_violation_m, improved_at = it.max_violation_m, 0
@@ -713,8 +711,7 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
                     else np.zeros(int(qrows.mask[:, m].sum())) for m in range(3)])
                 y_sl = _lookup(prev_soft_keys, prev_y_slack, qrows.keys[soft])
                 y0 = np.concatenate([y_static, y_rows, y_sl])
-            res = solve_qp(qp, settings.solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5,
-                           interior_point_after=settings.interior_point_after)
+            res = solve_qp(qp, settings.solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
             qp_solves += 1
             if not res.ok:
                 break
