@@ -46,7 +46,7 @@ def test_transition_generator_is_deterministic():
     assert not np.array_equal(a.starts_m, transition_mission(8, 8).starts_m)
 
 
-@pytest.mark.parametrize("method", ["scp", "split", "decoupled", "refine"])
+@pytest.mark.parametrize("method", ["scp", "split", "decoupled", "refine", "sweep"])
 def test_each_method_returns_a_verified_plan_or_a_clear_failure(method):
     m = transition_mission(6, 11)
     try:
@@ -71,7 +71,7 @@ def test_decoupled_repairs_a_vehicle_boxed_in_by_higher_priorities():
     assert plan.stats["method"] == "decoupled" and verify_plan(plan).ok
 
 
-def test_auto_sends_a_crowd_to_the_roundabout_and_a_scattered_fleet_to_refine():
+def test_auto_sends_a_crowd_to_the_sweeps_and_a_scattered_fleet_to_refine():
     """A 32-swap (every path through the centre) counts as a crowd, a 50-vehicle random transition
     at 1/m^3 (a few 3-vehicle meetings) does not; the chain follows (docs/planner.md, Methods)."""
     from groundstation.planning.planner import method_chain
@@ -84,9 +84,28 @@ def test_auto_sends_a_crowd_to_the_roundabout_and_a_scattered_fleet_to_refine():
     scattered = problem_from_mission(transition_mission(50, 0, duration_s=20.0, density_per_m3=1.0))
     assert meets_in_a_crowd(swap, own_trajectories(swap, SCPSettings()))
     assert not meets_in_a_crowd(scattered, own_trajectories(scattered, SCPSettings()))
-    assert method_chain("auto", 32, crowd=True)[0] == "roundabout"
+    assert method_chain("auto", 32, crowd=True)[:2] == ["sweep", "roundabout"]
     assert method_chain("auto", 50, crowd=False)[0] == "refine"
     assert method_chain("auto", 100, crowd=False)[0] == "decoupled"
+
+
+def test_sweeps_plan_a_swap_safely_and_each_sweep_lowers_the_effort():
+    """Gauss-Seidel from the roundabout start on a 12-vehicle antipodal swap (every straight path
+    through the centre at once): safe in continuous time, effort falling sweep by sweep, and no
+    worse than 10 % above the joint SCP's on the same swap."""
+    from groundstation.planning.decoupled import solve_sweeps
+    from groundstation.scenarios import antipodal_swap
+
+    m = antipodal_swap(12)
+    stages = []
+    res = solve_sweeps(problem_from_mission(m), progress=stages.append)
+    efforts = [s["objective"] for s in stages]
+    assert len(efforts) >= 2 and all(b <= a * (1 + 1e-9) for a, b in zip(efforts, efforts[1:]))
+    assert stages[-1]["max_violation_m"] == 0.0
+    plan = plan_mission(m, method="sweep")
+    assert plan.stats["method"] == "sweep" and verify_plan(plan).ok
+    joint = plan_mission(m, method="scp")
+    assert plan.effort() <= 1.10 * joint.effort()
 
 
 def test_assign_goals_minimises_squared_distance_and_is_recorded():

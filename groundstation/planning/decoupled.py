@@ -29,8 +29,8 @@ import numpy as np
 from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning import collisions as col
 from groundstation.planning.scp import (FleetQP, Iterate, PlanningProblem, SCPResult, SCPSettings,
-                                        SegmentRows, _reintegrate, diagnose_limits, make_iterate,
-                                        solve_scp)
+                                        SegmentRows, _no_safe_plan, _reintegrate, diagnose_limits,
+                                        make_iterate, solve_scp)
 from groundstation.planning.dynamics import Layout
 from groundstation.planning.qp import solve_qp
 
@@ -170,12 +170,85 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
         planned.append(n)
         position += 1
     report("priority")
-    for _ in range(sweeps):
-        for n in order:  # each vehicle against all the others; starts from a safe plan, stays safe
-            others = [j for j in range(pb.num_vehicles) if j != n]
-            res = solve_scp(_subproblem(pb, [int(n)], others, a, p, v), sub_settings, initial_a=a[n:n + 1])
-            qp_solves += res.qp_solves
-            a[n], p[n], v[n] = res.accelerations_mps2[0], res.positions_m[0], res.velocities_mps[0]
+    for _ in range(sweeps):  # starts from a safe plan, stays safe
+        qp_solves += gauss_seidel_sweep(pb, order, a, p, v, sub_settings)[0]
         report("sweep")
     return SCPResult(a, p, v, history, converged=True, solve_time_s=time.perf_counter() - t0,
+                     qp_solves=qp_solves)
+
+
+def gauss_seidel_sweep(pb: PlanningProblem, order, a: np.ndarray, p: np.ndarray, v: np.ndarray,
+                       sub_settings: SCPSettings) -> tuple[int, list[int]]:
+    """Re-plan each vehicle in ``order`` against the current plans of all the others, in place.
+
+    Safe after one sweep whatever the start, if every subproblem succeeds: of any two vehicles
+    the one re-planned later avoided the other's final plan. A vehicle whose subproblem finds
+    no safe plan keeps its old one. Returns (QPs solved, vehicles that kept their old plan)."""
+    qp_solves, failed = 0, []
+    for n in order:
+        n = int(n)
+        others = [j for j in range(pb.num_vehicles) if j != n]
+        try:
+            res = solve_scp(_subproblem(pb, [n], others, a, p, v), sub_settings, initial_a=a[n:n + 1])
+        except InfeasibleError:
+            failed.append(n)
+            continue
+        qp_solves += res.qp_solves
+        a[n], p[n], v[n] = res.accelerations_mps2[0], res.positions_m[0], res.velocities_mps[0]
+    return qp_solves, failed
+
+
+#: ``solve_sweeps`` stops once a sweep has lowered the effort by less than this fraction ...
+SWEEP_TOLERANCE = 0.05
+#: ... or after this many sweeps.
+MAX_SWEEPS = 8
+#: SCP iterations per vehicle and sweep: the next sweep goes on where this one stopped, so
+#: converging each subproblem is wasted work (64-swap: 11.1 s with up to 25, 10.2 s with 4 for
+#: the same effort, 163-168; 2 iterations need six sweeps).
+SWEEP_ITERATIONS = 4
+
+
+def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
+                 optima: tuple | None = None, max_sweeps: int = MAX_SWEEPS,
+                 tolerance: float = SWEEP_TOLERANCE) -> SCPResult:
+    """Gauss-Seidel from the roundabout start: for crowds that meet at one point (swaps, shows),
+    where the priority pass fails because the first vehicles take the meeting point.
+
+    The start is ``warmstart.roundabout_targets`` tracked within the limits (everyone veers
+    right round the meeting point: a consistent flow, and on a symmetric swap already
+    collision-free), else the own optima. Each sweep re-plans every vehicle, longest move first,
+    against the current plans of all the others (``gauss_seidel_sweep``), which lowers its
+    effort and keeps it off every other; sweeps continue while the fleet still collides or the
+    last sweep lowered the effort by ``tolerance`` or more. Raises InfeasibleError naming the
+    worst conflict if the fleet still collides after ``max_sweeps``."""
+    from groundstation.planning.warmstart import roundabout_targets, track
+
+    t0 = time.perf_counter()
+    optima = own_trajectories(pb, settings) if optima is None else optima
+    p, v, a = (x.copy() for x in optima)
+    target = roundabout_targets(pb, p, v, a)
+    a_w = track(FleetQP(pb), target, settings.solver) if target is not None else None
+    if a_w is not None:
+        p, v, a = (x.copy() for x in _reintegrate(pb, a_w))
+    order = priority_order(pb)
+    sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SWEEP_ITERATIONS),
+                           stall_iterations=STALL_ITERATIONS, solver=subproblem_solver(settings.solver))
+    history, qp_solves = [], 2
+    it = make_iterate(pb, p, v, a)
+    for sweep in range(1, max_sweeps + 1):
+        before = it.effort
+        solves, failed = gauss_seidel_sweep(pb, order, a, p, v, sub_settings)
+        qp_solves += solves
+        it = make_iterate(pb, p, v, a)
+        entry = dict(iteration=sweep, objective=it.effort, max_violation_m=it.max_violation_m,
+                     trust_region_m=None, time_s=time.perf_counter() - t0, accepted=True, rows=0,
+                     qp_iterations=0, eps=None, stage="sweep", kept_old_plan=len(failed))
+        history.append(entry)
+        if progress is not None:
+            progress(entry)
+        if it.max_violation_m == 0.0 and before - it.effort < tolerance * before:
+            break
+    if it.max_violation_m > 0.0:
+        raise _no_safe_plan(pb, it, len(history))
+    return SCPResult(it.a, it.p, it.v, history, converged=True, solve_time_s=time.perf_counter() - t0,
                      qp_solves=qp_solves)

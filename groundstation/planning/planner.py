@@ -44,7 +44,7 @@ def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> Plan
         spheres=spheres, cylinders=cylinders, ids=tuple(mission.ids))
 
 
-METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine")
+METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "sweep")
 
 #: Above this many vehicles the joint SCP's first coupled QP (from straight lines that collide) is
 #: the expensive one (31 s of 69 s for 50 vehicles at K = 100), so ``auto`` first plans the fleet
@@ -52,8 +52,8 @@ METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine"
 #: refines that plan with the joint SCP (``refine``: the same effort as the joint SCP).
 #: Above ``AUTO_REFINE_MAX_VEHICLES`` even the joint refinement's QPs are too large and the
 #: decoupled plan is the answer. Where a crowd meets at one point (antipodal swaps, shows) the
-#: decoupled plan fails, so there ``auto`` starts with the hybrid SCP from the roundabout warm
-#: start instead (docs/planner.md, performance.md).
+#: decoupled plan fails, so there ``auto`` starts with Gauss-Seidel sweeps from the roundabout
+#: warm start (``sweep``), then the hybrid SCP from that start (docs/planner.md, performance.md).
 AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
 
@@ -62,7 +62,7 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, opti
     """Run one method; ``optima``: ``decoupled.own_trajectories(pb)`` when already computed."""
     from dataclasses import replace
 
-    from groundstation.planning.decoupled import solve_decoupled
+    from groundstation.planning.decoupled import solve_decoupled, solve_sweeps
 
     if method == "scp":
         return solve_scp(pb, replace(settings, coupling="joint"), progress=progress)
@@ -74,6 +74,8 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, opti
         return solve_scp(pb, replace(settings, coupling="hybrid", warm_start="roundabout"), progress=progress)
     if method == "decoupled":
         return solve_decoupled(pb, settings, progress=progress, optima=optima)
+    if method == "sweep":  # Gauss-Seidel from the roundabout start: crowds
+        return solve_sweeps(pb, settings, progress=progress, optima=optima)
     if method == "refine":  # the joint SCP started from the decoupled plan (collision-free)
         start = solve_decoupled(pb, settings, progress=progress, optima=optima)
         res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress,
@@ -87,13 +89,13 @@ def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[st
     """The methods tried, in order: the chosen one, then the others as fallbacks (``auto``).
     ``crowd``: ``warmstart.CROWD`` or more straight paths meet at one point (``meets_in_a_crowd``),
     where the decoupled plan fails (after 2-4 s on 32- and 64-swaps) and the roundabout start
-    is the one that works."""
+    is the one that works (``sweep`` from it, then ``roundabout``)."""
     if method != "auto":
         return [method]
     if num_vehicles <= AUTO_JOINT_MAX_VEHICLES:
         return ["scp", "hybrid", "split", "decoupled"]
     if crowd:
-        return ["roundabout", "hybrid", "split", "decoupled"]
+        return ["sweep", "roundabout", "hybrid", "split", "decoupled"]
     if num_vehicles <= AUTO_REFINE_MAX_VEHICLES:
         return ["refine", "roundabout", "hybrid", "split"]
     return ["decoupled", "roundabout", "hybrid", "split"]

@@ -189,10 +189,10 @@ def _other_segments(pb: PlanningProblem, p, v, a, radius_m: float):
     e, h = pb.scale, pb.step_s
     motion = col.segment_motion_bound(p, v, h, e)  # (N, K)
     omotion = pb.others_motion if pb.others_motion is not None else col.segment_motion_bound(op, ov, h, e)
-    d = (p[:, None, :-1] - op[None, :, :-1]) * e  # (N, M, K, 3)
-    dist0 = np.linalg.norm(d, axis=-1)
+    d = (p[:, :-1] * e)[:, None] - (op[:, :-1] * e)[None]  # (N, M, K, 3)
+    dist2 = np.einsum("nmkd,nmkd->nmk", d, d)
     reach = radius_m + motion[:, None, :] + omotion[None, :, :]
-    i, o, k = np.nonzero(dist0 <= reach)
+    i, o, k = np.nonzero(dist2 <= reach * reach)
     if i.size == 0:
         z = np.zeros(0, dtype=int)
         return z, z, z, np.zeros(0), np.zeros(0)
@@ -457,18 +457,20 @@ class FleetQP:
         jb = jerk_bounds(L, pb.jerk_max_mps3)
         self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -ab, -jb])
         self.static_u = np.concatenate([np.zeros(self.n_dyn), self.upper, ab, jb])
-        self.P = effort_hessian(L)
+        self.P = sp.csc_matrix(effort_hessian(L))
         self.n_static = self.static_A.shape[0]
+        coo = self.static_A.tocoo()
+        self._static_coo = (coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data)
         # interior positions (k = 2..K-1) get the trust region
         N, K = pb.num_vehicles, pb.num_steps
         kk = np.broadcast_to(np.arange(K + 1)[None, :, None], (N, K + 1, 3)).ravel()
         self.trust_idx = np.nonzero((kk >= 2) & (kk <= K - 1))[0]
 
-    def _rows_matrix(self, rows: SegmentRows, slot: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
-        """Sparse block of the separation rows and their lower bounds; ``slot[c]`` is the slack
-        index of segment ``c`` or -1 for a hard row (no slack)."""
+    def _rows_matrix(self, rows: SegmentRows, slot: np.ndarray):
+        """The separation rows as COO triplets ``(row, col, value)`` (rows numbered from 0) and
+        their lower bounds; ``slot[c]`` is the slack index of segment ``c`` or -1 for a hard row
+        (no slack); slack columns follow the state columns."""
         L, h = self.layout, self.pb.step_s
-        S = int((slot >= 0).sum())
         r_idx, c_idx, vals = [], [], []
         row_slack, row_rhs = [], []
         nrow = 0
@@ -497,10 +499,9 @@ class FleetQP:
         r_idx.append(soft_rows)
         c_idx.append(L.n_state + slack_of_row[soft_rows])
         vals.append(np.ones(soft_rows.size))
-        block = sp.csr_matrix((np.concatenate(vals), (np.concatenate(r_idx), np.concatenate(c_idx))),
-                              shape=(nrow, L.n_state + S))
         rhs = np.concatenate(row_rhs) if row_rhs else np.zeros(0)
-        return block, rhs
+        return (np.concatenate(r_idx).astype(np.int64), np.concatenate(c_idx).astype(np.int64),
+                np.concatenate(vals)), nrow, rhs
 
     def build(self, rows: SegmentRows, it: Iterate, rho_m: float, weight: float):
         """Assemble ``l <= A x <= u`` for this iteration.
@@ -517,11 +518,13 @@ class FleetQP:
         M = S
         slot = np.full(len(rows), -1)
         slot[soft] = np.arange(S)
-        block, rhs = self._rows_matrix(rows, slot)
-        static = sp.hstack([self.static_A, sp.csr_matrix((self.n_static, M))], format="csr")
-        slack_bounds = sp.hstack([sp.csr_matrix((M, L.n_state)), sp.identity(M, format="csr")],
-                                 format="csr")
-        A = sp.vstack([static, block, slack_bounds], format="csc")
+        (br, bc, bv), nrow, rhs = self._rows_matrix(rows, slot)
+        sr, sc, sv = self._static_coo
+        slack_rows = self.n_static + nrow + np.arange(M)
+        A = sp.csc_matrix((np.concatenate([sv, bv, np.ones(M)]),
+                           (np.concatenate([sr, self.n_static + br, slack_rows]),
+                            np.concatenate([sc, bc, L.n_state + np.arange(M)]))),
+                          shape=(self.n_static + nrow + M, L.n_state + M))
         l = self.static_l.copy()
         u = self.static_u.copy()
         pref = it.p.ravel()
@@ -532,7 +535,9 @@ class FleetQP:
         l = np.concatenate([l, rhs, np.zeros(M)])
         u = np.concatenate([u, np.full(rhs.size, np.inf), np.full(M, np.inf)])
         q = np.concatenate([np.zeros(L.n_state), np.full(M, weight)])
-        P = sp.block_diag((self.P, sp.csc_matrix((M, M))), format="csc")  # slacks: no quadratic term
+        # slacks: no quadratic term (empty columns appended to P)
+        P = sp.csc_matrix((self.P.data, self.P.indices, np.concatenate(
+            [self.P.indptr, np.full(M, self.P.indptr[-1])])), shape=(L.n_state + M, L.n_state + M))
         return QPProblem(P, q, A, l, u), soft, need[soft]
 
     def slack_guess(self, rows: SegmentRows, it: Iterate) -> np.ndarray:
