@@ -198,7 +198,8 @@ def gauss_seidel_sweep(pb: PlanningProblem, order, a: np.ndarray, p: np.ndarray,
     return qp_solves, failed
 
 
-#: ``solve_sweeps`` stops once a sweep has lowered the effort by less than this fraction ...
+#: ``solve_sweeps`` stops once the sweeps stand to lower the effort by less than this fraction
+#: (extrapolated from the last two sweeps) ...
 SWEEP_TOLERANCE = 0.05
 #: ... or after this many sweeps.
 MAX_SWEEPS = 8
@@ -206,6 +207,16 @@ MAX_SWEEPS = 8
 #: converging each subproblem is wasted work (64-swap: 11.1 s with up to 25, 10.2 s with 4 for
 #: the same effort, 163-168; 2 iterations need six sweeps).
 SWEEP_ITERATIONS = 4
+
+
+def _remaining_gain(gain: float, last_gain: float) -> float:
+    """The effort the sweeps still stand to gain, extrapolated from the last two sweeps' gains as
+    a geometric series (linear convergence with ratio ``r = gain / last_gain``:
+    ``gain r / (1 - r)``); the last gain itself where there is no ratio below 1 yet."""
+    if not np.isfinite(last_gain) or last_gain <= 0.0 or gain >= last_gain:
+        return gain
+    r = max(gain, 0.0) / last_gain
+    return max(gain, 0.0) * r / (1.0 - r)
 
 
 def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
@@ -219,7 +230,7 @@ def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), pro
     collision-free), else the own optima. Each sweep re-plans every vehicle, longest move first,
     against the current plans of all the others (``gauss_seidel_sweep``), which lowers its
     effort and keeps it off every other; sweeps continue while the fleet still collides or the
-    last sweep lowered the effort by ``tolerance`` or more. Raises InfeasibleError naming the
+    effort still to be gained (``_remaining_gain``) is ``tolerance`` of the effort or more. Raises InfeasibleError naming the
     worst conflict if the fleet still collides after ``max_sweeps``."""
     from groundstation.planning.warmstart import roundabout_targets, track
 
@@ -235,6 +246,7 @@ def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), pro
                            stall_iterations=STALL_ITERATIONS, solver=subproblem_solver(settings.solver))
     history, qp_solves = [], 2
     it = make_iterate(pb, p, v, a)
+    last_gain = np.inf
     for sweep in range(1, max_sweeps + 1):
         before = it.effort
         solves, failed = gauss_seidel_sweep(pb, order, a, p, v, sub_settings)
@@ -246,8 +258,10 @@ def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), pro
         history.append(entry)
         if progress is not None:
             progress(entry)
-        if it.max_violation_m == 0.0 and before - it.effort < tolerance * before:
+        gain = before - it.effort
+        if it.max_violation_m == 0.0 and _remaining_gain(gain, last_gain) < tolerance * it.effort:
             break
+        last_gain = gain
     if it.max_violation_m > 0.0:
         raise _no_safe_plan(pb, it, len(history))
     return SCPResult(it.a, it.p, it.v, history, converged=True, solve_time_s=time.perf_counter() - t0,

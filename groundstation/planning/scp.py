@@ -32,6 +32,7 @@ The loop (seed report Algorithm 1 and 2):
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass, field
 
@@ -146,6 +147,9 @@ class Iterate:
     violation: float  # sum over pair-steps of max(0, R - distance): the merit's penalty term
     max_violation_m: float
     worst: tuple  # (kind, i, j, t_s, distance_m) of the worst violation, or ()
+    #: ``_other_segments`` of this iterate against the fixed vehicles, searched to
+    #: ``OTHER_SEARCH_FACTOR * R``: (i, o, k, distance, tau, radius searched), or None
+    other_segments: tuple | None = None
 
 
 def _reintegrate(pb: PlanningProblem, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -159,8 +163,25 @@ def _reintegrate(pb: PlanningProblem, a: np.ndarray) -> tuple[np.ndarray, np.nda
     return p, v, a
 
 
-def _violations(pb: PlanningProblem, p, v, a):
-    """Every continuous-time violation of the iterate: pairs (i, j, k, dist) and obstacles."""
+#: ``make_iterate`` finds the segments near fixed vehicles out to this multiple of R, once per
+#: iterate, so that the rows around it (``other_rows``: R_eff plus a margin of at most 0.2 R)
+#: and the add-back check (``_missing_rows``: R_eff) reuse them.
+OTHER_SEARCH_FACTOR = 1.25
+
+
+def _other_segments_within(pb: PlanningProblem, it: "Iterate", radius_m: float):
+    """``_other_segments(pb, it.p, it.v, it.a, radius_m)``, from the iterate's own search when
+    that reached far enough (the exact distances are the same; only the candidate set differs)."""
+    segs = it.other_segments
+    if segs is None or segs[5] < radius_m:
+        return _other_segments(pb, it.p, it.v, it.a, radius_m)
+    i, o, k, dist, tau, _ = segs
+    return i, o, k, dist, tau
+
+
+def _violations(pb: PlanningProblem, p, v, a, other_segments=None):
+    """Every continuous-time violation of the iterate: pairs (i, j, k, dist) and obstacles;
+    ``other_segments``: ``_other_segments`` of it at a radius of at least R, if computed."""
     R = pb.radius_m
     i, j, k = col.candidate_pair_segments(p, v, pb.step_s, R, pb.scale)
     dist, tau = col.pair_segment_distances(p, v, a, pb.step_s, i, j, k, pb.scale)
@@ -176,7 +197,8 @@ def _violations(pb: PlanningProblem, p, v, a):
         vi, vk = np.nonzero(clr < 0)
         obst.append((len(pb.spheres) + o, vi, vk, clr[vi, vk], tau_o[vi, vk]))
     if pb.others:
-        i, o, k, dist, tau = _other_segments(pb, p, v, a, R)
+        i, o, k, dist, tau = (_other_segments(pb, p, v, a, R) if other_segments is None
+                              else other_segments[:5])
         bad = dist < R
         obst.append(("other", i[bad], (o[bad], k[bad]), dist[bad] - R, tau[bad]))
     return pairs, obst
@@ -201,7 +223,11 @@ def _other_segments(pb: PlanningProblem, p, v, a, radius_m: float):
 
 
 def make_iterate(pb: PlanningProblem, p, v, a) -> Iterate:
-    pairs, obst = _violations(pb, p, v, a)
+    segs = None
+    if pb.others:
+        radius = OTHER_SEARCH_FACTOR * pb.radius_m
+        segs = _other_segments(pb, p, v, a, radius) + (radius,)
+    pairs, obst = _violations(pb, p, v, a, segs)
     R = pb.radius_m
     total = float(np.sum(R - pairs[3]))
     worst_amount, worst = 0.0, ()
@@ -221,7 +247,7 @@ def make_iterate(pb: PlanningProblem, p, v, a) -> Iterate:
                          float(clr[b] + R))
             else:
                 worst = ("obstacle", int(vi[b]), o, float(vk[b] * pb.step_s + tau[b]), float(clr[b]))
-    return Iterate(p, v, a, effort(a, pb.step_s), total, worst_amount, worst)
+    return Iterate(p, v, a, effort(a, pb.step_s), total, worst_amount, worst, segs)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -372,7 +398,7 @@ def other_rows(pb: PlanningProblem, it: Iterate, margin_m: float, radius_eff_m: 
     ``g . b_m^i >= R + g . b_m^o`` per control point, ``g = E eta`` linearised as for pairs."""
     if not pb.others:
         return SegmentRows.empty()
-    i, o, k, dist, _ = _other_segments(pb, it.p, it.v, it.a, radius_eff_m + margin_m)
+    i, o, k, dist, _ = _other_segments_within(pb, it, radius_eff_m + margin_m)
     keep = (dist < radius_eff_m + margin_m) & (k >= 1)
     return other_rows_for(pb, it, i[keep], o[keep], k[keep], radius_eff_m)
 
@@ -435,6 +461,26 @@ def split_pair_rows(rows: SegmentRows, it: Iterate, step_s: float) -> SegmentRow
 # The QP of one SCP iteration
 # ----------------------------------------------------------------------------------------------
 
+@functools.lru_cache(maxsize=8)
+def _static_structure(num_vehicles: int, num_steps: int, step_s: float):
+    """What ``FleetQP`` needs that depends on the sizes alone, built once per size (the decoupled
+    method builds a one-vehicle QP for every vehicle and sweep): the static rows (CSR and as COO
+    triplets), the effort Hessian and the indices of the positions under the trust region
+    (interior steps k = 2..K-1). Read-only: they are shared."""
+    L = Layout(num_vehicles, num_steps, step_s)
+    static_A = sp.vstack([dynamics_rows(L), sp.identity(L.n_state, format="csr"),
+                          acceleration_rows(L), jerk_rows(L)], format="csr")
+    P = sp.csc_matrix(effort_hessian(L))
+    coo = static_A.tocoo()
+    static_coo = (coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data.copy())
+    kk = np.broadcast_to(np.arange(num_steps + 1)[None, :, None], (num_vehicles, num_steps + 1, 3)).ravel()
+    trust_idx = np.nonzero((kk >= 2) & (kk <= num_steps - 1))[0]
+    for arr in (static_A.data, static_A.indices, static_A.indptr, P.data, P.indices, P.indptr,
+                trust_idx, *static_coo):
+        arr.flags.writeable = False
+    return static_A, P, static_coo, trust_idx
+
+
 class FleetQP:
     """Static QP pieces built once (dynamics, bounds, jerk) plus per-iteration separation rows.
 
@@ -448,8 +494,8 @@ class FleetQP:
         self.pb = pb
         self.layout = Layout(pb.num_vehicles, pb.num_steps, pb.step_s)
         L = self.layout
-        self.static_A = sp.vstack([dynamics_rows(L), sp.identity(L.n_state, format="csr"),
-                                   acceleration_rows(L), jerk_rows(L)], format="csr")
+        self.static_A, self.P, self._static_coo, self.trust_idx = _static_structure(
+            pb.num_vehicles, pb.num_steps, pb.step_s)
         self.n_dyn = pb.num_vehicles * pb.num_steps * 3
         self.lower, self.upper = state_bounds(L, pb.starts_m, pb.goals_m, pb.position_min_m,
                                               pb.position_max_m, pb.velocity_max_mps)
@@ -457,14 +503,7 @@ class FleetQP:
         jb = jerk_bounds(L, pb.jerk_max_mps3)
         self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -ab, -jb])
         self.static_u = np.concatenate([np.zeros(self.n_dyn), self.upper, ab, jb])
-        self.P = sp.csc_matrix(effort_hessian(L))
         self.n_static = self.static_A.shape[0]
-        coo = self.static_A.tocoo()
-        self._static_coo = (coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data)
-        # interior positions (k = 2..K-1) get the trust region
-        N, K = pb.num_vehicles, pb.num_steps
-        kk = np.broadcast_to(np.arange(K + 1)[None, :, None], (N, K + 1, 3)).ravel()
-        self.trust_idx = np.nonzero((kk >= 2) & (kk <= K - 1))[0]
 
     def _rows_matrix(self, rows: SegmentRows, slot: np.ndarray):
         """The separation rows as COO triplets ``(row, col, value)`` (rows numbered from 0) and
@@ -568,7 +607,7 @@ def _missing_rows(pb: PlanningProblem, it: Iterate, cand: Iterate, rows: Segment
     missing = ~np.isin((ni.astype(np.int64) * N + nj) * K + nk, rows.keys)
     extra = pair_rows(pb, it, ni[missing], nj[missing], nk[missing], radius_eff_m)
     if pb.others:
-        oi, oo, ok, od, _ = _other_segments(pb, cand.p, cand.v, cand.a, radius_eff_m)
+        oi, oo, ok, od, _ = _other_segments_within(pb, cand, radius_eff_m)
         close = (od < radius_eff_m) & (ok >= 1)
         oi, oo, ok = oi[close], oo[close], ok[close]
         missing = ~np.isin(_other_keys(pb, oi, oo, ok), rows.keys)
