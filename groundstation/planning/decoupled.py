@@ -15,6 +15,10 @@ mutually collision-free throughout: a group is planned against all planned vehic
 A vehicle whose largest group still fails is moved to the front of the order and the pass
 starts again (``MAX_RESTARTS``).
 
+``solve_sweeps`` (method ``sweep``, for crowds that meet at one point) skips the priority pass:
+it starts from the roundabout warm start and runs Gauss-Seidel sweeps, every vehicle against the
+current plans of all the others, until the effort stops falling.
+
 The result is collision-free in continuous time when every subproblem succeeds; the caller
 verifies it independently all the same.
 """
