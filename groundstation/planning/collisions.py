@@ -210,10 +210,10 @@ def closest_approach(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float,
     r_max = search_radius_m if search_radius_m is not None else radius_m
     r = min(1.25 * radius_m, r_max)
     empty = np.zeros(0, dtype=int)
+    motion = segment_motion_bound(p, v, step_s, scale)
     while True:
         i, j, k = candidate_pair_segments(p, v, step_s, r, scale)
         if i.size:
-            motion = segment_motion_bound(p, v, step_s, scale)
             start = np.linalg.norm((p[i, k] - p[j, k]) * scale, axis=1)
             end = np.linalg.norm((p[i, k + 1] - p[j, k + 1]) * scale, axis=1)
             lower = start - motion[i, k] - motion[j, k]

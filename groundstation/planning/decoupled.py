@@ -95,6 +95,13 @@ def subproblem_solver(solver: str) -> str:
     return SUBPROBLEM_SOLVER if solver == "osqp" else solver
 
 
+def _subproblem_settings(settings: SCPSettings, iterations: int) -> SCPSettings:
+    """The fleet's settings for its small subproblems: at most ``iterations`` SCP iterations,
+    the stall rule, and ``subproblem_solver``."""
+    return replace(settings, max_iterations=min(settings.max_iterations, iterations),
+                   stall_iterations=STALL_ITERATIONS, solver=subproblem_solver(settings.solver))
+
+
 def _subproblem(pb: PlanningProblem, group: list[int], others: list[int], a: np.ndarray, p, v) -> PlanningProblem:
     """The vehicles ``group`` to plan, with ``others`` as fixed moving obstacles."""
     g, idx = np.asarray(group, dtype=int), np.asarray(others, dtype=int)
@@ -139,8 +146,7 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
     optima = own_trajectories(pb, settings) if optima is None else optima
     p, v, a = (x.copy() for x in optima)
     order = list(priority_order(pb) if order is None else order)
-    sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SUB_ITERATIONS),
-                           stall_iterations=STALL_ITERATIONS, solver=subproblem_solver(settings.solver))
+    sub_settings = _subproblem_settings(settings, SUB_ITERATIONS)
     history = []
     qp_solves = 1
     planned: list[int] = []
@@ -234,8 +240,9 @@ def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), pro
     collision-free), else the own optima. Each sweep re-plans every vehicle, longest move first,
     against the current plans of all the others (``gauss_seidel_sweep``), which lowers its
     effort and keeps it off every other; sweeps continue while the fleet still collides or the
-    effort still to be gained (``_remaining_gain``) is ``tolerance`` of the effort or more. Raises InfeasibleError naming the
-    worst conflict if the fleet still collides after ``max_sweeps``."""
+    effort still to be gained (``_remaining_gain``) is ``tolerance`` of the effort or more.
+    Raises InfeasibleError naming the worst conflict if the fleet still collides after
+    ``max_sweeps``."""
     from groundstation.planning.warmstart import roundabout_targets, track
 
     t0 = time.perf_counter()
@@ -246,8 +253,7 @@ def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), pro
     if a_w is not None:
         p, v, a = (x.copy() for x in _reintegrate(pb, a_w))
     order = priority_order(pb)
-    sub_settings = replace(settings, max_iterations=min(settings.max_iterations, SWEEP_ITERATIONS),
-                           stall_iterations=STALL_ITERATIONS, solver=subproblem_solver(settings.solver))
+    sub_settings = _subproblem_settings(settings, SWEEP_ITERATIONS)
     history, qp_solves = [], 2
     it = make_iterate(pb, p, v, a)
     last_gain = np.inf

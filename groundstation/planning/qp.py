@@ -156,20 +156,26 @@ def _solve_clarabel(pb: QPProblem) -> QPResult:
     return QPResult(x, y, st, int(sol.iterations), time.perf_counter() - t0)
 
 
+def _variable_bounds(A: sp.csr_matrix, l: np.ndarray, u: np.ndarray, single: np.ndarray):
+    """Bounds ``x_l <= x <= x_u`` implied by the rows ``single`` (one entry each) of
+    ``l <= A x <= u`` (divided by their coefficient; the tightest where a variable has several)."""
+    rows = np.nonzero(single)[0]
+    cols = A.indices[A.indptr[rows]]
+    coef = A.data[A.indptr[rows]]
+    lo, hi = l[rows] / coef, u[rows] / coef
+    lo, hi = np.where(coef > 0, lo, hi), np.where(coef > 0, hi, lo)
+    x_l, x_u = np.full(A.shape[1], -np.inf), np.full(A.shape[1], np.inf)
+    np.maximum.at(x_l, cols, lo)
+    np.minimum.at(x_u, cols, hi)
+    return x_l, x_u
+
+
 def _bounds_equalities_inequalities(pb: QPProblem):
     """``l <= A x <= u`` as PIQP takes it: ``A_eq x = b``, ``h_l <= G x <= h_u``,
     ``x_l <= x <= x_u`` (rows with one entry become variable bounds)."""
     A = sp.csr_matrix(pb.A)
-    n = A.shape[1]
     nnz = np.diff(A.indptr)
-    single = np.nonzero(nnz == 1)[0]
-    cols = A.indices[A.indptr[single]]
-    coef = A.data[A.indptr[single]]
-    lo, hi = pb.l[single] / coef, pb.u[single] / coef
-    lo, hi = np.where(coef > 0, lo, hi), np.where(coef > 0, hi, lo)
-    x_l, x_u = np.full(n, -np.inf), np.full(n, np.inf)
-    np.maximum.at(x_l, cols, lo)
-    np.minimum.at(x_u, cols, hi)
+    x_l, x_u = _variable_bounds(A, pb.l, pb.u, nnz == 1)
     rest = nnz > 1
     eq = rest & (pb.l == pb.u)
     ineq = rest & ~eq
@@ -210,19 +216,8 @@ def split_rows(pb: QPProblem):
     rest one-sided inequalities (two-sided rows give two).
     """
     A = sp.csr_matrix(pb.A)
-    n = A.shape[1]
-    nnz = np.diff(A.indptr)
-    single = nnz == 1
-    single_rows = np.nonzero(single)[0]
-    cols = A.indices[A.indptr[single_rows]]
-    coef = A.data[A.indptr[single_rows]]
-    lb = np.full(n, -np.inf)
-    ub = np.full(n, np.inf)
-    lo = pb.l[single_rows] / coef
-    hi = pb.u[single_rows] / coef
-    lo, hi = np.where(coef > 0, lo, hi), np.where(coef > 0, hi, lo)
-    np.maximum.at(lb, cols, lo)
-    np.minimum.at(ub, cols, hi)
+    single = np.diff(A.indptr) == 1
+    lb, ub = _variable_bounds(A, pb.l, pb.u, single)
     rest = np.nonzero(~single)[0]
     eq = rest[np.isclose(pb.l[rest], pb.u[rest], rtol=0, atol=0)]
     ineq = np.setdiff1d(rest, eq)
