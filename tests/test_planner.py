@@ -157,6 +157,23 @@ def test_closest_approach_equals_all_pairs_brute_force(radius_m):
 
 # -- planning ---------------------------------------------------------------------------------
 
+def test_jerk_rows_are_left_out_only_where_the_acceleration_box_implies_them():
+    from groundstation.planning.dynamics import jerk_limit_can_bind
+
+    assert not jerk_limit_can_bind(0.2, 4.0, 40.0)  # h j_max = 8 = 2 a_max: implied by the box
+    assert jerk_limit_can_bind(0.2, 4.0, 39.0)
+    assert jerk_limit_can_bind(0.2, np.full(3, 4.0), np.array([40.0, 40.0, 10.0]))  # any axis
+    # where it binds, it is enforced: 3 m in 3 s would jump from hover to 2 m/s^2 in one step
+    # (10 m/s^3) as the effort optimum; at 5 m/s^3 the plan sits on the jerk limit, not past it
+    lim = Limits(position_min_m=np.array([-5.0, -5.0, 0.0]), position_max_m=np.array([5.0, 5.0, 4.0]),
+                 velocity_max_mps=np.full(3, 4.0), acceleration_max_mps2=np.full(3, 4.0),
+                 jerk_max_mps3=np.full(3, 5.0))
+    plan = plan_mission(mission([((0, 0, 1), (3, 0, 1))], duration_s=3.0, limits=lim))
+    assert_plan_exact_and_within_limits(plan)
+    a = plan.trajectories[0].acceleration_mps2
+    assert np.abs(np.diff(a, axis=0)).max() / 0.2 > 0.95 * 5.0
+
+
 def test_head_on_swap_separates_deterministically_in_continuous_time():
     """Two vehicles exactly through each other: eta is undefined at the crossing point."""
     m = mission([([-3, 0, 2], [3, 0, 2]), ([3, 0, 2], [-3, 0, 2])], duration_s=6.0, radius_m=0.8)

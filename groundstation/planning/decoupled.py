@@ -36,7 +36,7 @@ from groundstation.planning.scp import (FleetQP, Iterate, PlanningProblem, SCPRe
                                         SegmentRows, _no_safe_plan, _reintegrate, diagnose_limits,
                                         make_iterate, solve_scp)
 from groundstation.planning.dynamics import Layout
-from groundstation.planning.qp import solve_qp
+from groundstation.planning.qp import exact_solver, solve_qp
 
 
 def own_optima(pb: PlanningProblem, settings: SCPSettings) -> np.ndarray:
@@ -52,7 +52,7 @@ def own_optima(pb: PlanningProblem, settings: SCPSettings) -> np.ndarray:
         fq = FleetQP(replace(pb, starts_m=pb.starts_m[n:n + 1], goals_m=pb.goals_m[n:n + 1],
                              ids=(), others=(), other_ids=()))
         qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
-        res = solve_qp(qp, settings.solver, eps=1e-6, polish=True)
+        res = solve_qp(qp, exact_solver(settings.solver), eps=1e-6, polish=True)
         if not res.ok:
             raise LimitsInfeasibleError(diagnose_limits(pb, settings))
         a[n] = Layout(1, K, pb.step_s).unpack(res.x)[2][0]
@@ -81,25 +81,13 @@ SUB_ITERATIONS = 25
 #: ... and one that has not reduced its worst violation by 5 % in this many iterations is handed
 #: to the repair at once.
 STALL_ITERATIONS = 5
-#: The subproblems' QPs are small (one to six vehicles), and an interior-point method solves them
-#: in about 20 iterations to 1e-6 where OSQP's tail is long (a tenth took 850-20,000 ADMM
-#: iterations, and "solved" at 1e-3 could be 2x off in objective). On the 731 QPs of a
-#: 100-vehicle pass: OSQP (as the SCP calls it, warm) 9.0 s, Clarabel 12.6 s, PIQP 4.0 s; and
-#: PIQP's exact solutions let the subproblems converge in fewer QPs (530 instead of 731).
-SUBPROBLEM_SOLVER = "piqp"
-
-
-def subproblem_solver(solver: str) -> str:
-    """The QP solver of the subproblems: PIQP when the fleet's is OSQP (the default), else the
-    solver asked for."""
-    return SUBPROBLEM_SOLVER if solver == "osqp" else solver
 
 
 def _subproblem_settings(settings: SCPSettings, iterations: int) -> SCPSettings:
     """The fleet's settings for its small subproblems: at most ``iterations`` SCP iterations,
-    the stall rule, and ``subproblem_solver``."""
+    the stall rule, and ``qp.exact_solver`` (PIQP for the default OSQP)."""
     return replace(settings, max_iterations=min(settings.max_iterations, iterations),
-                   stall_iterations=STALL_ITERATIONS, solver=subproblem_solver(settings.solver))
+                   stall_iterations=STALL_ITERATIONS, solver=exact_solver(settings.solver))
 
 
 def _subproblem(pb: PlanningProblem, group: list[int], others: list[int], a: np.ndarray, p, v) -> PlanningProblem:

@@ -129,6 +129,17 @@ def jerk_rows(layout: Layout) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (rows, cols)), shape=(m, layout.n_state))
 
 
+def jerk_limit_can_bind(step_s: float, acceleration_max_mps2, jerk_max_mps3) -> bool:
+    """Whether the jerk rows can be active: ``|a_k - a_{k-1}| <= |a_k| + |a_{k-1}| <= 2 a_max``
+    (acceleration box, eqs. 23-24), so where ``h j_max >= 2 a_max`` on every axis eq. 25 follows
+    from the box and its rows are left out of the QP. They are a fifth of its rows, and their
+    three-term stencil widens the KKT factor: without them a 20-vehicle QP solved in 0.5-0.7x
+    the time (docs/performance.md)."""
+    a = np.broadcast_to(np.asarray(acceleration_max_mps2, float), (3,))
+    j = np.broadcast_to(np.asarray(jerk_max_mps3, float), (3,))
+    return bool(np.any(step_s * j < 2.0 * a))
+
+
 def jerk_bounds(layout: Layout, jerk_max_mps3: np.ndarray) -> np.ndarray:
     """Upper bound ``h j_max`` (per axis, times ``ROW_SCALE``) of every jerk row, in ``jerk_rows`` order."""
     N, K = layout.num_vehicles, layout.num_steps

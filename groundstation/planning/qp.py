@@ -50,6 +50,23 @@ class QPResult:
         return self.status in ("solved", "inaccurate") and self.x is not None
 
 
+#: Where a QP must be solved accurately (each vehicle's own optimum, the decoupled method's small
+#: subproblems, the joint SCP's QPs once 1e-3 or better is asked) and the fleet's solver is OSQP,
+#: an interior-point method is used: about 20 iterations to 1e-6 whatever the conditioning, where
+#: OSQP's tail is long. The 20-vehicle own-optimum QP: OSQP 0.20 s (900 ADMM iterations), PIQP
+#: 0.034 s (11). A 20-vehicle joint QP at 1e-4: OSQP 0.6-1.2 s (800-1,300 iterations, warm), PIQP
+#: 0.34-0.41 s (22-25). The 731 subproblem QPs of a 100-vehicle decoupled pass: OSQP (warm) 9.0 s,
+#: Clarabel 12.6 s, PIQP 4.0 s, and PIQP's exact solutions let them converge in fewer QPs (530).
+#: OSQP keeps the coarse QPs (1e-2, far from collision-free), where its warm start wins.
+EXACT_SOLVER = "piqp"
+
+
+def exact_solver(solver: str) -> str:
+    """The solver for QPs that must be solved exactly: ``EXACT_SOLVER`` when ``solver`` is OSQP
+    (the default), else the solver asked for."""
+    return EXACT_SOLVER if solver == "osqp" else solver
+
+
 def available_solvers() -> list[str]:
     import qpsolvers
 

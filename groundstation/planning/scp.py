@@ -43,8 +43,9 @@ from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning import collisions as col
 from groundstation.planning.dynamics import (Layout, acceleration_bounds, acceleration_rows,
                                              dynamics_rows, effort, effort_hessian, jerk_bounds,
-                                             jerk_rows, project_end_conditions, state_bounds)
-from groundstation.planning.qp import QPProblem, solve_qp
+                                             jerk_limit_can_bind, jerk_rows, project_end_conditions,
+                                             state_bounds)
+from groundstation.planning.qp import QPProblem, exact_solver, solve_qp
 from groundstation.trajectory import integrate
 
 
@@ -462,14 +463,14 @@ def split_pair_rows(rows: SegmentRows, it: Iterate, step_s: float) -> SegmentRow
 # ----------------------------------------------------------------------------------------------
 
 @functools.lru_cache(maxsize=8)
-def _static_structure(num_vehicles: int, num_steps: int, step_s: float):
+def _static_structure(num_vehicles: int, num_steps: int, step_s: float, with_jerk: bool = True):
     """What ``FleetQP`` needs that depends on the sizes alone, built once per size (the decoupled
     method builds a one-vehicle QP for every vehicle and sweep): the static rows (CSR and as COO
-    triplets), the effort Hessian and the indices of the positions under the trust region
-    (interior steps k = 2..K-1). Read-only: they are shared."""
+    triplets; jerk rows only ``with_jerk``), the effort Hessian and the indices of the positions
+    under the trust region (interior steps k = 2..K-1). Read-only: they are shared."""
     L = Layout(num_vehicles, num_steps, step_s)
-    static_A = sp.vstack([dynamics_rows(L), sp.identity(L.n_state, format="csr"),
-                          acceleration_rows(L), jerk_rows(L)], format="csr")
+    blocks = [dynamics_rows(L), sp.identity(L.n_state, format="csr"), acceleration_rows(L)]
+    static_A = sp.vstack(blocks + [jerk_rows(L)] if with_jerk else blocks, format="csr")
     P = sp.csc_matrix(effort_hessian(L))
     coo = static_A.tocoo()
     static_coo = (coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data.copy())
@@ -485,7 +486,7 @@ class FleetQP:
     """Static QP pieces built once (dynamics, bounds, jerk) plus per-iteration separation rows.
 
     Row order: dynamics equalities, one bound row per state variable, acceleration rows, jerk
-    rows (``dynamics.py``), then per
+    rows (``dynamics.py``; none where ``jerk_limit_can_bind`` says the box implies them), then per
     iteration the separation rows followed by one bound row per slack. Slack variables follow
     the state variables.
     """
@@ -494,13 +495,14 @@ class FleetQP:
         self.pb = pb
         self.layout = Layout(pb.num_vehicles, pb.num_steps, pb.step_s)
         L = self.layout
+        with_jerk = jerk_limit_can_bind(pb.step_s, pb.acceleration_max_mps2, pb.jerk_max_mps3)
         self.static_A, self.P, self._static_coo, self.trust_idx = _static_structure(
-            pb.num_vehicles, pb.num_steps, pb.step_s)
+            pb.num_vehicles, pb.num_steps, pb.step_s, with_jerk)
         self.n_dyn = pb.num_vehicles * pb.num_steps * 3
         self.lower, self.upper = state_bounds(L, pb.starts_m, pb.goals_m, pb.position_min_m,
                                               pb.position_max_m, pb.velocity_max_mps)
         ab = acceleration_bounds(L, pb.acceleration_max_mps2, pb.jerk_max_mps3)
-        jb = jerk_bounds(L, pb.jerk_max_mps3)
+        jb = jerk_bounds(L, pb.jerk_max_mps3) if with_jerk else np.zeros(0)
         self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -ab, -jb])
         self.static_u = np.concatenate([np.zeros(self.n_dyn), self.upper, ab, jb])
         self.n_static = self.static_A.shape[0]
@@ -683,7 +685,7 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     own_optimum = initial_a is None  # the start is each vehicle's own optimum (until a warm start)
     if initial_a is None:
         qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
-        res = solve_qp(qp, settings.solver, eps=1e-6, polish=True)
+        res = solve_qp(qp, exact_solver(settings.solver), eps=1e-6, polish=True)
         qp_solves += 1
         if not res.ok:
             raise LimitsInfeasibleError(diagnose_limits(pb, settings))
@@ -755,7 +757,9 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
                     else np.zeros(int(qrows.mask[:, m].sum())) for m in range(3)])
                 y_sl = _lookup(prev_soft_keys, prev_y_slack, qrows.keys[soft])
                 y0 = np.concatenate([y_static, y_rows, y_sl])
-            res = solve_qp(qp, settings.solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
+            # from 1e-3 on to an interior-point method when the solver is OSQP (qp.EXACT_SOLVER)
+            solver = exact_solver(settings.solver) if eps <= settings.qp_eps else settings.solver
+            res = solve_qp(qp, solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
             qp_solves += 1
             if not res.ok:
                 break
