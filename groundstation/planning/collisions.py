@@ -135,20 +135,23 @@ def segment_motion_bound(p: np.ndarray, v: np.ndarray, step_s: float, scale: np.
 
 
 def candidate_pair_segments(p: np.ndarray, v: np.ndarray, step_s: float, radius_m: float,
-                            scale: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                            scale: np.ndarray, motion: np.ndarray | None = None
+                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """All (i, j, k), ``i < j``, whose segments ``k`` may come within ``radius_m`` (metric ``E``).
 
     Complete: if two segments come within ``radius_m`` anywhere, their starts are within
-    ``radius_m + m_i + m_j`` (``m`` = ``segment_motion_bound``), so a KD-tree query at every
-    sample with radius ``radius_m + 2 max m`` finds every such pair. Cost grows with the number of
-    pairs actually near each other, not with N^2.
+    ``radius_m + m_i + m_j`` (``m`` = ``segment_motion_bound``, computed here unless the caller
+    passes it as ``motion``), so a KD-tree query at every sample with radius ``radius_m + 2 max m``
+    finds every such pair. Cost grows with the number of pairs actually near each other, not with
+    N^2.
     """
     N, K1, _ = p.shape
     K = K1 - 1
     if N < 2:
         empty = np.zeros(0, dtype=int)
         return empty, empty, empty
-    motion = segment_motion_bound(p, v, step_s, scale)
+    if motion is None:
+        motion = segment_motion_bound(p, v, step_s, scale)
     ps = p * scale
     out_i, out_j, out_k = [], [], []
     for k in range(K):
@@ -212,7 +215,7 @@ def closest_approach(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float,
     empty = np.zeros(0, dtype=int)
     motion = segment_motion_bound(p, v, step_s, scale)
     while True:
-        i, j, k = candidate_pair_segments(p, v, step_s, r, scale)
+        i, j, k = candidate_pair_segments(p, v, step_s, r, scale, motion)
         if i.size:
             start = np.linalg.norm((p[i, k] - p[j, k]) * scale, axis=1)
             end = np.linalg.norm((p[i, k + 1] - p[j, k + 1]) * scale, axis=1)

@@ -39,8 +39,9 @@ from groundstation.planning.dynamics import Layout
 from groundstation.planning.qp import exact_solver, solve_qp
 
 
-def own_optima(pb: PlanningProblem, settings: SCPSettings) -> np.ndarray:
-    """Each vehicle's minimum-effort trajectory ignoring the others: (N, K, 3) accelerations.
+def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each vehicle's minimum-effort trajectory ignoring the others, as ``(p, v, a)`` (exact
+    integrals, ``_reintegrate``): what the priority pass and the sweeps start from.
 
     One small QP per vehicle rather than one block-diagonal QP for the fleet: the same optima,
     but at 1e-6 the fleet QP's ADMM and polish cost grows with the whole fleet (7 s for 100
@@ -56,12 +57,7 @@ def own_optima(pb: PlanningProblem, settings: SCPSettings) -> np.ndarray:
         if not res.ok:
             raise LimitsInfeasibleError(diagnose_limits(pb, settings))
         a[n] = Layout(1, K, pb.step_s).unpack(res.x)[2][0]
-    return _reintegrate(pb, a)[2]
-
-
-def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(p, v, a)`` of ``own_optima``: what the priority pass starts from."""
-    return _reintegrate(pb, own_optima(pb, settings))
+    return _reintegrate(pb, a)
 
 
 def priority_order(pb: PlanningProblem) -> np.ndarray:
