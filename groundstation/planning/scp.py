@@ -67,7 +67,9 @@ class SCPSettings:
     #: rows for pair-steps closer than R + factor * min(rho, R): tied to the trust region while
     #: it is small, but never wider than R (a loose margin in a dense fleet cost 10x).
     prune_margin_factor: float = 0.2
-    max_add_back_rounds: int = 4
+    #: re-solves when the QP's solution brings pruned pair-steps within R (docs/planner.md: one
+    #: round took 13 % less time than four on the 20-vehicle transitions, efforts equal)
+    max_add_back_rounds: int = 1
     #: while the worst violation exceeds this fraction of R, QPs are solved to 1e-2 only
     coarse_violation_fraction: float = 0.25
     #: OSQP tolerance (eps_abs = eps_rel) of the QPs: coarse while far from feasible, then
