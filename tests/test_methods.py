@@ -46,7 +46,7 @@ def test_transition_generator_is_deterministic():
     assert not np.array_equal(a.starts_m, transition_mission(8, 8).starts_m)
 
 
-@pytest.mark.parametrize("method", ["scp", "split", "decoupled", "refine", "sweep"])
+@pytest.mark.parametrize("method", ["scp", "hybrid", "roundabout", "split", "decoupled", "refine", "sweep"])
 def test_each_method_returns_a_verified_plan_or_a_clear_failure(method):
     m = transition_mission(6, 11)
     try:
@@ -56,6 +56,16 @@ def test_each_method_returns_a_verified_plan_or_a_clear_failure(method):
         return
     assert plan.stats["method"] == method
     assert verify_plan(plan).ok
+
+
+def test_gs_plan_offers_exactly_the_planners_methods():
+    """The cli lists the methods itself (importing the planner would load numpy and scipy for
+    ``gs --help``); this keeps the two lists from drifting apart."""
+    from groundstation.cli import plan
+    from groundstation.planning.planner import METHODS
+
+    option = next(p for p in plan.params if p.name == "method")
+    assert tuple(option.type.choices) == METHODS
 
 
 def test_decoupled_repairs_a_vehicle_boxed_in_by_higher_priorities():
