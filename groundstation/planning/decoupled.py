@@ -43,9 +43,10 @@ def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> tuple[np.nda
     """Each vehicle's minimum-effort trajectory ignoring the others, as ``(p, v, a)`` (exact
     integrals, ``_reintegrate``): what the priority pass and the sweeps start from.
 
-    One small QP per vehicle rather than one block-diagonal QP for the fleet: the same optima,
-    but at 1e-6 the fleet QP's ADMM and polish cost grows with the whole fleet (7 s for 100
-    vehicles at K = 100) while N small ones take a fraction of that."""
+    One small QP per vehicle, solved by ``qp.exact_solver``, rather than one block-diagonal QP
+    for the fleet: the same optima, but with OSQP at 1e-6 the fleet QP's ADMM and polish cost grew
+    with the whole fleet (7 s for 100 vehicles at K = 100); with PIQP the 1000 small QPs of the
+    1000-vehicle formation change take 2.5 s (OSQP 2.9 s)."""
     N, K = pb.num_vehicles, pb.num_steps
     a = np.zeros((N, K, 3))
     zero = Iterate(np.zeros((1, K + 1, 3)), np.zeros((1, K + 1, 3)), np.zeros((1, K, 3)), 0.0, 0.0, 0.0, ())

@@ -465,23 +465,22 @@ def split_pair_rows(rows: SegmentRows, it: Iterate, step_s: float) -> SegmentRow
 # ----------------------------------------------------------------------------------------------
 
 @functools.lru_cache(maxsize=8)
-def _static_structure(num_vehicles: int, num_steps: int, step_s: float, with_jerk: bool = True):
+def _static_structure(num_vehicles: int, num_steps: int, step_s: float, with_jerk: bool):
     """What ``FleetQP`` needs that depends on the sizes alone, built once per size (the decoupled
-    method builds a one-vehicle QP for every vehicle and sweep): the static rows (CSR and as COO
-    triplets; jerk rows only ``with_jerk``), the effort Hessian and the indices of the positions
-    under the trust region (interior steps k = 2..K-1). Read-only: they are shared."""
+    method builds a one-vehicle QP for every vehicle and sweep): the number of static rows and
+    those rows as COO triplets (jerk rows only ``with_jerk``), the effort Hessian and the indices
+    of the positions under the trust region (interior steps k = 2..K-1). Read-only: they are
+    shared."""
     L = Layout(num_vehicles, num_steps, step_s)
     blocks = [dynamics_rows(L), sp.identity(L.n_state, format="csr"), acceleration_rows(L)]
-    static_A = sp.vstack(blocks + [jerk_rows(L)] if with_jerk else blocks, format="csr")
+    coo = sp.vstack(blocks + [jerk_rows(L)] if with_jerk else blocks, format="coo")
     P = sp.csc_matrix(effort_hessian(L))
-    coo = static_A.tocoo()
     static_coo = (coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data.copy())
     kk = np.broadcast_to(np.arange(num_steps + 1)[None, :, None], (num_vehicles, num_steps + 1, 3)).ravel()
     trust_idx = np.nonzero((kk >= 2) & (kk <= num_steps - 1))[0]
-    for arr in (static_A.data, static_A.indices, static_A.indptr, P.data, P.indices, P.indptr,
-                trust_idx, *static_coo):
+    for arr in (P.data, P.indices, P.indptr, trust_idx, *static_coo):
         arr.flags.writeable = False
-    return static_A, P, static_coo, trust_idx
+    return coo.shape[0], P, static_coo, trust_idx
 
 
 class FleetQP:
@@ -498,7 +497,7 @@ class FleetQP:
         self.layout = Layout(pb.num_vehicles, pb.num_steps, pb.step_s)
         L = self.layout
         with_jerk = jerk_limit_can_bind(pb.step_s, pb.acceleration_max_mps2, pb.jerk_max_mps3)
-        self.static_A, self.P, self._static_coo, self.trust_idx = _static_structure(
+        self.n_static, self.P, self._static_coo, self.trust_idx = _static_structure(
             pb.num_vehicles, pb.num_steps, pb.step_s, with_jerk)
         self.n_dyn = pb.num_vehicles * pb.num_steps * 3
         self.lower, self.upper = state_bounds(L, pb.starts_m, pb.goals_m, pb.position_min_m,
@@ -507,7 +506,6 @@ class FleetQP:
         jb = jerk_bounds(L, pb.jerk_max_mps3) if with_jerk else np.zeros(0)
         self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -ab, -jb])
         self.static_u = np.concatenate([np.zeros(self.n_dyn), self.upper, ab, jb])
-        self.n_static = self.static_A.shape[0]
 
     def _rows_matrix(self, rows: SegmentRows, slot: np.ndarray):
         """The separation rows as COO triplets ``(row, col, value)`` (rows numbered from 0) and
