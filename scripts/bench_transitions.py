@@ -11,6 +11,11 @@ accepts in continuous time.
     python scripts/bench_transitions.py --trials 5 --n 4 8   # a quick look
     python scripts/bench_transitions.py --scaling --n 50 100 200 --trials 3
     python scripts/bench_transitions.py --assign --n 4 8 12 16 20   # goals interchangeable
+    python scripts/bench_transitions.py --n 20 --baseline    # and the joint SCP without a working set
+
+``--baseline`` also plans every instance with the joint SCP as it was before the working set
+(``SCPSettings(working_set_factor=None, max_add_back_rounds=1)``), in the same worker, and
+reports the median of the per-instance time ratios and the mean of the effort ratios.
 
 Each trial runs in its own worker process (so a peak-memory figure is per instance, and a
 ``--time-limit`` can stop a trial that runs away). Prints one row per N.
@@ -34,8 +39,26 @@ PUBLISHED = {  # N: (success cSCP, dec-iSCP, DMPC) and mean time (s), MATLAB, ot
 }
 
 
+#: the joint SCP before the working set (commit 0f96b92): ``--baseline``
+BASELINE_SETTINGS = dict(working_set_factor=None, max_add_back_rounds=1)
+
+
+def _baseline(m) -> dict:
+    """Plan ``m`` with the baseline settings: its time and effort (NaN effort if it fails)."""
+    from groundstation.errors import InfeasibleError
+    from groundstation.planning import plan_mission
+    from groundstation.planning.scp import SCPSettings
+
+    t1 = time.perf_counter()
+    try:
+        effort = plan_mission(m, method="scp", settings=SCPSettings(**BASELINE_SETTINGS)).effort()
+    except InfeasibleError:
+        effort = float("nan")
+    return dict(base_time_s=time.perf_counter() - t1, base_effort=effort)
+
+
 def _trial(args):
-    n, seed, scaling, assign, method = args
+    n, seed, scaling, assign, method, baseline = args
     import numpy as np
 
     from groundstation.errors import InfeasibleError
@@ -47,6 +70,7 @@ def _trial(args):
                            density_per_m3=1.0 if scaling else None)
     if assign:
         m = replace(m, assign_goals=True)
+    base = _baseline(m) if baseline and seed % 2 else {}  # odd seeds: the baseline pays the warm-up
     t0 = time.perf_counter()
     dt = None
     try:
@@ -62,19 +86,21 @@ def _trial(args):
         ok, dist, effort, used, reason = False, float("nan"), float("nan"), "-", str(e)[:80]
     dt = time.perf_counter() - t0 if dt is None else dt
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    if baseline and not seed % 2:
+        base = _baseline(m)
     del np
     return dict(n=n, seed=seed, ok=ok, time_s=dt, distance_m=dist, effort=effort, method=used,
-                peak_mb=peak_mb, reason=reason)
+                peak_mb=peak_mb, reason=reason, **base)
 
 
-def run(ns, trials, scaling, assign, method, time_limit_s):
+def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False):
     rows = []
     ctx = mp.get_context("spawn")
     for n in ns:
         results = []
         for seed in range(trials):
             with ctx.Pool(1, maxtasksperchild=1) as pool:
-                job = pool.apply_async(_trial, ((n, seed, scaling, assign, method),))
+                job = pool.apply_async(_trial, ((n, seed, scaling, assign, method, baseline),))
                 try:
                     results.append(job.get(timeout=time_limit_s))
                 except mp.TimeoutError:
@@ -83,8 +109,10 @@ def run(ns, trials, scaling, assign, method, time_limit_s):
                                         effort=float("nan"), method="timeout", peak_mb=float("nan"),
                                         reason=f"over {time_limit_s:g} s"))
             r = results[-1]
+            extra = (f" baseline {r['base_time_s']:.2f} s effort {r['effort']:.4f} / {r['base_effort']:.4f}"
+                     if "base_time_s" in r else "")
             print(f"  N={n:4d} seed={seed:3d} {'ok  ' if r['ok'] else 'FAIL'} {r['time_s']:8.2f} s "
-                  f"{r['method']:>9} {r['reason']}", file=sys.stderr, flush=True)
+                  f"{r['method']:>9} {r['reason']}{extra}", file=sys.stderr, flush=True)
         good = [r for r in results if r["ok"]]
         times = sorted(r["time_s"] for r in results)
         p90 = times[min(len(times) - 1, int(round(0.9 * (len(times) - 1))))]
@@ -96,6 +124,13 @@ def run(ns, trials, scaling, assign, method, time_limit_s):
             peak_mb=max(r["peak_mb"] for r in results if r["peak_mb"] == r["peak_mb"]) if any(
                 r["peak_mb"] == r["peak_mb"] for r in results) else float("nan"),
             methods=",".join(sorted({r["method"] for r in good})) or "-"))
+        both = [r for r in good if r.get("base_effort", float("nan")) == r.get("base_effort")]
+        if baseline and both:
+            rows[-1].update(
+                base_median_s=statistics.median(r["base_time_s"] for r in results if "base_time_s" in r),
+                time_ratio=statistics.median(r["time_s"] / r["base_time_s"] for r in both),
+                effort_ratio=statistics.mean(r["effort"] / r["base_effort"] for r in both),
+                effort_ratio_max=max(r["effort"] / r["base_effort"] for r in both), compared=len(both))
     return rows
 
 
@@ -154,6 +189,8 @@ def main() -> None:
     ap.add_argument("--assign", action="store_true", help="goals interchangeable (assign_goals)")
     ap.add_argument("--method", default="auto")
     ap.add_argument("--time-limit", type=float, default=300.0, help="seconds per trial")
+    ap.add_argument("--baseline", action="store_true",
+                    help="also plan with the joint SCP without the working set; print ratios")
     ap.add_argument("--formation", type=int, nargs="+", default=None,
                     help="formation change with assign_goals for these N (e.g. 100 1000)")
     a = ap.parse_args()
@@ -161,7 +198,7 @@ def main() -> None:
         formation_benchmark(a.formation)
         return
     ns = a.n or ([50, 100, 200] if a.scaling else [4, 8, 12, 16, 20])
-    rows = run(ns, a.trials, a.scaling, a.assign, a.method, a.time_limit)
+    rows = run(ns, a.trials, a.scaling, a.assign, a.method, a.time_limit, a.baseline)
     label = "1 agent/m^3, T = 20 s" if a.scaling else "4 m^3 cube, DMPC's durations"
     print(f"\nTransition benchmark ({label}; method {a.method}{', assign_goals' if a.assign else ''}; "
           f"{a.trials} seeded trials per N; time limit {a.time_limit:g} s per trial)\n")
@@ -170,6 +207,15 @@ def main() -> None:
     for r in rows:
         print(f"| {r['n']} | {100 * r['success']:.0f}% | {r['median_s']:.2f} | {r['p90_s']:.2f} | "
               f"{r['distance_m']:.2f} | {r['effort']:.3f} | {r['peak_mb']:.0f} | {r['methods']} |")
+    if a.baseline:
+        print("\nAgainst the joint SCP without the working set, same instances and run "
+              "(time: median of per-instance ratios; effort: mean and max of ratios)\n")
+        print("| N | baseline median s | time ratio | effort ratio (mean) | effort ratio (max) | instances |")
+        print("|---|---|---|---|---|---|")
+        for r in rows:
+            if "time_ratio" in r:
+                print(f"| {r['n']} | {r['base_median_s']:.2f} | {r['time_ratio']:.2f} | "
+                      f"{r['effort_ratio']:.4f} | {r['effort_ratio_max']:.4f} | {r['compared']} |")
 
 
 if __name__ == "__main__":

@@ -67,9 +67,17 @@ class SCPSettings:
     #: rows for pair-steps closer than R + factor * min(rho, R): tied to the trust region while
     #: it is small, but never wider than R (a loose margin in a dense fleet cost 10x).
     prune_margin_factor: float = 0.2
-    #: re-solves when the QP's solution brings pruned pair-steps within R (docs/planner.md: one
-    #: round took 13 % less time than four on the 20-vehicle transitions, efforts equal)
-    max_add_back_rounds: int = 1
+    #: working set of pair rows: of the pair-steps within the pruning margin, only those within
+    #: R + ``working_set_factor * R`` at the iterate, or whose row was within that of binding at
+    #: the last accepted QP solution, get rows; the add-back rounds supply the rest. Fewer
+    #: coupling rows make a smaller KKT factor: a 20-vehicle joint QP took PIQP 0.05-0.08 s
+    #: instead of 0.4-0.6 s (docs/planner.md, "Working set"). None: every pair-step within the
+    #: pruning margin gets rows (the behaviour before the working set).
+    working_set_factor: float | None = 0.01
+    #: re-solves when the QP's solution brings pair-steps without rows within R (with the working
+    #: set this is how the rows a QP needs arrive, so it is allowed several; without it one round
+    #: took 13 % less time than four on the 20-vehicle transitions)
+    max_add_back_rounds: int = 8
     #: while the worst violation exceeds this fraction of R, QPs are solved to 1e-2 only
     coarse_violation_fraction: float = 0.25
     #: OSQP tolerance (eps_abs = eps_rel) of the QPs: coarse while far from feasible, then
@@ -336,6 +344,23 @@ def _relative_state(dp, dv, da, tau, scale):
     return d, w
 
 
+def pair_keys(pb: PlanningProblem, i, j, k) -> np.ndarray:
+    """The key of pair-step (i, j, k), i < j: the same in every iteration."""
+    return (np.asarray(i, np.int64) * pb.num_vehicles + j) * pb.num_steps + k
+
+
+def row_margins(rows: SegmentRows, it: Iterate, step_s: float) -> np.ndarray:
+    """``min_m (g . (b_m^i - b_m^j) - rhs)`` per row at ``it`` over its control points ``m``:
+    how far the iterate is inside the row's half-space (negative: violated)."""
+    if len(rows) == 0:
+        return np.zeros(0)
+    b = col.bezier_points(it.p, it.v, step_s)  # (N, K, 3, 3)
+    bi = b[rows.i, rows.k]
+    bj = np.where((rows.j >= 0)[:, None, None], b[np.maximum(rows.j, 0), rows.k], 0.0)
+    val = np.einsum("md,mcd->mc", rows.g, bi - bj)
+    return np.where(rows.mask, val - rows.rhs, np.inf).min(axis=1)
+
+
 def pair_rows(pb: PlanningProblem, it: Iterate, i, j, k, radius_eff_m: float) -> SegmentRows:
     """Linearised pair rows for steps ``k`` of pairs ``(i, j)`` around the iterate ``it``."""
     if i.size == 0:
@@ -349,8 +374,7 @@ def pair_rows(pb: PlanningProblem, it: Iterate, i, j, k, radius_eff_m: float) ->
     d, w = _relative_state(dp, dv, da, tau, e)
     eta = _separation_direction(d, w, pb.radius_m, i, j)
     g = eta * e  # eta . E d  =  (E eta) . d
-    N = pb.num_vehicles
-    keys = ((i.astype(np.int64) * N + j) * K + k)
+    keys = pair_keys(pb, i, j, k)
     order = np.argsort(keys)
     return SegmentRows(keys[order], i[order], j[order], k[order], g[order],
                        np.full((i.size, 3), radius_eff_m), _control_point_mask(k[order], K))
@@ -583,14 +607,7 @@ class FleetQP:
 
     def slack_guess(self, rows: SegmentRows, it: Iterate) -> np.ndarray:
         """Slack needed by the iterate itself: ``max_m (rhs - g . b_m)^+`` per segment."""
-        if len(rows) == 0:
-            return np.zeros(0)
-        b = col.bezier_points(it.p, it.v, self.pb.step_s)  # (N, K, 3, 3)
-        bi = b[rows.i, rows.k]
-        bj = np.where((rows.j >= 0)[:, None, None], b[np.maximum(rows.j, 0), rows.k], 0.0)
-        val = np.einsum("md,mcd->mc", rows.g, bi - bj)
-        need = np.where(rows.mask, rows.rhs - val, -np.inf)
-        return np.maximum(need.max(axis=1), 0.0)
+        return np.maximum(-row_margins(rows, it, self.pb.step_s), 0.0)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -601,12 +618,11 @@ def _missing_rows(pb: PlanningProblem, it: Iterate, cand: Iterate, rows: Segment
                   radius_eff_m: float) -> SegmentRows:
     """Rows (linearised around ``it``) for pair-steps the pruning left out but ``cand`` brings
     within ``radius_eff_m``."""
-    N, K = pb.num_vehicles, pb.num_steps
     ni, nj, nk = col.candidate_pair_segments(cand.p, cand.v, pb.step_s, radius_eff_m, pb.scale)
     nd, _ = col.pair_segment_distances(cand.p, cand.v, cand.a, pb.step_s, ni, nj, nk, pb.scale)
     close = (nd < radius_eff_m) & (nk >= 1)
     ni, nj, nk = ni[close], nj[close], nk[close]
-    missing = ~np.isin((ni.astype(np.int64) * N + nj) * K + nk, rows.keys)
+    missing = ~np.isin(pair_keys(pb, ni, nj, nk), rows.keys)
     extra = pair_rows(pb, it, ni[missing], nj[missing], nk[missing], radius_eff_m)
     if pb.others:
         oi, oo, ok, od, _ = _other_segments_within(pb, cand, radius_eff_m)
@@ -712,6 +728,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     # OSQP's default (performance.md, "step size")
     x_warm, y_warm, rho_osqp = res.x, res.y, None
     prev_keys = np.zeros(0, dtype=np.int64)
+    #: keys of the pair rows within the working-set margin of binding at the last accepted solution
+    binding_keys = np.zeros(0, dtype=np.int64)
     prev_y_rows: dict[int, np.ndarray] = {}
     prev_y_slack = np.zeros(0)
     prev_soft_keys = np.zeros(0, dtype=np.int64)
@@ -740,6 +758,9 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         ci, cj, ck = col.candidate_pair_segments(it.p, it.v, pb.step_s, R_eff + margin, pb.scale)
         dist, _ = col.pair_segment_distances(it.p, it.v, it.a, pb.step_s, ci, cj, ck, pb.scale)
         near = (dist < R_eff + margin) & (ck >= 1)
+        if settings.working_set_factor is not None:
+            near &= ((dist < R_eff + settings.working_set_factor * R)
+                     | np.isin(pair_keys(pb, ci, cj, ck), binding_keys))
         rows = pair_rows(pb, it, ci[near], cj[near], ck[near], R_eff)
         rows = rows.concat(obstacle_rows(pb, it, buffer + margin))
         rows = rows.concat(other_rows(pb, it, margin, R_eff))
@@ -798,6 +819,9 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             rho *= settings.beta_success
             x_warm, y_warm, rho_osqp = res.x, res.y, res.rho
             prev_keys = qrows.keys
+            if settings.working_set_factor is not None:
+                binding = row_margins(rows, cand, pb.step_s) < settings.working_set_factor * R
+                binding_keys = rows.keys[binding & (rows.j >= 0)]
             nrow_m = [int(qrows.mask[:, m].sum()) for m in range(3)]
             y_sep = res.y[fq.n_static: fq.n_static + sum(nrow_m)] if res.y is not None else None
             prev_y_rows = {}
