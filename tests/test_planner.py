@@ -174,6 +174,25 @@ def test_jerk_rows_are_left_out_only_where_the_acceleration_box_implies_them():
     assert np.abs(np.diff(a, axis=0)).max() / 0.2 > 0.95 * 5.0
 
 
+@pytest.mark.parametrize("seed", [1, 3])
+def test_working_set_carries_fewer_pair_rows_to_the_same_optimum(seed):
+    """The working set (``SCPSettings.working_set_factor``) only decides which pair-steps get
+    rows in each QP; the add-back rounds supply the rest. On 12-vehicle transitions it carries
+    less than half the pair rows per QP on average, the plans keep R in continuous time, and the
+    effort is that of the SCP without it (within 1 %)."""
+    from groundstation.planning.scp import SCPSettings
+    from groundstation.scenarios import TRANSITION_RADIUS_M, transition_mission
+
+    m = transition_mission(12, seed)
+    full = plan_mission(m, method="scp", settings=SCPSettings(working_set_factor=None, max_add_back_rounds=1))
+    ws = plan_mission(m, method="scp")
+    mean_rows = lambda p: np.mean([h["rows"] for h in p.stats["iterations"][1:]])  # noqa: E731
+    assert mean_rows(ws) < 0.5 * mean_rows(full)
+    for p in (full, ws):
+        assert verify_plan(p).min_separation_m >= TRANSITION_RADIUS_M
+    assert abs(ws.effort() - full.effort()) < 0.01 * full.effort()
+
+
 def test_head_on_swap_separates_deterministically_in_continuous_time():
     """Two vehicles exactly through each other: eta is undefined at the crossing point."""
     m = mission([([-3, 0, 2], [3, 0, 2]), ([3, 0, 2], [-3, 0, 2])], duration_s=6.0, radius_m=0.8)
