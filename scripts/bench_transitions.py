@@ -66,6 +66,13 @@ def _trial(args):
     from groundstation.planning.verify import plan_summary, verify_plan
     from groundstation.scenarios import transition_mission
 
+    # the QP solvers are imported lazily by the planner; import them before the clock starts, as
+    # the planner's own modules are (osqp's import alone takes 0.3 s: interpreter start-up, not
+    # planning; figures before 2026-12-16's working set include it)
+    import osqp  # noqa: F401
+    import piqp  # noqa: F401
+    import scipy.sparse.linalg  # noqa: F401
+
     m = transition_mission(n, seed, duration_s=20.0 if scaling else None,
                            density_per_m3=1.0 if scaling else None)
     if assign:

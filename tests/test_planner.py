@@ -174,6 +174,21 @@ def test_jerk_rows_are_left_out_only_where_the_acceleration_box_implies_them():
     assert np.abs(np.diff(a, axis=0)).max() / 0.2 > 0.95 * 5.0
 
 
+def test_velocity_box_is_left_out_only_where_the_acceleration_box_implies_it():
+    from groundstation.planning.dynamics import velocity_limit_can_bind
+
+    # K = 30 steps of 0.2 s at 4 m/s^2: |v| <= 0.2 * 4 * 14 = 11.2 m/s from rest to rest
+    assert not velocity_limit_can_bind(30, 0.2, 4.0, 11.3).any()
+    assert list(velocity_limit_can_bind(30, 0.2, 4.0, np.array([11.3, 11.1, 1e3]))) == [False, True, False]
+    # where it binds, it is enforced: 6 m in 4 s peaks at 2.25 m/s on the effort optimum
+    lim = Limits(position_min_m=np.array([-5.0, -5.0, 0.0]), position_max_m=np.array([5.0, 5.0, 4.0]),
+                 velocity_max_mps=np.full(3, 2.0), acceleration_max_mps2=np.full(3, 4.0),
+                 jerk_max_mps3=np.full(3, 40.0))
+    plan = plan_mission(mission([((-3, 0, 1), (3, 0, 1))], duration_s=4.0, limits=lim))
+    assert_plan_exact_and_within_limits(plan)
+    assert np.abs(plan.trajectories[0].velocity_mps).max() > 0.99 * 2.0
+
+
 @pytest.mark.parametrize("seed", [1, 3])
 def test_working_set_carries_fewer_pair_rows_to_the_same_optimum(seed):
     """The working set (``SCPSettings.working_set_factor``) only decides which pair-steps get

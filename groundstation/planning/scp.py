@@ -44,7 +44,7 @@ from groundstation.planning import collisions as col
 from groundstation.planning.dynamics import (Layout, acceleration_bounds, acceleration_rows,
                                              dynamics_rows, effort, effort_hessian, jerk_bounds,
                                              jerk_limit_can_bind, jerk_rows, project_end_conditions,
-                                             state_bounds)
+                                             state_bounds, velocity_limit_can_bind)
 from groundstation.planning.qp import QPProblem, exact_solver, solve_qp
 from groundstation.trajectory import integrate
 
@@ -524,8 +524,10 @@ class FleetQP:
         self.n_static, self.P, self._static_coo, self.trust_idx = _static_structure(
             pb.num_vehicles, pb.num_steps, pb.step_s, with_jerk)
         self.n_dyn = pb.num_vehicles * pb.num_steps * 3
+        vmax = np.where(velocity_limit_can_bind(pb.num_steps, pb.step_s, pb.acceleration_max_mps2,
+                                                pb.velocity_max_mps), pb.velocity_max_mps, np.inf)
         self.lower, self.upper = state_bounds(L, pb.starts_m, pb.goals_m, pb.position_min_m,
-                                              pb.position_max_m, pb.velocity_max_mps)
+                                              pb.position_max_m, vmax)
         ab = acceleration_bounds(L, pb.acceleration_max_mps2, pb.jerk_max_mps3)
         jb = jerk_bounds(L, pb.jerk_max_mps3) if with_jerk else np.zeros(0)
         self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -ab, -jb])
