@@ -189,6 +189,25 @@ def test_velocity_box_is_left_out_only_where_the_acceleration_box_implies_it():
     assert np.abs(plan.trajectories[0].velocity_mps).max() > 0.99 * 2.0
 
 
+def test_acceleration_rows_left_out_of_a_qp_come_back_when_its_solution_needs_them():
+    """The QPs carry acceleration rows only where the iterate's |a| is at least half the bound
+    (``SCPSettings.acceleration_working_set``). A 2 m move in 4 s needs 0.75 m/s^2 at most, but
+    swapping through a 1.5 m radius needs the full 0.7 m/s^2 box: the rows the QP's solution
+    exceeds are added and it is solved again, so the plan sits on the box, not past it, at the
+    effort of the QPs with every row."""
+    from groundstation.planning.scp import SCPSettings
+
+    lim = Limits(position_min_m=np.array([-5.0, -5.0, 0.0]), position_max_m=np.array([5.0, 5.0, 4.0]),
+                 velocity_max_mps=np.full(3, 4.0), acceleration_max_mps2=np.full(3, 0.7),
+                 jerk_max_mps3=np.full(3, 40.0))
+    m = mission([((-1, 0, 2), (1, 0, 2)), ((1, 0, 2), (-1, 0, 2))], duration_s=4.0, radius_m=1.5, limits=lim)
+    plan = plan_mission(m, method="scp")
+    every_row = plan_mission(m, method="scp", settings=SCPSettings(acceleration_working_set=None))
+    assert_plan_exact_and_within_limits(plan)
+    assert np.abs(np.stack([t.acceleration_mps2 for t in plan.trajectories])).max() > 0.99 * 0.7
+    assert abs(plan.effort() - every_row.effort()) < 1e-4 * every_row.effort()
+
+
 @pytest.mark.parametrize("seed", [1, 3])
 def test_working_set_carries_fewer_pair_rows_to_the_same_optimum(seed):
     """The working set (``SCPSettings.working_set_factor``) only decides which pair-steps get

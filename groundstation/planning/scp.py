@@ -41,7 +41,7 @@ import scipy.sparse as sp
 
 from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning import collisions as col
-from groundstation.planning.dynamics import (Layout, acceleration_bounds, acceleration_rows,
+from groundstation.planning.dynamics import (ROW_SCALE, Layout, acceleration_bounds, acceleration_rows,
                                              dynamics_rows, effort, effort_hessian, jerk_bounds,
                                              jerk_limit_can_bind, jerk_rows, project_end_conditions,
                                              state_bounds, velocity_limit_can_bind)
@@ -78,6 +78,9 @@ class SCPSettings:
     #: set this is how the rows a QP needs arrive, so it is allowed several; without it one round
     #: took 13 % less time than four on the 20-vehicle transitions)
     max_add_back_rounds: int = 8
+    #: acceleration rows only where the iterate's |a| is at least this fraction of the bound (in
+    #: interior-point solves), the others added when a solution exceeds them; None: all rows
+    acceleration_working_set: float | None = 0.5
     #: while the worst violation exceeds this fraction of R, QPs are solved to 1e-2 only
     coarse_violation_fraction: float = 0.25
     #: OSQP tolerance (eps_abs = eps_rel) of the QPs: coarse while far from feasible, then
@@ -532,6 +535,22 @@ class FleetQP:
         jb = jerk_bounds(L, pb.jerk_max_mps3) if with_jerk else np.zeros(0)
         self.static_l = np.concatenate([np.zeros(self.n_dyn), self.lower, -ab, -jb])
         self.static_u = np.concatenate([np.zeros(self.n_dyn), self.upper, ab, jb])
+        self.acceleration_bound = ab  # in acceleration_rows order (times ROW_SCALE)
+        #: where the acceleration rows sit among the static rows
+        self.acceleration_slice = slice(self.n_dyn + L.n_state, self.n_dyn + L.n_state + ab.size)
+
+    def acceleration_values(self, a: np.ndarray) -> np.ndarray:
+        """``|a|`` in ``acceleration_rows`` order and scale (to compare with the bounds)."""
+        return np.abs(np.asarray(a)).ravel() * ROW_SCALE
+
+    def static_row_mask(self, acceleration_rows: np.ndarray | None) -> np.ndarray | None:
+        """Which static rows a QP carries: all, or (``acceleration_rows``, one flag per row in
+        ``acceleration_rows`` order) only those acceleration rows."""
+        if acceleration_rows is None:
+            return None
+        keep = np.ones(self.n_static, dtype=bool)
+        keep[self.acceleration_slice] = acceleration_rows
+        return keep
 
     def _rows_matrix(self, rows: SegmentRows, slot: np.ndarray):
         """The separation rows as COO triplets ``(row, col, value)`` (rows numbered from 0) and
@@ -570,8 +589,10 @@ class FleetQP:
         return (np.concatenate(r_idx).astype(np.int64), np.concatenate(c_idx).astype(np.int64),
                 np.concatenate(vals)), nrow, rhs
 
-    def build(self, rows: SegmentRows, it: Iterate, rho_m: float, weight: float):
-        """Assemble ``l <= A x <= u`` for this iteration.
+    def build(self, rows: SegmentRows, it: Iterate, rho_m: float, weight: float,
+              acceleration_rows: np.ndarray | None = None):
+        """Assemble ``l <= A x <= u`` for this iteration (with only the flagged acceleration rows
+        if ``acceleration_rows`` is given: the working set of the acceleration box).
 
         Only segments the iterate itself violates get a slack (soft rows); the others are hard
         rows, which the iterate satisfies, so the QP stays feasible (the iterate is a feasible
@@ -587,11 +608,6 @@ class FleetQP:
         slot[soft] = np.arange(S)
         (br, bc, bv), nrow, rhs = self._rows_matrix(rows, slot)
         sr, sc, sv = self._static_coo
-        slack_rows = self.n_static + nrow + np.arange(M)
-        A = sp.csc_matrix((np.concatenate([sv, bv, np.ones(M)]),
-                           (np.concatenate([sr, self.n_static + br, slack_rows]),
-                            np.concatenate([sc, bc, L.n_state + np.arange(M)]))),
-                          shape=(self.n_static + nrow + M, L.n_state + M))
         l = self.static_l.copy()
         u = self.static_u.copy()
         pref = it.p.ravel()
@@ -599,6 +615,18 @@ class FleetQP:
         ti = self.trust_idx
         l[off + ti] = np.maximum(self.lower[ti], np.minimum(pref[ti] - rho_m, self.upper[ti]))
         u[off + ti] = np.minimum(self.upper[ti], np.maximum(pref[ti] + rho_m, self.lower[ti]))
+        keep = self.static_row_mask(acceleration_rows)
+        n_static = self.n_static
+        if keep is not None:
+            renumber = np.cumsum(keep) - 1
+            entry = keep[sr]
+            sr, sc, sv = renumber[sr[entry]], sc[entry], sv[entry]
+            l, u, n_static = l[keep], u[keep], int(keep.sum())
+        slack_rows = n_static + nrow + np.arange(M)
+        A = sp.csc_matrix((np.concatenate([sv, bv, np.ones(M)]),
+                           (np.concatenate([sr, n_static + br, slack_rows]),
+                            np.concatenate([sc, bc, L.n_state + np.arange(M)]))),
+                          shape=(n_static + nrow + M, L.n_state + M))
         l = np.concatenate([l, rhs, np.zeros(M)])
         u = np.concatenate([u, np.full(rhs.size, np.inf), np.full(M, np.inf)])
         q = np.concatenate([np.zeros(L.n_state), np.full(M, weight)])
@@ -766,10 +794,18 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         rows = pair_rows(pb, it, ci[near], cj[near], ck[near], R_eff)
         rows = rows.concat(obstacle_rows(pb, it, buffer + margin))
         rows = rows.concat(other_rows(pb, it, margin, R_eff))
-        for _round in range(settings.max_add_back_rounds + 1):
+        # from 1e-3 on to an interior-point method when the solver is OSQP (qp.EXACT_SOLVER)
+        solver = exact_solver(settings.solver) if eps <= settings.qp_eps else settings.solver
+        acc_rows = None  # every acceleration row
+        if solver == "piqp" and settings.acceleration_working_set is not None:
+            # the acceleration box's working set (interior point only: OSQP's warm start maps the
+            # static rows' duals by position)
+            acc_rows = fq.acceleration_values(it.a) >= settings.acceleration_working_set * fq.acceleration_bound
+        add_back_round = 0
+        while True:
             split = settings.coupling == "split" or (settings.coupling == "hybrid" and it.max_violation_m > 0.0)
             qrows = split_pair_rows(rows, it, pb.step_s) if split else rows
-            qp, soft, need = fq.build(qrows, it, rho, weight)
+            qp, soft, need = fq.build(qrows, it, rho, weight, acc_rows)
             n_state = L.n_state
             x0 = np.concatenate([x_warm[:n_state], need])
             y0 = None
@@ -780,8 +816,6 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
                     else np.zeros(int(qrows.mask[:, m].sum())) for m in range(3)])
                 y_sl = _lookup(prev_soft_keys, prev_y_slack, qrows.keys[soft])
                 y0 = np.concatenate([y_static, y_rows, y_sl])
-            # from 1e-3 on to an interior-point method when the solver is OSQP (qp.EXACT_SOLVER)
-            solver = exact_solver(settings.solver) if eps <= settings.qp_eps else settings.solver
             res = solve_qp(qp, solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
             qp_solves += 1
             if not res.ok:
@@ -789,9 +823,19 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             cand = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x[:n_state])[2]))
             # pairs the pruning left out but the new iterate brings close: add and re-solve
             extra = _missing_rows(pb, it, cand, rows, R_eff)
-            if len(extra) == 0 or _round == settings.max_add_back_rounds:
+            if add_back_round == settings.max_add_back_rounds:
+                extra = SegmentRows.empty()
+            over = None
+            if acc_rows is not None:
+                # acceleration rows left out that the solution exceeds: always added (a QP's
+                # solution must keep the box), the rows only change in number, so this ends
+                over = ~acc_rows & (fq.acceleration_values(L.unpack(res.x[:n_state])[2])
+                                    > fq.acceleration_bound * (1.0 + 1e-6) + 1e-12)
+                acc_rows = acc_rows | over
+            if len(extra) == 0 and (over is None or not over.any()):
                 break
             rows = rows.concat(extra)
+            add_back_round += 1
             x_warm = res.x
         if not res.ok:
             rho *= settings.beta_failure
