@@ -13,8 +13,8 @@ accepts in continuous time.
     python scripts/bench_transitions.py --assign --n 4 8 12 16 20   # goals interchangeable
     python scripts/bench_transitions.py --n 20 --baseline    # and the joint SCP without a working set
 
-``--baseline`` also plans every instance with the joint SCP as it was before the working set
-(``SCPSettings(working_set_factor=None, max_add_back_rounds=1)``), in the same worker, and
+``--baseline`` also plans every instance with the joint SCP without the working sets
+(``BASELINE_SETTINGS``), in the same worker (odd seeds first, even seeds second), and
 reports the median of the per-instance time ratios and the mean of the effort ratios.
 
 Each trial runs in its own worker process (so a peak-memory figure is per instance, and a
@@ -39,8 +39,9 @@ PUBLISHED = {  # N: (success cSCP, dec-iSCP, DMPC) and mean time (s), MATLAB, ot
 }
 
 
-#: the joint SCP before the working set (commit 0f96b92): ``--baseline``
-BASELINE_SETTINGS = dict(working_set_factor=None, max_add_back_rounds=1)
+#: the joint SCP without the working sets of pair and acceleration rows (as at commit 0f96b92,
+#: but with the velocity box and pair search of 5785a4b): ``--baseline``
+BASELINE_SETTINGS = dict(working_set_factor=None, max_add_back_rounds=1, acceleration_working_set=None)
 
 
 def _baseline(m) -> dict:

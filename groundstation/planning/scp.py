@@ -663,6 +663,34 @@ def _missing_rows(pb: PlanningProblem, it: Iterate, cand: Iterate, rows: Segment
     return extra
 
 
+@dataclass
+class WarmDuals:
+    """OSQP's duals of a solved QP, keyed so that a QP with other separation rows can start from
+    them (mapped by pair, step and control point; the static rows keep their positions)."""
+
+    static: np.ndarray
+    keys: np.ndarray  # sorted keys of the QP's separation rows
+    by_point: tuple  # per control point m: duals per key (0 where the key has no row m)
+    soft_keys: np.ndarray
+    slack: np.ndarray
+
+    @classmethod
+    def of(cls, y: np.ndarray, rows: SegmentRows, soft: np.ndarray, n_static: int) -> "WarmDuals":
+        by_point, off = [], n_static
+        for m in range(3):
+            on = rows.mask[:, m]
+            per_key = np.zeros(rows.keys.size)
+            per_key[on] = y[off: off + int(on.sum())]
+            off += int(on.sum())
+            by_point.append(per_key)
+        return cls(y[:n_static], rows.keys, tuple(by_point), rows.keys[soft], y[off:])
+
+    def for_rows(self, rows: SegmentRows, soft: np.ndarray) -> np.ndarray:
+        """The dual warm start of a QP with ``rows`` (0 for rows these duals did not have)."""
+        sep = [_lookup(self.keys, self.by_point[m], rows.keys[rows.mask[:, m]]) for m in range(3)]
+        return np.concatenate([self.static, *sep, _lookup(self.soft_keys, self.slack, rows.keys[soft])])
+
+
 def _merit(it: Iterate, weight: float) -> float:
     return it.effort + weight * it.violation
 
@@ -756,13 +784,10 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     # OSQP's step size is not carried over from the first QP: without separation rows it settles
     # near 1e-2, and started there the first QP with rows needed 2-3x the iterations of
     # OSQP's default (performance.md, "step size")
-    x_warm, y_warm, rho_osqp = res.x, res.y, None
-    prev_keys = np.zeros(0, dtype=np.int64)
+    x_warm, rho_osqp = res.x, None
+    warm_duals = None  # WarmDuals of the last accepted QP (OSQP only)
     #: keys of the pair rows within the working-set margin of binding at the last accepted solution
     binding_keys = np.zeros(0, dtype=np.int64)
-    prev_y_rows: dict[int, np.ndarray] = {}
-    prev_y_slack = np.zeros(0)
-    prev_soft_keys = np.zeros(0, dtype=np.int64)
     weight = settings.penalty_weight
     best_feasible = it if it.max_violation_m == 0.0 else None
     # the own optima are optimal when safe; a warm start (or a given start) still has to be improved
@@ -802,20 +827,14 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             # static rows' duals by position)
             acc_rows = fq.acceleration_values(it.a) >= settings.acceleration_working_set * fq.acceleration_bound
         add_back_round = 0
+        duals = warm_duals  # the next solve's dual warm start: the last round's, else the last accepted QP's
         while True:
             split = settings.coupling == "split" or (settings.coupling == "hybrid" and it.max_violation_m > 0.0)
             qrows = split_pair_rows(rows, it, pb.step_s) if split else rows
             qp, soft, need = fq.build(qrows, it, rho, weight, acc_rows)
             n_state = L.n_state
             x0 = np.concatenate([x_warm[:n_state], need])
-            y0 = None
-            if y_warm is not None:
-                y_static = y_warm[:fq.n_static]
-                y_rows = np.concatenate([
-                    _lookup(prev_keys, prev_y_rows[m], qrows.keys[qrows.mask[:, m]]) if m in prev_y_rows
-                    else np.zeros(int(qrows.mask[:, m].sum())) for m in range(3)])
-                y_sl = _lookup(prev_soft_keys, prev_y_slack, qrows.keys[soft])
-                y0 = np.concatenate([y_static, y_rows, y_sl])
+            y0 = duals.for_rows(qrows, soft) if duals is not None else None
             res = solve_qp(qp, solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
             qp_solves += 1
             if not res.ok:
@@ -837,6 +856,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             rows = rows.concat(extra)
             add_back_round += 1
             x_warm = res.x
+            if res.y is not None:  # OSQP: the next round starts from this round's duals too
+                duals = WarmDuals.of(res.y, qrows, soft, fq.n_static)
         if not res.ok:
             rho *= settings.beta_failure
             report(iteration, it, rho, False, len(rows), res.iterations, eps)
@@ -863,22 +884,11 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             last_change = change
             it = cand
             rho *= settings.beta_success
-            x_warm, y_warm, rho_osqp = res.x, res.y, res.rho
-            prev_keys = qrows.keys
+            x_warm, rho_osqp = res.x, res.rho
+            warm_duals = WarmDuals.of(res.y, qrows, soft, fq.n_static) if res.y is not None else None
             if settings.working_set_factor is not None:
                 binding = row_margins(rows, cand, pb.step_s) < settings.working_set_factor * R
                 binding_keys = rows.keys[binding & (rows.j >= 0)]
-            nrow_m = [int(qrows.mask[:, m].sum()) for m in range(3)]
-            y_sep = res.y[fq.n_static: fq.n_static + sum(nrow_m)] if res.y is not None else None
-            prev_y_rows = {}
-            if y_sep is not None:
-                off = 0
-                for m in range(3):
-                    prev_y_rows[m] = np.zeros(qrows.keys.size)
-                    prev_y_rows[m][qrows.mask[:, m]] = y_sep[off: off + nrow_m[m]]
-                    off += nrow_m[m]
-                prev_y_slack = res.y[fq.n_static + sum(nrow_m):]
-                prev_soft_keys = qrows.keys[soft]
             if it.max_violation_m == 0.0:
                 best_feasible = it
                 if change < settings.epsilon:
