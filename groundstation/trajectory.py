@@ -38,6 +38,21 @@ def integrate(start_m: np.ndarray, velocity0_mps: np.ndarray, acceleration_mps2:
     return p, v
 
 
+def integrate_fleet(starts_m: np.ndarray, acceleration_mps2: np.ndarray,
+                    step_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``integrate`` for a fleet starting at rest: ``acceleration_mps2`` (N, K, 3), ``starts_m``
+    (N, 3); positions and velocities (N, K + 1, 3), the same cumulative sums along each vehicle."""
+    a = np.asarray(acceleration_mps2, dtype=float)
+    h = float(step_s)
+    N, K, _ = a.shape
+    v = np.zeros((N, K + 1, 3))
+    v[:, 1:] = h * np.cumsum(a, axis=1)
+    p = np.empty_like(v)
+    p[:, 0] = starts_m
+    p[:, 1:] = np.asarray(starts_m, float)[:, None, :] + np.cumsum(h * v[:, :-1] + 0.5 * h * h * a, axis=1)
+    return p, v
+
+
 @dataclass
 class Trajectory:
     """One vehicle's plan: samples at ``t_k = k * step_s``, ``k = 0..K`` (DESIGN.md plan schema)."""

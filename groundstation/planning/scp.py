@@ -46,7 +46,7 @@ from groundstation.planning.dynamics import (ROW_SCALE, Layout, acceleration_bou
                                              jerk_limit_can_bind, jerk_rows, project_end_conditions,
                                              state_bounds, velocity_limit_can_bind)
 from groundstation.planning.qp import QPProblem, exact_solver, solve_qp
-from groundstation.trajectory import integrate
+from groundstation.trajectory import integrate_fleet
 
 
 @dataclass(frozen=True)
@@ -164,18 +164,21 @@ class Iterate:
     #: ``_other_segments`` of this iterate against the fixed vehicles, searched to
     #: ``OTHER_SEARCH_FACTOR * R``: (i, o, k, distance, tau, radius searched), or None
     other_segments: tuple | None = None
+    #: this iterate's pair-steps within ``PAIR_SEARCH_FACTOR * R``: (i, j, k, distance, radius
+    #: searched), or None; the violations and the add-back check (``_missing_rows``) share it
+    pair_segments: tuple | None = None
 
 
 def _reintegrate(pb: PlanningProblem, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Project accelerations onto the end conditions and integrate exactly (eqs. 1-2)."""
     a = project_end_conditions(a, pb.starts_m, pb.goals_m, pb.step_s)
-    N = a.shape[0]
-    p = np.empty((N, pb.num_steps + 1, 3))
-    v = np.empty_like(p)
-    for i in range(N):
-        p[i], v[i] = integrate(pb.starts_m[i], np.zeros(3), a[i], pb.step_s)
+    p, v = integrate_fleet(pb.starts_m, a, pb.step_s)
     return p, v, a
 
+
+#: ``make_iterate`` finds the pair-steps out to this multiple of R, once per iterate: the
+#: violations need R, the add-back check R plus the separation buffer (1e-3 R by default).
+PAIR_SEARCH_FACTOR = 1.01
 
 #: ``make_iterate`` finds the segments near fixed vehicles out to this multiple of R, once per
 #: iterate, so that the rows around it (``other_rows``: R_eff plus a margin of at most 0.2 R)
@@ -193,12 +196,23 @@ def _other_segments_within(pb: PlanningProblem, it: "Iterate", radius_m: float):
     return i, o, k, dist, tau
 
 
-def _violations(pb: PlanningProblem, p, v, a, other_segments=None):
-    """Every continuous-time violation of the iterate: pairs (i, j, k, dist) and obstacles;
-    ``other_segments``: ``_other_segments`` of it at a radius of at least R, if computed."""
-    R = pb.radius_m
-    i, j, k = col.candidate_pair_segments(p, v, pb.step_s, R, pb.scale)
+def _pair_segments(pb: PlanningProblem, p, v, a, radius_m: float):
+    """Pair-steps (i, j, k) that come within ``radius_m``, their exact distances and times within
+    the step, and the radius."""
+    i, j, k = col.candidate_pair_segments(p, v, pb.step_s, radius_m, pb.scale)
     dist, tau = col.pair_segment_distances(p, v, a, pb.step_s, i, j, k, pb.scale)
+    close = dist < radius_m
+    return i[close], j[close], k[close], dist[close], tau[close], radius_m
+
+
+def _violations(pb: PlanningProblem, p, v, a, other_segments=None, pair_segments=None):
+    """Every continuous-time violation of the iterate: pairs (i, j, k, dist) and obstacles;
+    ``other_segments``: ``_other_segments`` of it at a radius of at least R, if computed;
+    ``pair_segments``: ``_pair_segments`` of it at a radius of at least R, if computed."""
+    R = pb.radius_m
+    if pair_segments is None or pair_segments[5] < R:
+        pair_segments = _pair_segments(pb, p, v, a, R)
+    i, j, k, dist, tau, _ = pair_segments
     bad = dist < R
     pairs = (i[bad], j[bad], k[bad], dist[bad], tau[bad])
     obst = []
@@ -241,7 +255,8 @@ def make_iterate(pb: PlanningProblem, p, v, a) -> Iterate:
     if pb.others:
         radius = OTHER_SEARCH_FACTOR * pb.radius_m
         segs = _other_segments(pb, p, v, a, radius) + (radius,)
-    pairs, obst = _violations(pb, p, v, a, segs)
+    close = _pair_segments(pb, p, v, a, PAIR_SEARCH_FACTOR * pb.radius_m)
+    pairs, obst = _violations(pb, p, v, a, segs, close)
     R = pb.radius_m
     total = float(np.sum(R - pairs[3]))
     worst_amount, worst = 0.0, ()
@@ -261,7 +276,7 @@ def make_iterate(pb: PlanningProblem, p, v, a) -> Iterate:
                          float(clr[b] + R))
             else:
                 worst = ("obstacle", int(vi[b]), o, float(vk[b] * pb.step_s + tau[b]), float(clr[b]))
-    return Iterate(p, v, a, effort(a, pb.step_s), total, worst_amount, worst, segs)
+    return Iterate(p, v, a, effort(a, pb.step_s), total, worst_amount, worst, segs, close)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -648,8 +663,10 @@ def _missing_rows(pb: PlanningProblem, it: Iterate, cand: Iterate, rows: Segment
                   radius_eff_m: float) -> SegmentRows:
     """Rows (linearised around ``it``) for pair-steps the pruning left out but ``cand`` brings
     within ``radius_eff_m``."""
-    ni, nj, nk = col.candidate_pair_segments(cand.p, cand.v, pb.step_s, radius_eff_m, pb.scale)
-    nd, _ = col.pair_segment_distances(cand.p, cand.v, cand.a, pb.step_s, ni, nj, nk, pb.scale)
+    segs = cand.pair_segments
+    if segs is None or segs[5] < radius_eff_m:
+        segs = _pair_segments(pb, cand.p, cand.v, cand.a, radius_eff_m)
+    ni, nj, nk, nd = segs[:4]
     close = (nd < radius_eff_m) & (nk >= 1)
     ni, nj, nk = ni[close], nj[close], nk[close]
     missing = ~np.isin(pair_keys(pb, ni, nj, nk), rows.keys)
