@@ -71,7 +71,7 @@ class SCPSettings:
     #: R + ``working_set_factor * R`` at the iterate, or whose row was within that of binding at
     #: the last accepted QP solution, get rows; the add-back rounds supply the rest. Fewer
     #: coupling rows make a smaller KKT factor: a 20-vehicle joint QP took PIQP 0.05-0.08 s
-    #: instead of 0.4-0.6 s (docs/planner.md, "Working set"). None: every pair-step within the
+    #: instead of 0.4-0.6 s (docs/planner.md, "The loop", step 2). None: every pair-step within the
     #: pruning margin gets rows (the behaviour before the working set).
     working_set_factor: float | None = 0.01
     #: re-solves when the QP's solution brings pair-steps without rows within R (with the working
@@ -79,7 +79,8 @@ class SCPSettings:
     #: took 13 % less time than four on the 20-vehicle transitions)
     max_add_back_rounds: int = 8
     #: acceleration rows only where the iterate's |a| is at least this fraction of the bound (in
-    #: interior-point solves), the others added when a solution exceeds them; None: all rows
+    #: PIQP's solves), the others added whenever a solution exceeds them; None: all rows
+    #: (docs/planner.md, "QP solver")
     acceleration_working_set: float | None = 0.5
     #: while the worst violation exceeds this fraction of R, QPs are solved to 1e-2 only
     coarse_violation_fraction: float = 0.25
@@ -840,8 +841,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         solver = exact_solver(settings.solver) if eps <= settings.qp_eps else settings.solver
         acc_rows = None  # every acceleration row
         if solver == "piqp" and settings.acceleration_working_set is not None:
-            # the acceleration box's working set (interior point only: OSQP's warm start maps the
-            # static rows' duals by position)
+            # the acceleration box's working set (PIQP only: it takes no warm start, while OSQP's
+            # maps the static rows' duals by position)
             acc_rows = fq.acceleration_values(it.a) >= settings.acceleration_working_set * fq.acceleration_bound
         add_back_round = 0
         duals = warm_duals  # the next solve's dual warm start: the last round's, else the last accepted QP's
