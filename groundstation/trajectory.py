@@ -22,34 +22,31 @@ PLAN_FORMAT = "groundstation.plan.v1"
 
 def integrate(start_m: np.ndarray, velocity0_mps: np.ndarray, acceleration_mps2: np.ndarray,
               step_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact double-integrator rollout (eqs. 1-2).
-
-    ``acceleration_mps2`` is (K, 3): one acceleration per interval. Returns positions and
-    velocities, each (K + 1, 3). Uses cumulative sums, so it is exact up to float rounding.
-    """
-    a = np.asarray(acceleration_mps2, dtype=float)
-    h = float(step_s)
-    v = np.empty((a.shape[0] + 1, 3))
-    v[0] = velocity0_mps
-    v[1:] = velocity0_mps + h * np.cumsum(a, axis=0)
-    p = np.empty_like(v)
-    p[0] = start_m
-    p[1:] = start_m + np.cumsum(h * v[:-1] + 0.5 * h * h * a, axis=0)
-    return p, v
+    """Exact double-integrator rollout (eqs. 1-2) of one vehicle: ``integrate_fleet`` for a fleet
+    of one. ``acceleration_mps2`` is (K, 3): one acceleration per interval. Returns positions and
+    velocities, each (K + 1, 3)."""
+    p, v = integrate_fleet(np.asarray(start_m, float)[None], np.asarray(acceleration_mps2, float)[None],
+                           step_s, np.asarray(velocity0_mps, float)[None])
+    return p[0], v[0]
 
 
-def integrate_fleet(starts_m: np.ndarray, acceleration_mps2: np.ndarray,
-                    step_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """``integrate`` for a fleet starting at rest: ``acceleration_mps2`` (N, K, 3), ``starts_m``
-    (N, 3); positions and velocities (N, K + 1, 3), the same cumulative sums along each vehicle."""
+def integrate_fleet(starts_m: np.ndarray, acceleration_mps2: np.ndarray, step_s: float,
+                    velocities0_mps: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Exact double-integrator rollout (eqs. 1-2) of every vehicle at once: ``acceleration_mps2``
+    (N, K, 3), ``starts_m`` (N, 3), initial velocities (N, 3) or at rest. Returns positions and
+    velocities, each (N, K + 1, 3). Uses cumulative sums along each vehicle, so it is exact up to
+    float rounding."""
     a = np.asarray(acceleration_mps2, dtype=float)
     h = float(step_s)
     N, K, _ = a.shape
-    v = np.zeros((N, K + 1, 3))
-    v[:, 1:] = h * np.cumsum(a, axis=1)
+    v0 = np.zeros((N, 3)) if velocities0_mps is None else np.asarray(velocities0_mps, float)
+    starts = np.asarray(starts_m, float)
+    v = np.empty((N, K + 1, 3))
+    v[:, 0] = v0
+    v[:, 1:] = v0[:, None, :] + h * np.cumsum(a, axis=1)
     p = np.empty_like(v)
-    p[:, 0] = starts_m
-    p[:, 1:] = np.asarray(starts_m, float)[:, None, :] + np.cumsum(h * v[:, :-1] + 0.5 * h * h * a, axis=1)
+    p[:, 0] = starts
+    p[:, 1:] = starts[:, None, :] + np.cumsum(h * v[:, :-1] + 0.5 * h * h * a, axis=1)
     return p, v
 
 

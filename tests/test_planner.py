@@ -21,11 +21,15 @@ from groundstation.trajectory import Plan, Trajectory, integrate
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 
 
+def limits(box=5.0, velocity=4.0, acceleration=4.0, jerk=40.0) -> Limits:
+    """The tests' limits: a box of +-``box`` m by 0-4 m, the same rate limit on every axis."""
+    return Limits(position_min_m=np.array([-box, -box, 0.0]), position_max_m=np.array([box, box, 4.0]),
+                  velocity_max_mps=np.full(3, velocity), acceleration_max_mps2=np.full(3, acceleration),
+                  jerk_max_mps3=np.full(3, jerk))
+
+
 def mission(vehicles, duration_s=6.0, radius_m=0.5, step_s=0.2, box=5.0, **kw) -> Mission:
-    lim = kw.pop("limits", Limits(position_min_m=np.array([-box, -box, 0.0]),
-                                  position_max_m=np.array([box, box, 4.0]),
-                                  velocity_max_mps=np.full(3, 4.0), acceleration_max_mps2=np.full(3, 4.0),
-                                  jerk_max_mps3=np.full(3, 40.0)))
+    lim = kw.pop("limits", limits(box))
     vs = tuple(Vehicle(f"uav{i + 1}", np.asarray(s, float), np.asarray(g, float)) for i, (s, g) in enumerate(vehicles))
     return Mission("test", duration_s, radius_m, vs, step_s=step_s, limits=lim, **kw)
 
@@ -165,9 +169,7 @@ def test_jerk_rows_are_left_out_only_where_the_acceleration_box_implies_them():
     assert jerk_limit_can_bind(0.2, np.full(3, 4.0), np.array([40.0, 40.0, 10.0]))  # any axis
     # where it binds, it is enforced: 3 m in 3 s would jump from hover to 2 m/s^2 in one step
     # (10 m/s^3) as the effort optimum; at 5 m/s^3 the plan sits on the jerk limit, not past it
-    lim = Limits(position_min_m=np.array([-5.0, -5.0, 0.0]), position_max_m=np.array([5.0, 5.0, 4.0]),
-                 velocity_max_mps=np.full(3, 4.0), acceleration_max_mps2=np.full(3, 4.0),
-                 jerk_max_mps3=np.full(3, 5.0))
+    lim = limits(jerk=5.0)
     plan = plan_mission(mission([((0, 0, 1), (3, 0, 1))], duration_s=3.0, limits=lim))
     assert_plan_exact_and_within_limits(plan)
     a = plan.trajectories[0].acceleration_mps2
@@ -181,9 +183,7 @@ def test_velocity_box_is_left_out_only_where_the_acceleration_box_implies_it():
     assert not velocity_limit_can_bind(30, 0.2, 4.0, 11.3).any()
     assert list(velocity_limit_can_bind(30, 0.2, 4.0, np.array([11.3, 11.1, 1e3]))) == [False, True, False]
     # where it binds, it is enforced: 6 m in 4 s peaks at 2.25 m/s on the effort optimum
-    lim = Limits(position_min_m=np.array([-5.0, -5.0, 0.0]), position_max_m=np.array([5.0, 5.0, 4.0]),
-                 velocity_max_mps=np.full(3, 2.0), acceleration_max_mps2=np.full(3, 4.0),
-                 jerk_max_mps3=np.full(3, 40.0))
+    lim = limits(velocity=2.0)
     plan = plan_mission(mission([((-3, 0, 1), (3, 0, 1))], duration_s=4.0, limits=lim))
     assert_plan_exact_and_within_limits(plan)
     assert np.abs(plan.trajectories[0].velocity_mps).max() > 0.99 * 2.0
@@ -197,9 +197,7 @@ def test_acceleration_rows_left_out_of_a_qp_come_back_when_its_solution_needs_th
     effort of the QPs with every row."""
     from groundstation.planning.scp import SCPSettings
 
-    lim = Limits(position_min_m=np.array([-5.0, -5.0, 0.0]), position_max_m=np.array([5.0, 5.0, 4.0]),
-                 velocity_max_mps=np.full(3, 4.0), acceleration_max_mps2=np.full(3, 0.7),
-                 jerk_max_mps3=np.full(3, 40.0))
+    lim = limits(acceleration=0.7)
     m = mission([((-1, 0, 2), (1, 0, 2)), ((1, 0, 2), (-1, 0, 2))], duration_s=4.0, radius_m=1.5, limits=lim)
     plan = plan_mission(m, method="scp")
     every_row = plan_mission(m, method="scp", settings=SCPSettings(acceleration_working_set=None))

@@ -828,9 +828,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             # took 4,475 ADMM iterations; at 1e-4 the whole plan took 1,425)
             eps = settings.qp_eps_final
         margin = settings.prune_margin_factor * min(rho, R)
-        ci, cj, ck = col.candidate_pair_segments(it.p, it.v, pb.step_s, R_eff + margin, pb.scale)
-        dist, _ = col.pair_segment_distances(it.p, it.v, it.a, pb.step_s, ci, cj, ck, pb.scale)
-        near = (dist < R_eff + margin) & (ck >= 1)
+        ci, cj, ck, dist = _pair_segments(pb, it.p, it.v, it.a, R_eff + margin)[:4]
+        near = ck >= 1
         if settings.working_set_factor is not None:
             near &= ((dist < R_eff + settings.working_set_factor * R)
                      | np.isin(pair_keys(pb, ci, cj, ck), binding_keys))
@@ -857,7 +856,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             qp_solves += 1
             if not res.ok:
                 break
-            cand = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x[:n_state])[2]))
+            a_qp = L.unpack(res.x[:n_state])[2]
+            cand = make_iterate(pb, *_reintegrate(pb, a_qp))
             # pairs the pruning left out but the new iterate brings close: add and re-solve
             extra = _missing_rows(pb, it, cand, rows, R_eff)
             if add_back_round == settings.max_add_back_rounds:
@@ -866,8 +866,7 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             if acc_rows is not None:
                 # acceleration rows left out that the solution exceeds: always added (a QP's
                 # solution must keep the box), the rows only change in number, so this ends
-                over = ~acc_rows & (fq.acceleration_values(L.unpack(res.x[:n_state])[2])
-                                    > fq.acceleration_bound * (1.0 + 1e-6) + 1e-12)
+                over = ~acc_rows & (fq.acceleration_values(a_qp) > fq.acceleration_bound * (1.0 + 1e-6) + 1e-12)
                 acc_rows = acc_rows | over
             if len(extra) == 0 and (over is None or not over.any()):
                 break
