@@ -55,7 +55,8 @@ def main() -> None:
               help="Plan MCAP to write (default: MISSION name + .mcap in the current directory).")
 @click.option("--solver", default="osqp", show_default=True, help="QP solver (any qpsolvers name).")
 @click.option("--method", default="auto",
-              type=click.Choice(["auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "sweep"]),
+              type=click.Choice(["auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks",
+                                 "sweep"]),
               show_default=True, help="Planning method (docs/planner.md); auto picks by fleet size.")
 @click.option("--auto-duration", is_flag=True,
               help="Find the shortest duration (to 0.1 s) with a safe plan and plan with it.")

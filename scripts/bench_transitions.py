@@ -12,6 +12,7 @@ accepts in continuous time.
     python scripts/bench_transitions.py --scaling --n 50 100 200 --trials 3
     python scripts/bench_transitions.py --assign --n 4 8 12 16 20   # goals interchangeable
     python scripts/bench_transitions.py --n 20 --baseline    # and the joint SCP without a working set
+    python scripts/bench_transitions.py --scaling --n 100 --reference 10   # effort vs centralised SCP
 
 ``--baseline`` also plans every instance with the joint SCP without the working sets
 (``BASELINE_SETTINGS``), in the same worker (odd seeds first, even seeds second), and
@@ -58,8 +59,29 @@ def _baseline(m) -> dict:
     return dict(base_time_s=time.perf_counter() - t1, base_effort=effort)
 
 
+#: extra seconds a trial with ``--reference`` gets for the centralised SCP (113 s at N = 200)
+REFERENCE_TIME_LIMIT_S = 900.0
+
+
+def _reference(m) -> dict:
+    """Plan ``m`` with the centralised (joint) SCP, ``--method scp``: its time, effort and total
+    distance (NaN if it fails), for the comparison the issue asks for above 64 vehicles."""
+    from groundstation.errors import InfeasibleError
+    from groundstation.planning import plan_mission
+    from groundstation.planning.verify import plan_summary
+
+    t1 = time.perf_counter()
+    try:
+        plan = plan_mission(m, method="scp")
+        effort = plan.effort()
+        dist = float(sum(v["path_length_m"] for v in plan_summary(plan)["vehicles"]))
+    except InfeasibleError:
+        effort = dist = float("nan")
+    return dict(ref_time_s=time.perf_counter() - t1, ref_effort=effort, ref_distance_m=dist)
+
+
 def _trial(args):
-    n, seed, scaling, assign, method, baseline = args
+    n, seed, scaling, assign, method, baseline, reference = args
     import numpy as np
 
     from groundstation.errors import InfeasibleError
@@ -96,21 +118,23 @@ def _trial(args):
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if baseline and not seed % 2:
         base = _baseline(m)
+    if reference:
+        base.update(_reference(m))
     del np
     return dict(n=n, seed=seed, ok=ok, time_s=dt, distance_m=dist, effort=effort, method=used,
                 peak_mb=peak_mb, reason=reason, **base)
 
 
-def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False):
+def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False, reference=0):
     rows = []
     ctx = mp.get_context("spawn")
     for n in ns:
         results = []
         for seed in range(trials):
             with ctx.Pool(1, maxtasksperchild=1) as pool:
-                job = pool.apply_async(_trial, ((n, seed, scaling, assign, method, baseline),))
+                job = pool.apply_async(_trial, ((n, seed, scaling, assign, method, baseline, seed < reference),))
                 try:
-                    results.append(job.get(timeout=time_limit_s))
+                    results.append(job.get(timeout=time_limit_s + REFERENCE_TIME_LIMIT_S * (seed < reference)))
                 except mp.TimeoutError:
                     pool.terminate()
                     results.append(dict(n=n, seed=seed, ok=False, time_s=time_limit_s, distance_m=float("nan"),
@@ -119,6 +143,9 @@ def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False):
             r = results[-1]
             extra = (f" baseline {r['base_time_s']:.2f} s effort {r['effort']:.4f} / {r['base_effort']:.4f}"
                      if "base_time_s" in r else "")
+            if "ref_time_s" in r:
+                extra += (f" centralised SCP {r['ref_time_s']:.2f} s effort {r['effort']:.4f} / {r['ref_effort']:.4f}"
+                          f" distance {r['distance_m']:.2f} / {r['ref_distance_m']:.2f} m")
             print(f"  N={n:4d} seed={seed:3d} {'ok  ' if r['ok'] else 'FAIL'} {r['time_s']:8.2f} s "
                   f"{r['method']:>9} {r['reason']}{extra}", file=sys.stderr, flush=True)
         good = [r for r in results if r["ok"]]
@@ -139,6 +166,15 @@ def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False):
                 time_ratio=statistics.median(r["time_s"] / r["base_time_s"] for r in both),
                 effort_ratio=statistics.mean(r["effort"] / r["base_effort"] for r in both),
                 effort_ratio_max=max(r["effort"] / r["base_effort"] for r in both), compared=len(both))
+        both = [r for r in good if r.get("ref_effort", float("nan")) == r.get("ref_effort")]
+        if reference and both:
+            rows[-1].update(
+                ref_median_s=statistics.median(r["ref_time_s"] for r in both),
+                ref_effort_ratio=statistics.mean(r["effort"] / r["ref_effort"] for r in both),
+                ref_effort_ratio_max=max(r["effort"] / r["ref_effort"] for r in both),
+                ref_distance_ratio=statistics.mean(r["distance_m"] / r["ref_distance_m"] for r in both),
+                ref_distance_ratio_max=max(r["distance_m"] / r["ref_distance_m"] for r in both),
+                ref_compared=len(both))
     return rows
 
 
@@ -199,6 +235,9 @@ def main() -> None:
     ap.add_argument("--time-limit", type=float, default=300.0, help="seconds per trial")
     ap.add_argument("--baseline", action="store_true",
                     help="also plan with the joint SCP without the working set; print ratios")
+    ap.add_argument("--reference", type=int, default=0, metavar="K",
+                    help="also plan the first K seeds with the centralised SCP (--method scp, the "
+                         "issue's effort and distance reference); print ratios")
     ap.add_argument("--formation", type=int, nargs="+", default=None,
                     help="formation change with assign_goals for these N (e.g. 100 1000)")
     a = ap.parse_args()
@@ -206,7 +245,7 @@ def main() -> None:
         formation_benchmark(a.formation)
         return
     ns = a.n or ([50, 100, 200] if a.scaling else [4, 8, 12, 16, 20])
-    rows = run(ns, a.trials, a.scaling, a.assign, a.method, a.time_limit, a.baseline)
+    rows = run(ns, a.trials, a.scaling, a.assign, a.method, a.time_limit, a.baseline, a.reference)
     label = "1 agent/m^3, T = 20 s" if a.scaling else "4 m^3 cube, DMPC's durations"
     print(f"\nTransition benchmark ({label}; method {a.method}{', assign_goals' if a.assign else ''}; "
           f"{a.trials} seeded trials per N; time limit {a.time_limit:g} s per trial)\n")
@@ -224,6 +263,17 @@ def main() -> None:
             if "time_ratio" in r:
                 print(f"| {r['n']} | {r['base_median_s']:.2f} | {r['time_ratio']:.2f} | "
                       f"{r['effort_ratio']:.4f} | {r['effort_ratio_max']:.4f} | {r['compared']} |")
+    if a.reference:
+        print("\nAgainst the centralised SCP (--method scp) on the first instances, same run "
+              "(mean and max of the per-instance ratios)\n")
+        print("| N | instances | centralised median s | effort ratio (mean) | effort ratio (max) "
+              "| distance ratio (mean) | distance ratio (max) |")
+        print("|---|---|---|---|---|---|---|")
+        for r in rows:
+            if "ref_effort_ratio" in r:
+                print(f"| {r['n']} | {r['ref_compared']} | {r['ref_median_s']:.2f} | {r['ref_effort_ratio']:.4f} | "
+                      f"{r['ref_effort_ratio_max']:.4f} | {r['ref_distance_ratio']:.4f} | "
+                      f"{r['ref_distance_ratio_max']:.4f} |")
 
 
 if __name__ == "__main__":

@@ -46,7 +46,8 @@ def test_transition_generator_is_deterministic():
     assert not np.array_equal(a.starts_m, transition_mission(8, 8).starts_m)
 
 
-@pytest.mark.parametrize("method", ["scp", "hybrid", "roundabout", "split", "decoupled", "refine", "sweep"])
+@pytest.mark.parametrize("method", ["scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks",
+                                    "sweep"])
 def test_each_method_returns_a_verified_plan_or_a_clear_failure(method):
     m = transition_mission(6, 11)
     try:
@@ -81,7 +82,7 @@ def test_decoupled_repairs_a_vehicle_boxed_in_by_higher_priorities():
     assert plan.stats["method"] == "decoupled" and verify_plan(plan).ok
 
 
-def test_auto_sends_a_crowd_to_the_sweeps_and_a_scattered_fleet_to_refine():
+def test_auto_sends_a_crowd_to_the_sweeps_and_a_scattered_fleet_to_refine_or_blocks():
     """A 32-swap (every path through the centre) counts as a crowd, a 50-vehicle random transition
     at 1/m^3 (a few 3-vehicle meetings) does not; the chain follows (docs/planner.md, Methods)."""
     from groundstation.planning.planner import method_chain
@@ -96,7 +97,45 @@ def test_auto_sends_a_crowd_to_the_sweeps_and_a_scattered_fleet_to_refine():
     assert not meets_in_a_crowd(scattered, own_trajectories(scattered, SCPSettings()))
     assert method_chain("auto", 32, crowd=True)[:2] == ["sweep", "roundabout"]
     assert method_chain("auto", 50, crowd=False)[0] == "refine"
-    assert method_chain("auto", 100, crowd=False)[0] == "decoupled"
+    assert method_chain("auto", 100, crowd=False)[0] == "blocks"
+
+
+def test_coupling_blocks_cut_the_weak_link_between_two_clusters():
+    """Two 5-vehicle clusters, each fully coupled, joined by one close pair-step, and a vehicle
+    close to no one: blocks of 5 are the two clusters; the loner is left out unless listed as
+    off its optimum, and then packed as a piece of one."""
+    from groundstation.planning.blocks import coupling_blocks
+
+    a, b = range(0, 5), range(5, 10)
+    pairs = [(x, y) for c in (a, b) for x in c for y in c if x < y] + [(4, 5)]
+    i, j = (np.array(z) for z in zip(*pairs))
+    blocks = coupling_blocks(11, i, j, block_size=5)
+    assert sorted(map(list, blocks)) == [[0, 1, 2, 3, 4], [5, 6, 7, 8, 9]]
+    blocks = coupling_blocks(11, i, j, block_size=6, extra=np.array([10]))
+    assert sorted(len(x) for x in blocks) == [5, 6] and 10 in np.concatenate(blocks)
+
+
+def test_block_refinement_shares_the_avoidance_the_decoupled_plan_left_to_one_vehicle():
+    """24 vehicles at 1/m^3 in blocks of 8: every round lowers the effort, the result verifies in
+    continuous time, is at least 3 % below the decoupled plan and within 5 % of the joint SCP
+    (measured: decoupled 1.462, blocks 1.388, joint 1.362)."""
+    from groundstation.planning.blocks import solve_blocks
+    from groundstation.trajectory import Plan, Trajectory
+
+    m = transition_mission(24, 1, duration_s=10.0, density_per_m3=1.0)
+    pb = problem_from_mission(m)
+    decoupled = solve_decoupled(pb)
+    stages = []
+    res = solve_blocks(pb, block_size=8, progress=stages.append)
+    rounds = [s["objective"] for s in stages if s.get("stage") == "blocks"]
+    assert len(rounds) >= 2 and all(b <= a * (1 + 1e-9) for a, b in zip(rounds, rounds[1:]))
+    assert max(s.get("blocks", 0) for s in stages) >= 3
+    plan = Plan(m, [Trajectory.from_accelerations(v.id, v.start_m, res.accelerations_mps2[n], m.step_s)
+                    for n, v in enumerate(m.vehicles)])
+    assert verify_plan(plan).ok
+    effort_decoupled = float(np.sum(decoupled.accelerations_mps2 ** 2) * m.step_s)
+    assert plan.effort() < 0.97 * effort_decoupled
+    assert plan.effort() < 1.05 * plan_mission(m, method="scp").effort()
 
 
 def test_sweeps_plan_a_swap_safely_and_each_sweep_lowers_the_effort():

@@ -32,9 +32,10 @@ import numpy as np
 
 from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning import collisions as col
+from groundstation.planning.parallel import Pair
 from groundstation.planning.scp import (FleetQP, Iterate, PlanningProblem, SCPResult, SCPSettings,
-                                        SegmentRows, _no_safe_plan, _reintegrate, diagnose_limits,
-                                        make_iterate, solve_scp)
+                                        SegmentRows, _no_safe_plan, _pair_segments, _reintegrate,
+                                        diagnose_limits, make_iterate, solve_scp)
 from groundstation.planning.dynamics import Layout
 from groundstation.planning.qp import exact_solver, solve_qp
 
@@ -98,16 +99,21 @@ def _subproblem(pb: PlanningProblem, group: list[int], others: list[int], a: np.
 
 
 def plan_with_repair(pb: PlanningProblem, n: int, planned: list[int], a: np.ndarray, p, v,
-                     settings: SCPSettings, max_group: int = MAX_GROUP) -> tuple[list[int], SCPResult]:
-    """Plan vehicle ``n`` against the ``planned`` ones; if it finds no safe plan, re-plan it
-    jointly with the planned vehicle it conflicts with, growing the group one conflict at a
-    time up to ``max_group``. Returns the group (``n`` first) and its result; raises the last
-    ``InfeasibleError`` when even the largest group fails."""
+                     settings: SCPSettings, max_group: int = MAX_GROUP,
+                     near: list[int] | None = None) -> tuple[list[int], SCPResult]:
+    """Plan vehicle ``n`` (on its own optimum) against the ``planned`` ones; if it finds no safe
+    plan, re-plan it jointly with the planned vehicle it conflicts with, growing the group one
+    conflict at a time up to ``max_group``. Returns the group (``n`` first) and its result;
+    raises the last ``InfeasibleError`` when even the largest group fails. ``near``: the planned
+    vehicles that can conflict with ``n``'s own optimum (those off their own optima and those
+    whose own optima conflict with it; None: all), against which alone its own optimum is
+    checked first."""
     group, others = [int(n)], list(planned)
-    sub = _subproblem(pb, group, others, a, p, v)
-    it = make_iterate(sub, p[group], v[group], a[group])
+    check = others if near is None else list(near)
+    it = make_iterate(_subproblem(pb, group, check, a, p, v), p[group], v[group], a[group])
     if it.max_violation_m == 0.0:  # its own optimum (the start) already avoids everyone planned
         return group, SCPResult(it.a, it.p, it.v, [], converged=True, solve_time_s=0.0, qp_solves=0)
+    sub = _subproblem(pb, group, others, a, p, v)
     while True:
         try:
             return group, solve_scp(sub, settings, initial_a=a[group])
@@ -120,13 +126,53 @@ def plan_with_repair(pb: PlanningProblem, n: int, planned: list[int], a: np.ndar
             sub = _subproblem(pb, group, others, a, p, v)
 
 
+def _plan_or_error(n: int, pb: PlanningProblem, planned: list[int], a, p, v, settings: SCPSettings,
+                   max_group: int, near: list[int] | None = None):
+    """``plan_with_repair``'s (group, result), or the ``InfeasibleError`` it raised."""
+    try:
+        return plan_with_repair(pb, n, planned, a, p, v, settings, max_group, near)
+    except InfeasibleError as e:
+        return e
+
+
+def cross_collisions(pb: PlanningProblem, first: tuple, second: tuple) -> np.ndarray:
+    """Which vehicles of the plans ``second = (p, v, a)`` come within R of one of ``first``
+    (indices into ``second``), in continuous time."""
+    n_first = first[0].shape[0]
+    p, v, a = (np.concatenate([x, y]) for x, y in zip(first, second))
+    i, j, _, dist = _pair_segments(pb, p, v, a, pb.radius_m)[:4]
+    in_first = np.arange(p.shape[0]) < n_first
+    cross = (dist < pb.radius_m) & (in_first[i] != in_first[j])
+    return np.unique(np.where(in_first[i], j, i)[cross] - n_first)
+
+
+def _plan_of(res: SCPResult) -> tuple:
+    return res.positions_m, res.velocities_mps, res.accelerations_mps2
+
+
+def _second_stands(pb: PlanningProblem, outcome, outcome_m) -> bool:
+    """Whether the second vehicle's outcome of a pair, planned without the first's new plan, can be
+    kept: it found a plan, its group shares no vehicle with the first's, and the two groups' new
+    plans keep R apart."""
+    if outcome_m is None or isinstance(outcome_m, InfeasibleError) or set(outcome_m[0]) & set(outcome[0]):
+        return False
+    return cross_collisions(pb, _plan_of(outcome[1]), _plan_of(outcome_m[1])).size == 0
+
+
 def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
                     sweeps: int = 0, order: np.ndarray | None = None, max_group: int = MAX_GROUP,
-                    max_restarts: int = MAX_RESTARTS, optima: tuple | None = None) -> SCPResult:
+                    max_restarts: int = MAX_RESTARTS, optima: tuple | None = None,
+                    workers: int | None = None) -> SCPResult:
     """Prioritised SCP with group repair (``max_group = 1``: none) and up to ``max_restarts``
     restarts, then ``sweeps`` Gauss-Seidel passes; raises InfeasibleError naming the vehicles
     whose (largest) group found no safe plan in the last pass. ``optima``:
-    ``own_trajectories(pb)`` if the caller has it already."""
+    ``own_trajectories(pb)`` if the caller has it already.
+
+    The pass takes the vehicles in twos (``parallel.Pair``; ``workers``: its processes, default
+    two on two cores, with the same result on one): both are planned against the vehicles
+    planned before them, and the second's plan stands only if its group shares no vehicle with
+    the first's and the two groups' new plans do not collide; else it is planned again, next,
+    against the first's new plan."""
     t0 = time.perf_counter()
     optima = own_trajectories(pb, settings) if optima is None else optima
     p, v, a = (x.copy() for x in optima)
@@ -145,25 +191,50 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
         if progress is not None:
             progress(entry)
 
+    # the pairs whose own optima conflict, and who flies off their own optimum: a vehicle's own
+    # optimum need only be checked against these (a 1000-vehicle formation: 11 s checking each
+    # against all those planned before it)
+    ci, cj = _pair_segments(pb, *optima, pb.radius_m)[:2]
+    partners = [set() for _ in range(pb.num_vehicles)]
+    for x, y in zip(ci.tolist(), cj.tolist()):
+        partners[x].add(y)
+        partners[y].add(x)
+    off_optimum = np.zeros(pb.num_vehicles, dtype=bool)
+
+    def near(k: int) -> list[int]:
+        return [j for j in planned if off_optimum[j] or j in partners[k]]
+
     position = 0
-    while position < len(order):
-        n = int(order[position])
-        try:
-            group, res = plan_with_repair(pb, n, planned, a, p, v, sub_settings, max_group)
-        except InfeasibleError:
-            if restarts >= max_restarts:
-                raise
-            # even its largest group found no way through: plan it first and start again
-            restarts += 1
-            order = [n] + [m for m in order if m != n]
-            p, v, a = (x.copy() for x in optima)
-            planned, position = [], 0
-            continue
-        qp_solves += res.qp_solves
-        repairs += len(group) > 1
-        a[group], p[group], v[group] = res.accelerations_mps2, res.positions_m, res.velocities_mps
-        planned.append(n)
-        position += 1
+    with Pair(workers) as pair:
+        while position < len(order):
+            n = int(order[position])
+            m = int(order[position + 1]) if position + 1 < len(order) else None
+            args = (pb, planned, a, p, v, sub_settings, max_group)
+            if m is None:
+                outcome, outcome_m = _plan_or_error(n, *args, near(n)), None
+            elif not near(n) and not near(m) and m not in partners[n]:
+                # both own optima are safe: nothing to plan (no worker needed)
+                outcome, outcome_m = _plan_or_error(n, *args, []), _plan_or_error(m, *args, [])
+            else:  # both against the plans from before the pair (parallel.py)
+                outcome, outcome_m = pair.run(_plan_or_error, (n, *args, near(n)), (m, *args, near(m)))
+            if isinstance(outcome, InfeasibleError):
+                if restarts >= max_restarts:
+                    raise outcome
+                # even its largest group found no way through: plan it first and start again
+                restarts += 1
+                order = [n] + [k for k in order if k != n]
+                p, v, a = (x.copy() for x in optima)
+                planned, position = [], 0
+                off_optimum[:] = False
+                continue
+            stands = _second_stands(pb, outcome, outcome_m)
+            for group, res in (outcome, outcome_m) if stands else (outcome,):
+                qp_solves += res.qp_solves
+                repairs += len(group) > 1
+                a[group], p[group], v[group] = res.accelerations_mps2, res.positions_m, res.velocities_mps
+                off_optimum[group] |= res.qp_solves > 0  # no QP: it kept its own optimum
+                planned.append(group[0])
+                position += 1
     report("priority")
     for _ in range(sweeps):  # starts from a safe plan, stays safe
         qp_solves += gauss_seidel_sweep(pb, order, a, p, v, sub_settings)[0]

@@ -44,15 +44,16 @@ def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> Plan
         spheres=spheres, cylinders=cylinders, ids=tuple(mission.ids))
 
 
-METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "sweep")
+METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks", "sweep")
 
 #: Above this many vehicles the joint SCP's first coupled QP (from straight lines that collide) is
 #: the expensive one (31 s of 69 s for 50 vehicles at K = 100), so ``auto`` first plans the fleet
 #: decoupled (prioritised SCP with group repair: collision-free in seconds, cost linear in N) and
 #: refines that plan with the joint SCP (``refine``: the same effort as the joint SCP).
-#: Above ``AUTO_REFINE_MAX_VEHICLES`` even the joint refinement's QPs are too large and the
-#: decoupled plan is the answer. Where a crowd meets at one point (antipodal swaps, shows) the
-#: decoupled plan fails, so there ``auto`` starts with Gauss-Seidel sweeps from the roundabout
+#: Above ``AUTO_REFINE_MAX_VEHICLES`` even the joint refinement's QPs are too large (90 s at 200
+#: vehicles) and the decoupled plan is refined block by block instead (``blocks``: the joint SCP
+#: on blocks of at most 25 vehicles in turn, the others fixed). Where a crowd meets at one point
+#: (antipodal swaps, shows) the decoupled plan fails, so there ``auto`` starts with Gauss-Seidel sweeps from the roundabout
 #: warm start (``sweep``), then the hybrid SCP from that start (docs/planner.md, performance.md).
 AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
@@ -74,6 +75,10 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, opti
         return solve_scp(pb, replace(settings, coupling="hybrid", warm_start="roundabout"), progress=progress)
     if method == "decoupled":
         return solve_decoupled(pb, settings, progress=progress, optima=optima)
+    if method == "blocks":  # the decoupled plan refined by the joint SCP on blocks of vehicles
+        from groundstation.planning.blocks import solve_blocks
+
+        return solve_blocks(pb, settings, progress=progress, optima=optima)
     if method == "sweep":  # Gauss-Seidel from the roundabout start: crowds
         return solve_sweeps(pb, settings, progress=progress, optima=optima)
     if method == "refine":  # the joint SCP started from the decoupled plan (collision-free)
@@ -98,7 +103,7 @@ def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[st
         return ["sweep", "roundabout", "hybrid", "split", "decoupled"]
     if num_vehicles <= AUTO_REFINE_MAX_VEHICLES:
         return ["refine", "roundabout", "hybrid", "split"]
-    return ["decoupled", "roundabout", "hybrid", "split"]
+    return ["blocks", "roundabout", "hybrid", "split"]
 
 
 def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
@@ -108,9 +113,10 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     ``method``: ``scp`` (joint SCP, the seed formulation), ``split`` (SCP with each pair row split
     between the two vehicles), ``hybrid`` (split until collision-free, then joint), ``decoupled``
     (prioritised SCP with group repair), ``refine`` (joint SCP from the decoupled plan),
-    ``roundabout`` (hybrid from the roundabout warm start), or ``auto`` (``scp`` up to 24
-    vehicles; above, ``roundabout`` where a crowd meets at one point, else ``refine`` up to 64
-    and ``decoupled`` beyond; the others as fallbacks). Whatever the method, the result is
+    ``blocks`` (the decoupled plan refined by the joint SCP on blocks of vehicles),
+    ``roundabout`` (hybrid from the roundabout warm start), ``sweep`` (Gauss-Seidel from it), or
+    ``auto`` (``scp`` up to 24 vehicles; above, ``sweep`` where a crowd meets at one point, else
+    ``refine`` up to 64 and ``blocks`` beyond; the others as fallbacks). Whatever the method, the result is
     verified independently (``verify.py``) before it is returned; a failing method falls back to
     the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
     when the limits make a vehicle's move impossible or no method finds a safe plan.
