@@ -18,8 +18,10 @@ accepts in continuous time.
 (``BASELINE_SETTINGS``), in the same worker (odd seeds first, even seeds second), and
 reports the median of the per-instance time ratios and the mean of the effort ratios.
 
-Each trial runs in its own worker process (so a peak-memory figure is per instance, and a
-``--time-limit`` can stop a trial that runs away). Prints one row per N.
+Each trial runs in a fresh process of its own (so a peak-memory figure is per instance, and a
+``--time-limit`` can stop a trial that runs away); the planner may start one worker process of
+its own there (the second core, ``groundstation/planning/parallel.py``); the peak memory is the
+sum of the two processes' peaks. Prints one row per N.
 """
 
 from __future__ import annotations
@@ -115,7 +117,9 @@ def _trial(args):
     except InfeasibleError as e:
         ok, dist, effort, used, reason = False, float("nan"), float("nan"), "-", str(e)[:80]
     dt = time.perf_counter() - t0 if dt is None else dt
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    # this process and the planner's worker (a finished child): the sum bounds the pair's peak
+    peak_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+               + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
     if baseline and not seed % 2:
         base = _baseline(m)
     if reference:
@@ -125,21 +129,38 @@ def _trial(args):
                 peak_mb=peak_mb, reason=reason, **base)
 
 
+def _to_queue(args, queue) -> None:
+    queue.put(_trial(args))
+
+
+def _in_process(ctx, args, limit_s: float):
+    """``_trial(args)`` in a fresh process of its own (not a pool's daemonic worker: the planner
+    starts a worker process of its own on two cores, parallel.py), or None after ``limit_s``."""
+    import queue as queue_module
+
+    results = ctx.Queue()
+    proc = ctx.Process(target=_to_queue, args=(args, results))
+    proc.start()
+    try:
+        return results.get(timeout=limit_s)
+    except queue_module.Empty:
+        proc.kill()
+        return None
+    finally:
+        proc.join()
+
+
 def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False, reference=0):
     rows = []
     ctx = mp.get_context("spawn")
     for n in ns:
         results = []
         for seed in range(trials):
-            with ctx.Pool(1, maxtasksperchild=1) as pool:
-                job = pool.apply_async(_trial, ((n, seed, scaling, assign, method, baseline, seed < reference),))
-                try:
-                    results.append(job.get(timeout=time_limit_s + REFERENCE_TIME_LIMIT_S * (seed < reference)))
-                except mp.TimeoutError:
-                    pool.terminate()
-                    results.append(dict(n=n, seed=seed, ok=False, time_s=time_limit_s, distance_m=float("nan"),
-                                        effort=float("nan"), method="timeout", peak_mb=float("nan"),
-                                        reason=f"over {time_limit_s:g} s"))
+            limit_s = time_limit_s + REFERENCE_TIME_LIMIT_S * (seed < reference)
+            result = _in_process(ctx, (n, seed, scaling, assign, method, baseline, seed < reference), limit_s)
+            results.append(result if result is not None else dict(
+                n=n, seed=seed, ok=False, time_s=time_limit_s, distance_m=float("nan"), effort=float("nan"),
+                method="timeout", peak_mb=float("nan"), reason=f"over {limit_s:g} s"))
             r = results[-1]
             extra = (f" baseline {r['base_time_s']:.2f} s effort {r['effort']:.4f} / {r['base_effort']:.4f}"
                      if "base_time_s" in r else "")

@@ -115,6 +115,23 @@ def test_coupling_blocks_cut_the_weak_link_between_two_clusters():
     assert sorted(len(x) for x in blocks) == [5, 6] and 10 in np.concatenate(blocks)
 
 
+def test_two_processes_give_the_plans_of_one():
+    """The decoupled pass and the block refinement take their units in twos (parallel.Pair): on
+    two processes (a forked worker) the plans are bit-identical to those of one process."""
+    from groundstation.planning.blocks import refine_blocks
+    from groundstation.planning.decoupled import own_trajectories
+    from groundstation.planning.scp import SCPSettings
+
+    pb = problem_from_mission(transition_mission(24, 1, duration_s=10.0, density_per_m3=1.0))
+    optima = own_trajectories(pb, SCPSettings())
+    own_effort = np.sum(optima[2] ** 2, axis=(1, 2)) * pb.step_s
+    one, two = (solve_decoupled(pb, optima=optima, workers=w) for w in (1, 2))
+    np.testing.assert_array_equal(one.accelerations_mps2, two.accelerations_mps2)
+    assert one.qp_solves > 1  # the pass planned vehicles, it did not just keep the own optima
+    one, two = (refine_blocks(pb, one, own_effort, block_size=8, max_rounds=2, workers=w) for w in (1, 2))
+    np.testing.assert_array_equal(one.accelerations_mps2, two.accelerations_mps2)
+
+
 def test_block_refinement_shares_the_avoidance_the_decoupled_plan_left_to_one_vehicle():
     """24 vehicles at 1/m^3 in blocks of 8: every round lowers the effort, the result verifies in
     continuous time, is at least 3 % below the decoupled plan and within 5 % of the joint SCP

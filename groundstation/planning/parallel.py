@@ -7,8 +7,9 @@ one runs in a forked worker process while this process runs the other. The calle
 the two new plans against each other and redoes the second where they collide, so the result is
 as safe as one unit at a time.
 
-The semantics do not depend on the machine: without a second core (or without ``fork``) the two
-run one after the other in this process, on the same inputs, with the same result. Threads would
+The semantics do not depend on the machine: without a second core (or without ``fork``, or in a
+daemonic process, which may not start processes) the two run one after the other in this
+process, on the same inputs, with the same result. Threads would
 not help: PIQP and OSQP hold the GIL while they solve (docs/planner.md, "Choices").
 """
 
@@ -32,7 +33,8 @@ class Pair:
     def __init__(self, workers: int | None = None):
         workers = default_workers() if workers is None else workers
         self._pool: Executor | None = None
-        if workers >= 2 and "fork" in mp.get_all_start_methods():
+        # a daemonic process (a multiprocessing.Pool's worker) may not start processes of its own
+        if workers >= 2 and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon:
             # forked: the worker starts with the modules (numpy, the solvers) already imported
             self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
 
