@@ -875,6 +875,11 @@ class Fleet:
             problems.append("battery not reported")
         if v.global_position is None:
             problems.append("no global position (GLOBAL_POSITION_INT)")
+        if v.landed_state is None:
+            # the takeoff is confirmed by it when its ack is lost: a re-sent takeoff is refused
+            # once the vehicle is climbing (a lost interval request left one vehicle without it,
+            # and its takeoff "failed" for 60 s under 20 % packet loss)
+            problems.append("landed state not reported (EXTENDED_SYS_STATE)")
         prearm = M.MAV_SYS_STATUS_PREARM_CHECK
         if v.sys_status_seen and (v.sensors_present & prearm) and not (v.sensors_health & prearm):
             problems.append("pre-arm checks failing" + (f" ({v.last_text})" if v.last_text else ""))
