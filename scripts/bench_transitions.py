@@ -47,18 +47,33 @@ PUBLISHED = {  # N: (success cSCP, dec-iSCP, DMPC) and mean time (s), MATLAB, ot
 BASELINE_SETTINGS = dict(working_set_factor=None, max_add_back_rounds=1, acceleration_working_set=None)
 
 
-def _baseline(m) -> dict:
-    """Plan ``m`` with the baseline settings: its time and effort (NaN effort if it fails)."""
+def _total_distance_m(plan) -> float:
+    """The fleet's total path length, as ``gs check``'s summary reports it."""
+    from groundstation.planning.verify import plan_summary
+
+    return float(sum(v["path_length_m"] for v in plan_summary(plan)["vehicles"]))
+
+
+def _comparison(m, settings=None) -> tuple[float, float, float]:
+    """Plan ``m`` with ``--method scp`` (``settings``: SCPSettings keywords, default none):
+    (planning time s, effort, total distance m), NaN effort and distance if it fails."""
     from groundstation.errors import InfeasibleError
     from groundstation.planning import plan_mission
     from groundstation.planning.scp import SCPSettings
 
     t1 = time.perf_counter()
     try:
-        effort = plan_mission(m, method="scp", settings=SCPSettings(**BASELINE_SETTINGS)).effort()
+        plan = plan_mission(m, method="scp", settings=SCPSettings(**(settings or {})))
     except InfeasibleError:
-        effort = float("nan")
-    return dict(base_time_s=time.perf_counter() - t1, base_effort=effort)
+        return time.perf_counter() - t1, float("nan"), float("nan")
+    t = time.perf_counter() - t1  # the planning alone
+    return t, plan.effort(), _total_distance_m(plan)
+
+
+def _baseline(m) -> dict:
+    """Plan ``m`` with the baseline settings: its time and effort (NaN effort if it fails)."""
+    t, effort, _ = _comparison(m, BASELINE_SETTINGS)
+    return dict(base_time_s=t, base_effort=effort)
 
 
 #: extra seconds a trial with ``--reference`` gets for the centralised SCP (113 s at N = 200)
@@ -68,18 +83,8 @@ REFERENCE_TIME_LIMIT_S = 900.0
 def _reference(m) -> dict:
     """Plan ``m`` with the centralised (joint) SCP, ``--method scp``: its time, effort and total
     distance (NaN if it fails), for the comparison the issue asks for above 64 vehicles."""
-    from groundstation.errors import InfeasibleError
-    from groundstation.planning import plan_mission
-    from groundstation.planning.verify import plan_summary
-
-    t1 = time.perf_counter()
-    try:
-        plan = plan_mission(m, method="scp")
-        effort = plan.effort()
-        dist = float(sum(v["path_length_m"] for v in plan_summary(plan)["vehicles"]))
-    except InfeasibleError:
-        effort = dist = float("nan")
-    return dict(ref_time_s=time.perf_counter() - t1, ref_effort=effort, ref_distance_m=dist)
+    t, effort, dist = _comparison(m)
+    return dict(ref_time_s=t, ref_effort=effort, ref_distance_m=dist)
 
 
 def _trial(args):
@@ -88,7 +93,7 @@ def _trial(args):
 
     from groundstation.errors import InfeasibleError
     from groundstation.planning import plan_mission
-    from groundstation.planning.verify import plan_summary, verify_plan
+    from groundstation.planning.verify import verify_plan
     from groundstation.scenarios import transition_mission
 
     # the QP solvers are imported lazily by the planner; import them before the clock starts, as
@@ -109,8 +114,7 @@ def _trial(args):
         plan = plan_mission(m, method=method)  # includes its own independent verification
         dt = time.perf_counter() - t0
         ok = verify_plan(plan).ok  # once more, as `gs check` would (not timed)
-        summary = plan_summary(plan)
-        dist = float(sum(v["path_length_m"] for v in summary["vehicles"]))
+        dist = _total_distance_m(plan)
         effort = plan.effort()
         used = plan.stats.get("method")
         reason = ""

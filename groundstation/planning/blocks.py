@@ -37,8 +37,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, laplacian
 
 from groundstation.errors import InfeasibleError
+from groundstation.planning import dynamics as dyn
 from groundstation.planning.decoupled import (_subproblem, _subproblem_settings, cross_collisions,
-                                              solve_decoupled)
+                                              own_trajectories, solve_decoupled)
 from groundstation.planning.parallel import Pair
 from groundstation.planning.scp import (PlanningProblem, SCPResult, SCPSettings, _pair_segments,
                                         make_iterate, solve_scp)
@@ -64,6 +65,12 @@ REPAIR_ITERATIONS = 10
 ROUND_TOLERANCE = 0.005
 #: ... or after this many rounds.
 MAX_ROUNDS = 8
+
+
+def vehicle_efforts(accelerations_mps2: np.ndarray, step_s: float) -> np.ndarray:
+    """Each vehicle's control effort ``h sum_k ||a_k||^2`` (``dynamics.effort`` per vehicle)."""
+    a = np.asarray(accelerations_mps2)
+    return np.sum(a * a, axis=(1, 2)) * step_s
 
 
 def _fiedler_halves(nodes: np.ndarray, weights: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
@@ -138,14 +145,20 @@ def _apply(res: SCPResult | None, block: np.ndarray, a, p, v) -> int:
     return res.qp_solves
 
 
+def block_labels(blocks: list[np.ndarray], num_vehicles: int) -> np.ndarray:
+    """Each vehicle's block index (-1: in none)."""
+    label = np.full(num_vehicles, -1)
+    for b, block in enumerate(blocks):
+        label[block] = b
+    return label
+
+
 def block_pairs(blocks: list[np.ndarray], i: np.ndarray, j: np.ndarray,
                 num_vehicles: int) -> list[tuple[np.ndarray, np.ndarray | None]]:
     """The blocks in twos, to plan at once: each with the not yet paired block it shares the
     fewest close pair-steps ``(i, j)`` with (taken in list order), the last alone when their
     number is odd."""
-    label = np.full(num_vehicles, -1)
-    for b, block in enumerate(blocks):
-        label[block] = b
+    label = block_labels(blocks, num_vehicles)
     coupling = np.zeros((len(blocks), len(blocks)))
     both = (label[i] >= 0) & (label[j] >= 0)
     np.add.at(coupling, (label[i][both], label[j][both]), 1.0)
@@ -176,7 +189,8 @@ def _plan_pair(pb: PlanningProblem, first: np.ndarray, second: np.ndarray | None
                                      (pb, second, a, p, v, sub_settings))
     old = a[second].copy(), p[second].copy(), v[second].copy()
     solves = _apply(res_first, first, a, p, v) + _apply(res_second, second, a, p, v)
-    colliding = second[cross_collisions(pb, (p[first], v[first], a[first]), (p[second], v[second], a[second]))]
+    colliding = second[cross_collisions(pb, (p[first], v[first], a[first]),
+                                        (p[second], v[second], a[second]))]
     if colliding.size == 0:
         return solves
     repair = _block_result(pb, colliding, a, p, v, replace(sub_settings, max_iterations=REPAIR_ITERATIONS))
@@ -205,24 +219,22 @@ def _rounds(pb: PlanningProblem, start: SCPResult, own_effort: np.ndarray, setti
     p, v, a = (x.copy() for x in (start.positions_m, start.velocities_mps, start.accelerations_mps2))
     sub_settings = _subproblem_settings(settings, BLOCK_ITERATIONS)
     history, qp_solves = list(start.iterations), start.qp_solves
-    effort = float(np.sum(a * a) * pb.step_s)
+    effort = dyn.effort(a, pb.step_s)
     last_label = None
     for rnd in range(1, max_rounds + 1):
         before = effort
         i, j = _pair_segments(pb, p, v, a, COUPLING_FACTOR * pb.radius_m)[:2]
-        off_optimum = np.flatnonzero(np.sum(a * a, axis=(1, 2)) * pb.step_s > own_effort * (1 + 1e-6) + 1e-9)
+        off_optimum = np.flatnonzero(vehicle_efforts(a, pb.step_s) > own_effort * (1 + 1e-6) + 1e-9)
         weight = np.ones(len(i))
         if last_label is not None:
             weight[last_label[i] != last_label[j]] = CUT_BOOST
         blocks = coupling_blocks(pb.num_vehicles, i, j, block_size, off_optimum, weight)
-        last_label = np.full(pb.num_vehicles, -1)
-        for b, block in enumerate(blocks):
-            last_label[block] = b
+        last_label = block_labels(blocks, pb.num_vehicles)
         if rnd % 2 == 0:
             blocks = blocks[::-1]  # alternate the order: no block always moves last
         for first, second in block_pairs(blocks, i, j, pb.num_vehicles):
             qp_solves += _plan_pair(pb, first, second, a, p, v, sub_settings, pair)
-        effort = float(np.sum(a * a) * pb.step_s)
+        effort = dyn.effort(a, pb.step_s)
         entry = dict(iteration=len(history), objective=effort, max_violation_m=0.0, trust_region_m=None,
                      time_s=time.perf_counter() - t0, accepted=True, rows=0, qp_iterations=0, eps=None,
                      stage="blocks", blocks=len(blocks))
@@ -241,9 +253,6 @@ def _rounds(pb: PlanningProblem, start: SCPResult, own_effort: np.ndarray, setti
 def solve_blocks(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
                  optima: tuple | None = None, **kwargs) -> SCPResult:
     """The decoupled plan (``solve_decoupled``), refined block by block (``refine_blocks``)."""
-    from groundstation.planning.decoupled import own_trajectories
-
     optima = own_trajectories(pb, settings) if optima is None else optima
     start = solve_decoupled(pb, replace(settings, epsilon=START_EPSILON), progress=progress, optima=optima)
-    own_effort = np.sum(optima[2] * optima[2], axis=(1, 2)) * pb.step_s
-    return refine_blocks(pb, start, own_effort, settings, progress, **kwargs)
+    return refine_blocks(pb, start, vehicle_efforts(optima[2], pb.step_s), settings, progress, **kwargs)

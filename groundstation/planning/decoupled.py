@@ -34,8 +34,8 @@ from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning import collisions as col
 from groundstation.planning.parallel import Pair
 from groundstation.planning.scp import (FleetQP, Iterate, PlanningProblem, SCPResult, SCPSettings,
-                                        SegmentRows, _no_safe_plan, _pair_segments, _reintegrate,
-                                        diagnose_limits, make_iterate, solve_scp)
+                                        SegmentRows, _no_safe_plan, _other_segments, _pair_segments,
+                                        _reintegrate, diagnose_limits, make_iterate, solve_scp)
 from groundstation.planning.dynamics import Layout
 from groundstation.planning.qp import exact_solver, solve_qp
 
@@ -137,13 +137,10 @@ def _plan_or_error(n: int, pb: PlanningProblem, planned: list[int], a, p, v, set
 
 def cross_collisions(pb: PlanningProblem, first: tuple, second: tuple) -> np.ndarray:
     """Which vehicles of the plans ``second = (p, v, a)`` come within R of one of ``first``
-    (indices into ``second``), in continuous time."""
-    n_first = first[0].shape[0]
-    p, v, a = (np.concatenate([x, y]) for x, y in zip(first, second))
-    i, j, _, dist = _pair_segments(pb, p, v, a, pb.radius_m)[:4]
-    in_first = np.arange(p.shape[0]) < n_first
-    cross = (dist < pb.radius_m) & (in_first[i] != in_first[j])
-    return np.unique(np.where(in_first[i], j, i)[cross] - n_first)
+    (indices into ``second``), in continuous time: ``scp._other_segments`` with ``first`` as
+    the fixed vehicles (pairs within either set are not searched)."""
+    i, _, _, dist, _ = _other_segments(replace(pb, others=first, others_motion=None), *second, pb.radius_m)
+    return np.unique(i[dist < pb.radius_m])
 
 
 def _plan_of(res: SCPResult) -> tuple:
@@ -210,13 +207,16 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
             n = int(order[position])
             m = int(order[position + 1]) if position + 1 < len(order) else None
             args = (pb, planned, a, p, v, sub_settings, max_group)
+            near_n = near(n)
             if m is None:
-                outcome, outcome_m = _plan_or_error(n, *args, near(n)), None
-            elif not near(n) and not near(m) and m not in partners[n]:
-                # both own optima are safe: nothing to plan (no worker needed)
-                outcome, outcome_m = _plan_or_error(n, *args, []), _plan_or_error(m, *args, [])
-            else:  # both against the plans from before the pair (parallel.py)
-                outcome, outcome_m = pair.run(_plan_or_error, (n, *args, near(n)), (m, *args, near(m)))
+                outcome, outcome_m = _plan_or_error(n, *args, near_n), None
+            else:
+                near_m = near(m)
+                if not near_n and not near_m and m not in partners[n]:
+                    # both own optima are safe: nothing to plan (no worker needed)
+                    outcome, outcome_m = _plan_or_error(n, *args, []), _plan_or_error(m, *args, [])
+                else:  # both against the plans from before the pair (parallel.py)
+                    outcome, outcome_m = pair.run(_plan_or_error, (n, *args, near_n), (m, *args, near_m))
             if isinstance(outcome, InfeasibleError):
                 if restarts >= max_restarts:
                     raise outcome

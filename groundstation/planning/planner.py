@@ -53,8 +53,9 @@ METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine"
 #: Above ``AUTO_REFINE_MAX_VEHICLES`` even the joint refinement's QPs are too large (90 s at 200
 #: vehicles) and the decoupled plan is refined block by block instead (``blocks``: the joint SCP
 #: on blocks of at most 25 vehicles in turn, the others fixed). Where a crowd meets at one point
-#: (antipodal swaps, shows) the decoupled plan fails, so there ``auto`` starts with Gauss-Seidel sweeps from the roundabout
-#: warm start (``sweep``), then the hybrid SCP from that start (docs/planner.md, performance.md).
+#: (antipodal swaps, shows) the decoupled plan fails, so there ``auto`` starts with Gauss-Seidel
+#: sweeps from the roundabout warm start (``sweep``), then the hybrid SCP from that start
+#: (docs/planner.md, performance.md).
 AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
 
@@ -116,9 +117,9 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     ``blocks`` (the decoupled plan refined by the joint SCP on blocks of vehicles),
     ``roundabout`` (hybrid from the roundabout warm start), ``sweep`` (Gauss-Seidel from it), or
     ``auto`` (``scp`` up to 24 vehicles; above, ``sweep`` where a crowd meets at one point, else
-    ``refine`` up to 64 and ``blocks`` beyond; the others as fallbacks). Whatever the method, the result is
-    verified independently (``verify.py``) before it is returned; a failing method falls back to
-    the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
+    ``refine`` up to 64 and ``blocks`` beyond; the others as fallbacks). Whatever the method, the
+    result is verified independently (``verify.py``) before it is returned; a failing method
+    falls back to the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
     when the limits make a vehicle's move impossible or no method finds a safe plan.
     """
     from dataclasses import replace
