@@ -15,6 +15,9 @@ def _progress_printer():
         rho = entry.get("trust_region_m")
         rho_txt = f"{rho:8.3f} m" if rho is not None else "       -  "
         stage = entry.get("stage") or ("accepted" if entry.get("accepted") else "rejected")
+        if entry.get("start") == "coarse":
+            stage = (f"start: the plan on {entry['coarse_steps']} coarse steps "
+                     f"({entry['coarse_iterations']} iterations, {entry['coarse_time_s']:.2f} s)")
         print(f"  iter {entry['iteration']:3d}  effort {entry['objective']:12.4f}  worst violation "
               f"{entry['max_violation_m']:8.4f} m  trust region {rho_txt}  {entry['time_s']:7.2f} s"
               f"  {stage}", file=sys.stderr, flush=True)

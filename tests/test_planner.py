@@ -216,8 +216,10 @@ def test_working_set_carries_fewer_pair_rows_to_the_same_optimum(seed):
     from groundstation.scenarios import TRANSITION_RADIUS_M, transition_mission
 
     m = transition_mission(12, seed)
-    full = plan_mission(m, method="scp", settings=SCPSettings(working_set_factor=None, max_add_back_rounds=1))
-    ws = plan_mission(m, method="scp")
+    # from the own optima (no coarse start), where the QPs are largest
+    full = plan_mission(m, method="scp", settings=SCPSettings(working_set_factor=None, max_add_back_rounds=1,
+                                                              coarse_fraction=None))
+    ws = plan_mission(m, method="scp", settings=SCPSettings(coarse_fraction=None))
     mean_rows = lambda p: np.mean([h["rows"] for h in p.stats["iterations"][1:]])  # noqa: E731
     assert mean_rows(ws) < 0.5 * mean_rows(full)
     for p in (full, ws):

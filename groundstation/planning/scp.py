@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -45,7 +45,7 @@ from groundstation.planning.dynamics import (ROW_SCALE, Layout, acceleration_bou
                                              dynamics_rows, effort, effort_hessian, jerk_bounds,
                                              jerk_limit_can_bind, jerk_rows, project_end_conditions,
                                              state_bounds, velocity_limit_can_bind)
-from groundstation.planning.qp import QPProblem, exact_solver, solve_qp
+from groundstation.planning.qp import QPProblem, QPResult, exact_solver, solve_qp
 from groundstation.trajectory import integrate_fleet
 
 
@@ -101,6 +101,16 @@ class SCPSettings:
     coupling: str = "joint"
     #: Starting trajectory where many straight paths meet: "roundabout" (warmstart.py) or "none".
     warm_start: str = "none"
+    #: Joint SCP of at least ``coarse_min_vehicles`` from colliding own optima (no fixed vehicles):
+    #: plan first on a grid of this fraction of the steps (at most 1/2) and start from that plan,
+    #: resampled (coarse.py; None: never). On the 20-vehicle transitions a third of the steps took
+    #: 0.67x the time of the own-optimum start (median ratio over 20 instances, same effort on
+    #: average); at 8 vehicles it cost 1.3x (docs/planner.md, "Coarse start").
+    coarse_fraction: float | None = 0.34
+    coarse_min_vehicles: int = 10
+    #: trust region (times R) of the fine SCP from the coarse start: it only polishes, and the
+    #: pruning margin, tied to rho, keeps its first QP small
+    coarse_trust_region_factor: float = 0.15
 
 
 @dataclass(frozen=True)
@@ -709,6 +719,12 @@ class WarmDuals:
         return np.concatenate([self.static, *sep, _lookup(self.soft_keys, self.slack, rows.keys[soft])])
 
 
+def _given_start(layout: Layout, it: Iterate, qp_iterations: int):
+    """A start that no QP of this loop produced (a warm start, a coarse plan, a given plan), in the
+    shape of a QP result: its primal point, no duals, no OSQP step size."""
+    return QPResult(layout.pack(it.p, it.v), None, "solved", qp_iterations, 0.0)
+
+
 def _merit(it: Iterate, weight: float) -> float:
     return it.effort + weight * it.violation
 
@@ -762,11 +778,11 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     history: list[dict] = []
     qp_solves = 0
 
-    def report(iteration, it, rho, accepted, rows, qp_iters, eps):
+    def report(iteration, it, rho, accepted, rows, qp_iters, eps, extra=None):
         entry = dict(iteration=iteration, objective=it.effort, max_violation_m=it.max_violation_m,
                      trust_region_m=float(rho) if np.isfinite(rho) else None,
                      time_s=time.perf_counter() - t_start, accepted=bool(accepted),
-                     rows=int(rows), qp_iterations=int(qp_iters), eps=eps)
+                     rows=int(rows), qp_iterations=int(qp_iters), eps=eps, **(extra or {}))
         history.append(entry)
         if progress is not None:
             progress(entry)
@@ -775,6 +791,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
     zero = Iterate(np.zeros((L.num_vehicles, pb.num_steps + 1, 3)), np.zeros((L.num_vehicles, pb.num_steps + 1, 3)),
                    np.zeros((L.num_vehicles, pb.num_steps, 3)), 0.0, 0.0, 0.0, ())
     own_optimum = initial_a is None  # the start is each vehicle's own optimum (until a warm start)
+    rho = settings.trust_region_m if settings.trust_region_m is not None else max(2.0 * R, 1.0)
+    start_facts = {}  # how the start was found, for the first progress entry
     if initial_a is None:
         qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
         res = solve_qp(qp, exact_solver(settings.solver), eps=1e-6, polish=True)
@@ -782,6 +800,18 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         if not res.ok:
             raise LimitsInfeasibleError(diagnose_limits(pb, settings))
         it = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x)[2]))
+        if (settings.coarse_fraction is not None and it.max_violation_m > 0.0 and not pb.others
+                and settings.coupling == "joint" and L.num_vehicles >= settings.coarse_min_vehicles):
+            from groundstation.planning.coarse import coarse_start
+
+            start = coarse_start(pb, settings)
+            if start is not None:
+                cand = make_iterate(pb, *_reintegrate(pb, start[0]))
+                qp_solves += start[1]["coarse_qp_solves"]
+                if cand.violation < it.violation:
+                    it, own_optimum, start_facts = cand, False, dict(start="coarse", **start[1])
+                    rho = settings.coarse_trust_region_factor * R
+                    res = _given_start(L, it, res.iterations)
         if settings.warm_start == "roundabout" and it.max_violation_m > 0.0:
             from groundstation.planning.warmstart import roundabout_targets, track
 
@@ -792,13 +822,11 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
                 cand = make_iterate(pb, *_reintegrate(pb, a_w))
                 if cand.violation < it.violation:
                     it, own_optimum = cand, False
-                    res = type("Warm", (), {"x": L.pack(it.p, it.v), "y": None, "rho": None,
-                                            "iterations": res.iterations})()
+                    res = _given_start(L, it, res.iterations)
     else:
         it = make_iterate(pb, *_reintegrate(pb, np.asarray(initial_a, float)))
-        res = type("Warm", (), {"x": L.pack(it.p, it.v), "y": None, "rho": None, "iterations": 0})()
-    rho = settings.trust_region_m if settings.trust_region_m is not None else max(2.0 * R, 1.0)
-    report(0, it, rho, True, 0, res.iterations, 1e-6)
+        res = _given_start(L, it, 0)
+    report(0, it, rho, True, 0, res.iterations, 1e-6, start_facts)
     # OSQP's step size is not carried over from the first QP: without separation rows it settles
     # near 1e-2, and started there the first QP with rows needed 2-3x the iterations of
     # OSQP's default (performance.md, "step size")
@@ -920,6 +948,9 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             break
 
     final = it if it.max_violation_m == 0.0 else best_feasible
+    if final is None and start_facts.get("start") == "coarse":
+        # the coarse start led to no safe plan: plan from the own optima, as without it
+        return solve_scp(pb, replace(settings, coarse_fraction=None), progress)
     if final is None:
         raise _no_safe_plan(pb, it, iteration)
     return SCPResult(final.a, final.p, final.v, history, converged=converged,

@@ -1,0 +1,80 @@
+"""A coarse first plan: the joint SCP on a grid of fewer, longer steps, resampled onto the
+mission's grid as the start of the joint SCP there.
+
+From each vehicle's own optimum (straight lines that collide) the first coupled QP separates
+every conflicting pair at once and overshoots: on the 20-vehicle transitions its plan costs 2-4x
+the final effort, and the next iterations undo that with the largest QPs of the run and most of
+its add-back re-solves. On a grid of a third of the steps those QPs are a third of the size, and
+the fine SCP then starts collision-free (in practice) close to its optimum, where it only
+polishes with a small trust region (docs/planner.md, "Coarse start").
+
+The coarse problem keeps the duration ``T``: ``K_c = round(fraction K)`` steps of ``h_c = T / K_c``.
+Its jerk limit is scaled by ``h / h_c``, so that the resampled plan keeps the fine one (below).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+#: fewest steps a coarse grid may have (fewer cannot bend a path around another)
+MIN_COARSE_STEPS = 6
+
+
+def coarse_problem(pb, fraction: float):
+    """``pb`` on ``round(fraction K)`` steps of equal length over the same duration, or None if that
+    grid would have fewer than ``MIN_COARSE_STEPS`` steps or no fewer steps than ``pb``.
+
+    With ``fraction <= 1/2`` (``h_c >= 2 h``) each change ``|Δa| <= j_c h_c`` of the coarse
+    acceleration is spread over two consecutive fine changes that no other coarse change touches
+    (``resample_accelerations``), so the coarse jerk limit ``j_c = j h / h_c`` keeps the fine one."""
+    K = pb.num_steps
+    K_c = int(round(fraction * K))
+    if K_c < MIN_COARSE_STEPS or K_c >= K:
+        return None
+    step_c_s = K * pb.step_s / K_c
+    return replace(pb, num_steps=K_c, step_s=step_c_s,
+                   jerk_max_mps3=np.asarray(pb.jerk_max_mps3, float) * (pb.step_s / step_c_s))
+
+
+def resample_accelerations(a_coarse_mps2: np.ndarray, step_coarse_s: float, num_steps: int,
+                           step_s: float) -> np.ndarray:
+    """Piecewise-constant accelerations ``(N, K_c, 3)`` on steps of ``h_c`` onto ``num_steps``
+    steps of ``h`` (same duration): each fine step gets the coarse acceleration's mean over it,
+
+        a[k] = (1/h) integral_{kh}^{(k+1)h} a_c(t) dt = sum_c w_kc a_c[c],
+        w_kc = |[kh, (k+1)h] ∩ [c h_c, (c+1) h_c]| / h.
+
+    The velocity (the integral of ``a``) then equals the coarse one at every fine sample, each
+    fine acceleration is a mean of coarse ones (so within their box), and the velocity between
+    samples is linear, so within the coarse velocity box. Positions drift by
+    ``|Δa| u (h - u) / 2 <= |Δa| h^2 / 8`` for each coarse change ``Δa`` at ``u`` into a fine
+    step (the projection onto the end conditions takes up what is left at the goal).
+    """
+    K_c = a_coarse_mps2.shape[1]
+    edges_c = np.arange(K_c + 1) * step_coarse_s
+    t0 = np.arange(num_steps) * step_s
+    overlap = np.minimum(edges_c[None, 1:], t0[:, None] + step_s) - np.maximum(edges_c[None, :-1], t0[:, None])
+    weights = np.clip(overlap, 0.0, None) / step_s  # (K, K_c), each row sums to 1
+    return np.einsum("kc,ncd->nkd", weights, a_coarse_mps2)
+
+
+def coarse_start(pb, settings) -> tuple[np.ndarray, dict] | None:
+    """Plan ``pb`` with the joint SCP on the coarse grid (``settings.coarse_fraction``) and resample
+    the result: ``(accelerations (N, K, 3), facts about the coarse plan)``, or None when there is
+    no coarse grid or no coarse plan (then the fine SCP starts from the own optima as before)."""
+    from groundstation.errors import InfeasibleError
+    from groundstation.planning.scp import solve_scp
+
+    pb_c = coarse_problem(pb, settings.coarse_fraction)
+    if pb_c is None:
+        return None
+    try:
+        res = solve_scp(pb_c, replace(settings, coarse_fraction=None))
+    except InfeasibleError:
+        return None
+    a = resample_accelerations(res.accelerations_mps2, pb_c.step_s, pb.num_steps, pb.step_s)
+    facts = dict(coarse_steps=pb_c.num_steps, coarse_iterations=len(res.iterations) - 1,
+                 coarse_qp_solves=res.qp_solves, coarse_time_s=res.solve_time_s)
+    return a, facts
