@@ -12,11 +12,13 @@ accepts in continuous time.
     python scripts/bench_transitions.py --scaling --n 50 100 200 --trials 3
     python scripts/bench_transitions.py --assign --n 4 8 12 16 20   # goals interchangeable
     python scripts/bench_transitions.py --n 20 --baseline    # and the joint SCP without a working set
+    python scripts/bench_transitions.py --n 20 --baseline own-optima   # ... without the coarse start
     python scripts/bench_transitions.py --scaling --n 100 --reference 10   # effort vs centralised SCP
 
-``--baseline`` also plans every instance with the joint SCP without the working sets
-(``BASELINE_SETTINGS``), in the same worker (odd seeds first, even seeds second), and
-reports the median of the per-instance time ratios and the mean of the effort ratios.
+``--baseline`` also plans every instance with a baseline of the joint SCP (``BASELINES``: by
+default without the working sets and the coarse start), in the same worker (odd seeds first,
+even seeds second), and reports the median of the per-instance time ratios and the mean of the
+effort ratios.
 
 Each trial runs in a fresh process of its own (so a peak-memory figure is per instance, and a
 ``--time-limit`` can stop a trial that runs away); the planner may start one worker process of
@@ -42,9 +44,15 @@ PUBLISHED = {  # N: (success cSCP, dec-iSCP, DMPC) and mean time (s), MATLAB, ot
 }
 
 
-#: the joint SCP without the working sets of pair and acceleration rows (as at commit 0f96b92,
-#: but with the velocity box and pair search of 5785a4b): ``--baseline``
-BASELINE_SETTINGS = dict(working_set_factor=None, max_add_back_rounds=1, acceleration_working_set=None)
+#: ``--baseline`` presets (SCPSettings keywords): ``rows``, the joint SCP without the working sets
+#: of pair and acceleration rows and without the coarse start (as at commit 0f96b92, but with the
+#: velocity box and pair search of 5785a4b); ``own-optima``, the joint SCP as it is but started
+#: from the own optima, not from the coarse plan (as before commit 085083b)
+BASELINES = {
+    "rows": dict(working_set_factor=None, max_add_back_rounds=1, acceleration_working_set=None,
+                 coarse_fraction=None),
+    "own-optima": dict(coarse_fraction=None),
+}
 
 
 def _total_distance_m(plan) -> float:
@@ -70,9 +78,10 @@ def _comparison(m, settings=None) -> tuple[float, float, float]:
     return t, plan.effort(), _total_distance_m(plan)
 
 
-def _baseline(m) -> dict:
-    """Plan ``m`` with the baseline settings: its time and effort (NaN effort if it fails)."""
-    t, effort, _ = _comparison(m, BASELINE_SETTINGS)
+def _baseline(m, name: str) -> dict:
+    """Plan ``m`` with the baseline settings ``BASELINES[name]``: its time and effort (NaN effort
+    if it fails)."""
+    t, effort, _ = _comparison(m, BASELINES[name])
     return dict(base_time_s=t, base_effort=effort)
 
 
@@ -107,7 +116,7 @@ def _trial(args):
                            density_per_m3=1.0 if scaling else None)
     if assign:
         m = replace(m, assign_goals=True)
-    base = _baseline(m) if baseline and seed % 2 else {}  # odd seeds: the baseline pays the warm-up
+    base = _baseline(m, baseline) if baseline and seed % 2 else {}  # odd seeds: the baseline pays the warm-up
     t0 = time.perf_counter()
     dt = None
     try:
@@ -125,7 +134,7 @@ def _trial(args):
     peak_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
                + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
     if baseline and not seed % 2:
-        base = _baseline(m)
+        base = _baseline(m, baseline)
     if reference:
         base.update(_reference(m))
     del np
@@ -258,8 +267,9 @@ def main() -> None:
     ap.add_argument("--assign", action="store_true", help="goals interchangeable (assign_goals)")
     ap.add_argument("--method", default="auto")
     ap.add_argument("--time-limit", type=float, default=300.0, help="seconds per trial")
-    ap.add_argument("--baseline", action="store_true",
-                    help="also plan with the joint SCP without the working set; print ratios")
+    ap.add_argument("--baseline", nargs="?", const="rows", default=None, choices=sorted(BASELINES),
+                    help="also plan every instance with a baseline of the joint SCP (BASELINES; "
+                         "default rows: without the working sets and the coarse start); print ratios")
     ap.add_argument("--reference", type=int, default=0, metavar="K",
                     help="also plan the first K seeds with the centralised SCP (--method scp, the "
                          "issue's effort and distance reference); print ratios")
@@ -280,7 +290,7 @@ def main() -> None:
         print(f"| {r['n']} | {100 * r['success']:.0f}% | {r['median_s']:.2f} | {r['p90_s']:.2f} | "
               f"{r['distance_m']:.2f} | {r['effort']:.3f} | {r['peak_mb']:.0f} | {r['methods']} |")
     if a.baseline:
-        print("\nAgainst the joint SCP without the working set, same instances and run "
+        print(f"\nAgainst the joint SCP baseline {a.baseline!r} ({BASELINES[a.baseline]}), same instances and run "
               "(time: median of per-instance ratios; effort: mean and max of ratios)\n")
         print("| N | baseline median s | time ratio | effort ratio (mean) | effort ratio (max) | instances |")
         print("|---|---|---|---|---|---|")

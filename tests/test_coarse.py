@@ -62,9 +62,9 @@ def test_coarse_problem_keeps_the_duration_and_scales_the_jerk_limit():
 def test_coarse_start_plans_as_safely_and_as_cheaply_as_the_own_optima():
     """12-vehicle transitions (the benchmark's cube): the plans from the coarse start keep R in
     continuous time and cost what the plans from the own optima cost, on average (a start may
-    lead to another local optimum: seed 0 ends 4.9 % higher, at 20 vehicles some end 5 % lower)."""
+    lead to another local optimum: at 20 vehicles from 8.6 % lower to 11.9 % higher)."""
     ratios = []
-    for seed in range(4):
+    for seed in range(1, 5):  # 13-17 conflicting pairs among the own optima: >= 1 per vehicle
         m = transition_mission(12, seed)
         plan = plan_mission(m, method="scp")
         without = plan_mission(m, method="scp", settings=SCPSettings(coarse_fraction=None))
@@ -93,7 +93,13 @@ def test_coarse_start_keeps_a_jerk_limit_that_binds():
     assert np.abs(np.diff(a, axis=1)).max() / m.step_s > 0.9 * 1.0  # it binds
 
 
-def test_small_fleets_start_from_the_own_optima():
-    """Below ``coarse_min_vehicles`` the coarse plan costs more than it saves (1.3x at 8)."""
-    plan = plan_mission(transition_mission(8, 0), method="scp")
-    assert "start" not in plan.stats["iterations"][0]
+def test_small_fleets_few_conflicts_and_crowds_start_from_the_own_optima():
+    """Where the coarse plan costs more than it saves (``coarse.worth_a_coarse_start``): fewer than
+    10 vehicles (1.3x at 8), fewer conflicting pairs than vehicles (seed 0 of the 12-vehicle
+    transitions: 8), or a crowd meeting at one point (the 12-vehicle antipodal swap)."""
+    from groundstation.scenarios import antipodal_swap
+
+    for m in (transition_mission(8, 0), transition_mission(12, 0), antipodal_swap(12)):
+        plan = plan_mission(m, method="scp")
+        assert "start" not in plan.stats["iterations"][0], m.name
+        assert verify_plan(plan).ok

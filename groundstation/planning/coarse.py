@@ -60,6 +60,29 @@ def resample_accelerations(a_coarse_mps2: np.ndarray, step_coarse_s: float, num_
     return np.einsum("kc,ncd->nkd", weights, a_coarse_mps2)
 
 
+def worth_a_coarse_start(pb, settings, own_optima) -> bool:
+    """Whether the joint SCP should start from a coarse plan rather than from the own optima
+    ``own_optima`` (an ``scp.Iterate``): for a fleet of at least ``settings.coarse_min_vehicles``
+    whose own optima conflict (closer than R) in at least ``settings.coarse_min_conflicts``
+    pairs per vehicle, unless the vehicles meet in a crowd (``warmstart.meets_in_a_crowd``).
+
+    Where few pairs conflict (the box missions: 3-10 pairs among 12-24 vehicles) the SCP from the
+    own optima takes 2-4 cheap iterations and the coarse plan only adds its own time (box 16:
+    0.07 -> 0.10 s). Where a crowd meets at one point (antipodal swaps) the coarse plan is far
+    from the fine optimum and the fine SCP creeps towards it: the 16-swap ended 12 % lower but in
+    2.9x the time (0.82 s against 0.28 s)."""
+    from groundstation.planning.warmstart import meets_in_a_crowd
+
+    if pb.num_vehicles < settings.coarse_min_vehicles or not own_optima.pair_segments:
+        return False
+    i, j, _, distance_m = own_optima.pair_segments[:4]
+    close = distance_m < pb.radius_m
+    pairs = np.unique(np.asarray(i)[close].astype(np.int64) * pb.num_vehicles + np.asarray(j)[close]).size
+    if pairs < settings.coarse_min_conflicts * pb.num_vehicles:
+        return False
+    return not meets_in_a_crowd(pb, (own_optima.p, own_optima.v, own_optima.a))
+
+
 def coarse_start(pb, settings) -> tuple[np.ndarray, dict] | None:
     """Plan ``pb`` with the joint SCP on the coarse grid (``settings.coarse_fraction``) and resample
     the result: ``(accelerations (N, K, 3), facts about the coarse plan)``, or None when there is

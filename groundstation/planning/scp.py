@@ -101,16 +101,22 @@ class SCPSettings:
     coupling: str = "joint"
     #: Starting trajectory where many straight paths meet: "roundabout" (warmstart.py) or "none".
     warm_start: str = "none"
-    #: Joint SCP of at least ``coarse_min_vehicles`` from colliding own optima (no fixed vehicles):
-    #: plan first on a grid of this fraction of the steps (at most 1/2) and start from that plan,
-    #: resampled (coarse.py; None: never). On the 20-vehicle transitions a third of the steps took
-    #: 0.67x the time of the own-optimum start (median ratio over 20 instances, same effort on
-    #: average); at 8 vehicles it cost 1.3x (docs/planner.md, "Coarse start").
+    #: Joint SCP from colliding own optima (no fixed vehicles), where ``coarse.worth_a_coarse_start``
+    #: (at least ``coarse_min_vehicles``, at least ``coarse_min_conflicts`` conflicting pairs per
+    #: vehicle, no crowd): plan first on a grid of this fraction of the steps (at most 1/2) and
+    #: start from that plan, resampled (coarse.py; None: never). On the 20-vehicle transitions a
+    #: third of the steps took 0.73x the time of the own-optimum start (median ratio over 50
+    #: instances, same effort on average); at 8 vehicles it cost 1.3x (docs/planner.md, "Coarse start").
     coarse_fraction: float | None = 0.34
     coarse_min_vehicles: int = 10
+    coarse_min_conflicts: float = 1.0
     #: trust region (times R) of the fine SCP from the coarse start: it only polishes, and the
     #: pruning margin, tied to rho, keeps its first QP small
     coarse_trust_region_factor: float = 0.15
+    #: ... and it grows by this factor (not ``beta_success``) after an accepted step that reached
+    #: it: where the coarse plan is far from the fine optimum (antipodal swaps) the small trust
+    #: region would otherwise make every step short
+    coarse_trust_region_growth: float = 2.0
 
 
 @dataclass(frozen=True)
@@ -725,6 +731,13 @@ def _given_start(layout: Layout, it: Iterate, qp_iterations: int):
     return QPResult(layout.pack(it.p, it.v), None, "solved", qp_iterations, 0.0)
 
 
+def _step_reaches_trust_region(fq: FleetQP, x: np.ndarray, it: Iterate, rho_m: float) -> bool:
+    """Whether the QP solution ``x`` moved some interior position (per axis) to the trust
+    region's edge around the iterate ``it``."""
+    ti = fq.trust_idx
+    return ti.size > 0 and float(np.max(np.abs(x[ti] - it.p.ravel()[ti]))) >= 0.99 * rho_m
+
+
 def _merit(it: Iterate, weight: float) -> float:
     return it.effort + weight * it.violation
 
@@ -801,10 +814,10 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
             raise LimitsInfeasibleError(diagnose_limits(pb, settings))
         it = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x)[2]))
         if (settings.coarse_fraction is not None and it.max_violation_m > 0.0 and not pb.others
-                and settings.coupling == "joint" and L.num_vehicles >= settings.coarse_min_vehicles):
-            from groundstation.planning.coarse import coarse_start
+                and settings.coupling == "joint"):
+            from groundstation.planning.coarse import coarse_start, worth_a_coarse_start
 
-            start = coarse_start(pb, settings)
+            start = coarse_start(pb, settings) if worth_a_coarse_start(pb, settings, it) else None
             if start is not None:
                 cand = make_iterate(pb, *_reintegrate(pb, start[0]))
                 qp_solves += start[1]["coarse_qp_solves"]
@@ -927,8 +940,11 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         if accepted:
             change = abs(cand.effort - it.effort) / max(abs(it.effort), 1e-9)
             last_change = change
+            grow = settings.beta_success
+            if start_facts.get("start") == "coarse" and _step_reaches_trust_region(fq, res.x, it, rho):
+                grow = settings.coarse_trust_region_growth
             it = cand
-            rho *= settings.beta_success
+            rho *= grow
             x_warm, rho_osqp = res.x, res.rho
             warm_duals = WarmDuals.of(res.y, qrows, soft, fq.n_static) if res.y is not None else None
             if settings.working_set_factor is not None:
