@@ -21,6 +21,7 @@ objective, so no subproblem is ever infeasible; the final plan must have zero vi
 
 The loop (seed report Algorithm 1 and 2):
 1. solve the QP without collision rows (each vehicle's own optimum); stop if already safe;
+   where many of those conflict, start instead from a plan on a coarser grid (coarse.py);
 2. linearise around the iterate, keep only pair-steps that can come within reach (pruning tied to
    the trust-region radius rho, with pairs added back when an iterate brings them close), solve;
 3. trust-region update on the merit ``J = effort + w * violation``: accept and grow rho by
