@@ -13,14 +13,7 @@ from groundstation.planning.planner import problem_from_mission
 from groundstation.planning.scp import SCPSettings
 from groundstation.planning.verify import verify_plan
 from groundstation.scenarios import TRANSITION_RADIUS_M, transition_mission
-from groundstation.trajectory import integrate
-
-
-def _velocity_at(a: np.ndarray, step_s: float, t_s: np.ndarray) -> np.ndarray:
-    """v(t) from rest under piecewise-constant ``a`` (K, 3) on steps of ``step_s``, exactly."""
-    edges = np.arange(a.shape[0] + 1) * step_s
-    dt = np.clip(np.minimum(edges[1:][None, :], t_s[:, None]) - edges[:-1][None, :], 0.0, None)
-    return dt @ a
+from groundstation.trajectory import Trajectory, integrate
 
 
 @pytest.mark.parametrize("num_coarse", [10, 9])  # steps of 0.6 s (on the fine grid) and 0.667 s
@@ -35,15 +28,12 @@ def test_resampling_keeps_every_sampled_velocity_and_bounds_the_drift(num_coarse
     t = np.arange(K + 1) * h
     for n in range(2):
         p, v = integrate(np.zeros(3), np.zeros(3), a[n], h)
-        np.testing.assert_allclose(v, _velocity_at(a_c[n], h_c, t), atol=1e-12)
-        # coarse positions at the fine samples: p(t) = integral of v, exact per coarse step
-        fine_t = np.linspace(0.0, K * h, 20 * K + 1)
-        v_fine = _velocity_at(a_c[n], h_c, fine_t)
-        p_c = np.concatenate([[np.zeros(3)], np.cumsum(0.5 * (v_fine[1:] + v_fine[:-1]) * (fine_t[1] - fine_t[0]), axis=0)])
-        drift = np.abs(p - p_c[::20]).max(axis=0)
+        # the coarse plan, exactly, at the fine samples
+        p_c, v_c, _ = Trajectory.from_accelerations("coarse", np.zeros(3), a_c[n], h_c).sample(t)
+        np.testing.assert_allclose(v, v_c, atol=1e-12)
+        drift = np.abs(p - p_c).max(axis=0)
         jumps = np.abs(np.diff(a_c[n], axis=0)).sum(axis=0)
-        bound = jumps * h * h / 8.0 + 1e-6  # + the trapezoid rule's error on the linear v
-        assert np.all(drift <= bound)
+        assert np.all(drift <= jumps * h * h / 8.0 + 1e-12)
         if num_coarse == 10:  # coarse steps on fine boundaries: the same trajectory
             assert drift.max() < 1e-6
     # each coarse change lands on two consecutive fine changes, no larger than itself

@@ -61,10 +61,11 @@ def resample_accelerations(a_coarse_mps2: np.ndarray, step_coarse_s: float, num_
 
 
 def worth_a_coarse_start(pb, settings, own_optima) -> bool:
-    """Whether the joint SCP should start from a coarse plan rather than from the own optima
-    ``own_optima`` (an ``scp.Iterate``): for a fleet of at least ``settings.coarse_min_vehicles``
-    whose own optima conflict (closer than R) in at least ``settings.coarse_min_conflicts``
-    pairs per vehicle, unless the vehicles meet in a crowd (``warmstart.meets_in_a_crowd``).
+    """Whether the SCP should start from a coarse plan rather than from the own optima
+    ``own_optima`` (an ``scp.Iterate``): with ``settings.coarse_fraction`` set, joint coupling
+    and no fixed vehicles, for a fleet of at least ``settings.coarse_min_vehicles`` whose own
+    optima conflict (closer than R) in at least ``settings.coarse_min_conflicts`` pairs per
+    vehicle, unless the vehicles meet in a crowd (``warmstart.meets_in_a_crowd``).
 
     Where few pairs conflict (the box missions: 3-10 pairs among 12-24 vehicles) the SCP from the
     own optima takes 2-4 cheap iterations and the coarse plan only adds its own time (box 16:
@@ -73,7 +74,9 @@ def worth_a_coarse_start(pb, settings, own_optima) -> bool:
     2.9x the time (0.82 s against 0.28 s)."""
     from groundstation.planning.warmstart import meets_in_a_crowd
 
-    if pb.num_vehicles < settings.coarse_min_vehicles or not own_optima.pair_segments:
+    if (settings.coarse_fraction is None or settings.coupling != "joint" or pb.others
+            or own_optima.max_violation_m == 0.0 or pb.num_vehicles < settings.coarse_min_vehicles
+            or not own_optima.pair_segments):
         return False
     i, j, _, distance_m = own_optima.pair_segments[:4]
     close = distance_m < pb.radius_m

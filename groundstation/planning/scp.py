@@ -42,6 +42,7 @@ import scipy.sparse as sp
 
 from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning import collisions as col
+from groundstation.planning.coarse import coarse_start, worth_a_coarse_start
 from groundstation.planning.dynamics import (ROW_SCALE, Layout, acceleration_bounds, acceleration_rows,
                                              dynamics_rows, effort, effort_hessian, jerk_bounds,
                                              jerk_limit_can_bind, jerk_rows, project_end_conditions,
@@ -814,11 +815,8 @@ def solve_scp(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progre
         if not res.ok:
             raise LimitsInfeasibleError(diagnose_limits(pb, settings))
         it = make_iterate(pb, *_reintegrate(pb, L.unpack(res.x)[2]))
-        if (settings.coarse_fraction is not None and it.max_violation_m > 0.0 and not pb.others
-                and settings.coupling == "joint"):
-            from groundstation.planning.coarse import coarse_start, worth_a_coarse_start
-
-            start = coarse_start(pb, settings) if worth_a_coarse_start(pb, settings, it) else None
+        if worth_a_coarse_start(pb, settings, it):
+            start = coarse_start(pb, settings)
             if start is not None:
                 cand = make_iterate(pb, *_reintegrate(pb, start[0]))
                 qp_solves += start[1]["coarse_qp_solves"]
