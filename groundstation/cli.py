@@ -50,24 +50,36 @@ def main() -> None:
 # ---------------------------------------------------------------------------------------------
 
 @cli.command()
-@click.argument("mission_file", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "output", type=click.Path(dir_okay=False), default=None,
-              help="Plan MCAP to write (default: MISSION name + .mcap in the current directory).")
+@click.argument("mission_files", nargs=-1, required=True, metavar="MISSION_OR_SHOW.yaml...")
+@click.option("-o", "--output", "output", type=click.Path(), default=None,
+              help="Plan MCAP to write (default: the mission's or show's name + .mcap); with several "
+                   "inputs, or ending in /, a directory: one DIR/<input name>.mcap each.")
 @click.option("--solver", default="osqp", show_default=True, help="QP solver (any qpsolvers name).")
 @click.option("--method", default="auto",
               type=click.Choice(["auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks",
                                  "sweep"]),
               show_default=True, help="Planning method (docs/planner.md); auto picks by fleet size.")
 @click.option("--auto-duration", is_flag=True,
-              help="Find the shortest duration (to 0.1 s) with a safe plan and plan with it.")
+              help="Find the shortest duration (to 0.1 s) with a safe plan and plan with it; for a show, "
+                   "every transition.")
+@click.option("--workers", type=int, default=None,
+              help="Processes planning at once: the legs of shows and the inputs of a batch run in "
+                   "parallel (default: the number of cores).")
+@click.option("--ray", "ray_address", default=None, metavar="ADDRESS",
+              help="Plan on a Ray cluster, as ray.init takes it: auto, HOST:PORT, ray://HOST:10001, or "
+                   "local (needs pip install 'groundstation[ray]').")
 @click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON on stdout.")
-def plan(mission_file: str, output: str | None, solver: str, method: str, auto_duration: bool,
-         as_json: bool) -> None:
-    """Plan collision-free trajectories for MISSION_FILE and write them to an MCAP plan file."""
+def plan(mission_files: tuple[str, ...], output: str | None, solver: str, method: str, auto_duration: bool,
+         workers: int | None, ray_address: str | None, as_json: bool) -> None:
+    """Plan collision-free trajectories for missions or shows and write MCAP plan files.
+
+    A show (a file with `formations`) is planned leg by leg, the legs in parallel, and stitched
+    into one plan. Several files are planned on the same executor, one plan file each.
+    """
     from groundstation.commands import plan_command
 
-    sys.exit(plan_command(mission_file, output, solver=solver, as_json=as_json, method=method,
-                          auto_duration=auto_duration))
+    sys.exit(plan_command(list(mission_files), output, solver=solver, as_json=as_json, method=method,
+                          auto_duration=auto_duration, workers=workers, ray_address=ray_address))
 
 
 @cli.command()

@@ -25,57 +25,240 @@ def _progress_printer():
     return show
 
 
-def plan_command(mission_file: str, output: str | None, solver: str = "osqp", as_json: bool = False,
-                 method: str = "auto", auto_duration: bool = False) -> int:
-    """``gs plan``: load and validate, plan, verify, write the plan MCAP, print the summary."""
-    import json
+def plan_command(mission_files, output: str | None, solver: str = "osqp", as_json: bool = False,
+                 method: str = "auto", auto_duration: bool = False, workers: int | None = None,
+                 ray_address: str | None = None) -> int:
+    """``gs plan``: load and validate every input (a mission or a show), plan them on one
+    executor (this process, ``--workers`` processes, or ``--ray``), verify, write the plan MCAP
+    files, print the summary. One input raises its error (exit 2 or 3); with several, every
+    input is validated first (exit 2 before anything is planned), the plans that succeed are
+    written, and the summary table says what became of each (exit 3 if any has no safe plan)."""
     import sys
     from pathlib import Path
 
-    from groundstation.mission import load_mission
-    from groundstation.planning import plan_mission
-    from groundstation.planning.verify import plan_summary
+    from groundstation.errors import InputError, MissionError
+    from groundstation.executors import open_executor
+    from groundstation.planning.batch import PlanOptions, Progress, plan_all
+    from groundstation.show import load_mission_or_show
+
+    files = [mission_files] if isinstance(mission_files, str) else list(mission_files)
+    if not files:
+        raise InputError("gs plan: give at least one MISSION.yaml or SHOW.yaml")
+    items = []
+    for f in files:
+        try:
+            items.append(load_mission_or_show(f))
+        except MissionError as e:
+            if len(files) == 1:
+                raise
+            raise InputError(f"{f}: {e}") from None
+    batch = len(files) > 1 or (output is not None and (output.endswith(("/", "\\")) or Path(output).is_dir()))
+    if batch:
+        directory = Path(output) if output else Path(".")
+        targets = [directory / f"{Path(f).stem}.mcap" for f in files]
+        seen: dict[Path, str] = {}
+        for f, t in zip(files, targets):
+            if t in seen:
+                raise InputError(f"{f}: its plan would overwrite the plan of {seen[t]} ({t}): rename one")
+            seen[t] = f
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise InputError(f"{directory}: cannot create the output directory: {e.strerror or e}") from None
+    else:
+        targets = [Path(output) if output else Path(f"{items[0].name}.mcap")]
+
+    options = PlanOptions(method=method, solver=solver, auto_duration=auto_duration)
+    executor = open_executor(workers, ray_address)
+    try:
+        for f, item in zip(files, items):
+            print(_describe(f, item, solver, batch), file=sys.stderr, flush=True)
+        single_mission = not batch and not hasattr(items[0], "formations")
+        progress = Progress(iteration=_progress_printer(), probe=_probe_printer()) if single_mission else None
+        outcomes = plan_all(files, items, options, executor, on_result=_leg_printer(files, items),
+                            progress=progress)
+    finally:
+        executor.close()
+    if single_mission and auto_duration and outcomes[0].plan is not None:
+        m = outcomes[0].plan.mission
+        print(f"shortest safe duration: {m.duration_s:.1f} s (step {m.step_s:.4g} s, K = {m.num_steps})",
+              file=sys.stderr)
+    for outcome, target in zip(outcomes, targets):
+        if outcome.plan is not None:
+            write_plan_mcap_file(target, outcome.plan)
+    if not batch:
+        outcome = outcomes[0]
+        if outcome.error is not None:
+            raise outcome.error
+        return _print_one(outcome.plan, targets[0], solver, as_json)
+    return _print_batch(outcomes, targets, as_json)
+
+
+def write_plan_mcap_file(path, plan) -> None:
     from groundstation.recording import write_plan_mcap
 
-    mission = load_mission(mission_file)
-    out = Path(output) if output else Path(f"{mission.name}.mcap")
-    print(f"planning {mission.name}: {len(mission.vehicles)} vehicles, T = {mission.duration_s:g} s, "
-          f"h = {mission.step_s:g} s (K = {mission.num_steps}), R = {mission.radius_m:g} m, "
-          f"solver {solver}", file=sys.stderr, flush=True)
-    if auto_duration:
-        from groundstation.planning.duration import shortest_duration
+    write_plan_mcap(path, plan)
 
-        def probe(t, ok, msg):
-            print(f"  T = {t:6.1f} s: {'safe plan' if ok else 'no safe plan (' + msg[:120] + ')'}",
-                  file=sys.stderr, flush=True)
 
-        duration_s, plan = shortest_duration(
-            mission, lambda m: plan_mission(m, solver=solver, method=method), progress=probe)
-        mission = plan.mission
-        print(f"shortest safe duration: {duration_s:.1f} s (step {mission.step_s:.4g} s, "
-              f"K = {mission.num_steps})", file=sys.stderr)
-    else:
-        plan = plan_mission(mission, solver=solver, progress=_progress_printer(), method=method)
-    write_plan_mcap(out, plan)
+def _probe_printer():
+    """A line on stderr per duration tried by ``--auto-duration``."""
+    import sys
+
+    def probe(t, ok, msg):
+        print(f"  T = {t:6.1f} s: {'safe plan' if ok else 'no safe plan (' + msg[:120] + ')'}",
+              file=sys.stderr, flush=True)
+
+    return probe
+
+
+def _describe(source: str, item, solver: str, batch: bool) -> str:
+    where = f"{source}: " if batch else ""
+    if hasattr(item, "formations"):
+        timing = ", ".join(f"{f.name} ({'auto' if f.auto else f'{f.transition_s:g} s'}"
+                           f"{f' + {f.hold_s:g} s' if f.hold_s else ''})" for f in item.formations)
+        return (f"{where}planning show {item.name}: {len(item.vehicles)} vehicles, {len(item.formations)} "
+                f"formations: {timing}; h = {item.step_s:g} s, R = {item.radius_m:g} m, solver {solver}")
+    return (f"{where}planning {item.name}: {len(item.vehicles)} vehicles, T = {item.duration_s:g} s, "
+            f"h = {item.step_s:g} s (K = {item.num_steps}), R = {item.radius_m:g} m, solver {solver}")
+
+
+def _leg_printer(files, items):
+    """A line on stderr as each job of a show or a batch ends."""
+    import sys
+
+    def show(index: int, result) -> None:
+        item = items[index]
+        if len(items) == 1 and not hasattr(item, "formations"):
+            return  # a single mission: the per-iteration lines said it all
+        head = f"{files[index]}: " if len(items) > 1 else ""
+        if hasattr(item, "formations"):
+            f = result.key[1]
+            head += f"  leg {f + 1}/{len(item.formations)} to {item.formations[f].name!r}: "
+        if result.plan is None:
+            print(f"{head}no plan ({result.error})", file=sys.stderr, flush=True)
+            return
+        st = result.plan.stats
+        print(f"{head}{result.seconds:.2f} s, {st.get('method')}, T = {result.plan.duration_s:g} s, "
+              f"{max(len(st.get('iterations', [])) - 1, 0)} iterations, effort {result.plan.effort():.4f}",
+              file=sys.stderr, flush=True)
+
+    return show
+
+
+def _print_one(plan, out, solver: str, as_json: bool) -> int:
+    """The summary of one plan (a mission's or a show's) on stdout."""
+    import json
+
+    from groundstation.planning.verify import plan_summary
+
+    mission = plan.mission
     summary = plan_summary(plan)
     stats = plan.stats
     totals = {"plan_file": str(out), "mission": mission.name, "vehicles": len(mission.vehicles),
               "method": stats.get("method"), "solver": solver,
-              "solve_time_s": stats.get("solve_time_s"), "iterations": len(stats.get("iterations", [])) - 1,
-              "converged": stats.get("converged"), "effort": summary["effort"],
+              "solve_time_s": stats.get("solve_time_s"), "iterations": _iterations(stats),
+              "converged": stats.get("converged", all(leg.get("converged") for leg in stats.get("legs", []))),
+              "effort": summary["effort"],
               "min_separation_m": summary["min_separation_m"], "radius_m": mission.radius_m,
               "duration_s": mission.duration_s, "step_s": mission.step_s,
               "assignment": plan.assignment}
+    doc = {"totals": totals, "vehicles": summary["vehicles"]}
+    if plan.formations is not None:
+        doc["formations"] = _formation_rows(plan)
     if as_json:
-        print(json.dumps({"totals": totals, "vehicles": summary["vehicles"]}, indent=2))
+        print(json.dumps(doc, indent=2))
         return 0
     print(format_plan_table(summary["vehicles"]))
+    if plan.formations is not None:
+        print()
+        print(format_formation_table(doc["formations"]))
     sep = totals["min_separation_m"]
+    what = f"{len(plan.formations)} legs" if plan.formations is not None else totals["method"]
     print(f"\nsolve time {totals['solve_time_s']:.2f} s, {totals['iterations']} SCP iterations "
-          f"({totals['method']}), effort {totals['effort']:.4f} m^2/s^3, min separation in continuous "
+          f"({what}), effort {totals['effort']:.4f} m^2/s^3, min separation in continuous "
           f"time {'n/a' if sep is None else f'{sep:.4f} m'} (R = {mission.radius_m:g} m)")
     print(f"plan written to {out}")
     return 0
+
+
+def _iterations(stats: dict) -> int:
+    if "legs" in stats:
+        return sum(max(len(leg.get("iterations", [])) - 1, 0) for leg in stats["legs"])
+    return len(stats.get("iterations", [])) - 1
+
+
+def _formation_rows(plan) -> list[dict]:
+    """Per formation of a show's plan: timing, the leg that reaches it, its assignment."""
+    legs = plan.stats.get("legs", [])
+    rows = []
+    for f, span in enumerate(plan.formations):
+        leg = legs[f] if f < len(legs) else {}
+        rows.append({**span.to_json(), "transition_s": leg.get("duration_s"), "method": leg.get("method"),
+                     "auto_duration": leg.get("auto_duration"), "solve_time_s": leg.get("solve_time_s"),
+                     "iterations": max(len(leg.get("iterations", [])) - 1, 0), "effort": leg.get("effort"),
+                     "min_separation_m": leg.get("min_separation_m")})
+    return rows
+
+
+def format_formation_table(rows: list[dict]) -> str:
+    """Fixed-width per-formation table of a show's plan."""
+    head = (f"{'formation':<16} {'arrive s':>9} {'leave s':>9} {'leg s':>7} {'method':<10} {'iters':>5} "
+            f"{'effort':>9} {'closest m':>9} {'time s':>7}")
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.3f}"
+        leg = f"{r['transition_s']:g}" + ("*" if r["auto_duration"] else "")
+        lines.append(f"{r['name'][:16]:<16} {r['arrive_s']:9.2f} {r['leave_s']:9.2f} {leg:>7} "
+                     f"{str(r['method']):<10} {r['iterations']:5d} {r['effort']:9.4f} {sep:>9} "
+                     f"{r['solve_time_s']:7.2f}")
+    if any(r["auto_duration"] for r in rows):
+        lines.append("* the shortest safe transition (transition_s: auto, or --auto-duration)")
+    return "\n".join(lines)
+
+
+def _print_batch(outcomes, targets, as_json: bool) -> int:
+    """One row per input; exit 3 if any has no safe plan."""
+    import json
+    from pathlib import Path
+
+    from groundstation.planning.verify import plan_summary
+
+    rows = []
+    for outcome, target in zip(outcomes, targets):
+        item = outcome.item
+        row = {"source": outcome.source, "name": item.name, "kind": "show" if hasattr(item, "formations") else "mission",
+               "vehicles": len(item.vehicles), "plan_file": None, "ok": outcome.plan is not None,
+               "method": None, "duration_s": None, "iterations": None, "effort": None,
+               "min_separation_m": None, "solve_time_s": outcome.seconds,
+               "error": None if outcome.error is None else str(outcome.error),
+               "exit_code": 0 if outcome.error is None else outcome.error.exit_code}
+        if outcome.plan is not None:
+            plan = outcome.plan
+            row.update(plan_file=str(target), method=plan.stats.get("method"), duration_s=plan.duration_s,
+                       iterations=_iterations(plan.stats), effort=plan.effort(),
+                       min_separation_m=plan_summary(plan)["min_separation_m"])
+        rows.append(row)
+    failed = [r for r in rows if not r["ok"]]
+    if as_json:
+        print(json.dumps({"plans": rows}, indent=2))
+    else:
+        for r in rows:
+            r["label"] = Path(r["source"]).name
+        head = (f"{'input':<28} {'kind':<7} {'N':>4} {'method':<10} {'T s':>7} {'iters':>5} {'effort':>10} "
+                f"{'closest m':>9} {'time s':>7}  result")
+        print(head)
+        print("-" * len(head))
+        for r in rows:
+            if r["ok"]:
+                sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.3f}"
+                print(f"{r['label'][:28]:<28} {r['kind']:<7} {r['vehicles']:>4} {str(r['method']):<10} "
+                      f"{r['duration_s']:7.2f} {r['iterations']:5d} {r['effort']:10.4f} {sep:>9} "
+                      f"{r['solve_time_s']:7.2f}  {r['plan_file']}")
+            else:
+                print(f"{r['label'][:28]:<28} {r['kind']:<7} {r['vehicles']:>4} {'-':<10} {'-':>7} {'-':>5} "
+                      f"{'-':>10} {'-':>9} {r['solve_time_s']:7.2f}  NO PLAN: {r['error']}")
+        print(f"\n{len(rows) - len(failed)} of {len(rows)} planned")
+    return 3 if failed else 0
 
 
 def format_plan_table(vehicles: list[dict]) -> str:

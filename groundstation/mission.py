@@ -11,16 +11,14 @@ them and report every problem as a ``MissionError`` naming the field and the YAM
 
 from __future__ import annotations
 
-import difflib
 import math
-import numbers
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
-import yaml
 
-from groundstation.errors import MissionError
+from groundstation.endpoints import parse_url
+from groundstation.errors import InputError
+from groundstation.fields import Reader, fmt, fmt_vec, kind_of, read_yaml
 
 SCHEMA = "groundstation.mission.v1"
 
@@ -193,6 +191,15 @@ _VEHICLE_KEYS = (("id", "start_m", "goal_m"), ("connection",))
 #: Relative tolerance for "duration_s is a whole number of step_s" and for "exactly R apart".
 _REL_TOL = 1e-9
 
+#: The largest problem the planner takes: ``N`` vehicles times ``K`` steps per transition
+#: (one mission, or one leg of a show). Planning memory grows with ``N K``: about 25 kB per
+#: vehicle-step at the peak (a 200-vehicle, 100-step transition peaks at 0.58 GB, a two-vehicle
+#: 20,000-step one at 0.61 GB), so the limit keeps a plan within about 12 GB of this 24 GB machine.
+#: Checked before anything of that size is allocated (docs/missions.md, "Size").
+MAX_VEHICLE_STEPS = 500_000
+#: Validation compares every pair of points; more vehicles than this are refused outright.
+MAX_VEHICLES = 5_000
+
 
 def load_mission(path) -> Mission:
     """Read and validate a ``groundstation.mission.v1`` YAML file.
@@ -202,192 +209,8 @@ def load_mission(path) -> Mission:
     name the field (``vehicles[1].goal_m``) and the line it is on. The rules are listed in
     ``mission_from_dict`` and docs/missions.md.
     """
-    where = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MissionError(where, "file not found") from None
-    except IsADirectoryError:
-        raise MissionError(where, "is a directory, expected a mission YAML file") from None
-    except UnicodeDecodeError:
-        raise MissionError(where, "not a text file (expected UTF-8 YAML)") from None
-    except OSError as e:
-        raise MissionError(where, f"cannot read file: {e.strerror or e}") from None
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.MarkedYAMLError as e:
-        mark = e.problem_mark or e.context_mark
-        problem = e.problem or e.context or "syntax error"
-        raise MissionError(where, f"not valid YAML: {problem}",
-                           mark.line + 1 if mark is not None else None) from None
-    except yaml.YAMLError as e:
-        raise MissionError(where, f"not valid YAML: {e}") from None
-    if root is None:
-        raise MissionError(where, "empty file, expected a mission mapping (name, duration_s, ...)")
-    if not isinstance(root, yaml.MappingNode):
-        raise MissionError(where, "expected a mapping of mission keys (name, duration_s, ...) "
-                           "at the top level", root.start_mark.line + 1)
-    lines: dict[str, int] = {"": root.start_mark.line + 1}
-    data = _plain(root, "", lines, yaml.constructor.SafeConstructor(), set())
+    data, lines = read_yaml(path, "mission")
     return mission_from_dict(data, lines)
-
-
-def _join(path: str, key) -> str:
-    return f"{path}.{key}" if path else str(key)
-
-
-def _plain(node, path: str, lines: dict[str, int], constructor, ancestors: set[int]):
-    """A composed YAML node as plain dicts/lists/scalars, recording ``lines[field_path]``.
-
-    A mapping entry's line is the line of its key; a list item's line is where the item starts.
-    Duplicate keys (which PyYAML would silently overwrite) and recursive aliases are errors.
-    """
-    line = node.start_mark.line + 1
-    if id(node) in ancestors:
-        raise MissionError(path or "mission", "recursive YAML alias", line)
-    if isinstance(node, yaml.ScalarNode):
-        try:
-            return constructor.construct_object(node, deep=True)
-        except yaml.YAMLError as e:
-            raise MissionError(path or "mission", f"unsupported YAML value ({e.problem})", line) from None
-    ancestors = ancestors | {id(node)}
-    if isinstance(node, yaml.SequenceNode):
-        out = []
-        for i, item in enumerate(node.value):
-            child = f"{path}[{i}]"
-            lines[child] = item.start_mark.line + 1
-            out.append(_plain(item, child, lines, constructor, ancestors))
-        return out
-    # MappingNode
-    try:
-        constructor.flatten_mapping(node)  # YAML merge keys (<<: *anchor)
-    except yaml.YAMLError as e:
-        raise MissionError(path or "mission", f"bad YAML merge ({e.problem})", line) from None
-    out = {}
-    for key_node, value_node in node.value:
-        if not isinstance(key_node, yaml.ScalarNode):
-            raise MissionError(path or "mission", "keys must be plain names",
-                               key_node.start_mark.line + 1)
-        key = key_node.value
-        child = _join(path, key)
-        key_line = key_node.start_mark.line + 1
-        if key in out:
-            raise MissionError(child, f"duplicate key (first given on line {lines[child]})", key_line)
-        lines[child] = key_line
-        out[key] = _plain(value_node, child, lines, constructor, ancestors)
-    return out
-
-
-def _kind(value) -> str:
-    """How a value reads in an error message: 'a string', 'a boolean', ..."""
-    if value is None:
-        return "null"
-    if isinstance(value, (bool, np.bool_)):
-        return f"a boolean ({str(value).lower()})"
-    if isinstance(value, numbers.Real):
-        return f"a number ({value})"
-    if isinstance(value, str):
-        return f"a string ({value!r})"
-    if isinstance(value, (list, tuple)):
-        return f"a list of {len(value)}"
-    if isinstance(value, dict):
-        return "a mapping"
-    return f"a {type(value).__name__}"
-
-
-def _fmt(x: float) -> str:
-    return f"{float(x):.6g}"
-
-
-def _fmt_vec(a) -> str:
-    return "[" + ", ".join(_fmt(x) for x in np.asarray(a).ravel()) + "]"
-
-
-class _Reader:
-    """Typed reads from the plain mission mapping; each failure is a ``MissionError`` with the
-    field path and, when the mission came from YAML, its line."""
-
-    def __init__(self, lines: dict[str, int] | None):
-        self.lines = lines or {}
-
-    def fail(self, path: str, message: str, line_of: str | None = None):
-        raise MissionError(path, message, self.lines.get(path if line_of is None else line_of))
-
-    def mapping(self, value, path: str, keys: tuple[tuple[str, ...], tuple[str, ...]]) -> dict:
-        """A mapping with exactly the allowed keys: all of ``keys[0]`` (required), any of ``keys[1]``."""
-        required, optional = keys
-        allowed = required + optional
-        if not isinstance(value, dict):
-            self.fail(path or "mission", f"expected a mapping with keys {', '.join(allowed)}; "
-                      f"got {_kind(value)}", line_of=path)
-        for key in value:
-            if key not in allowed:
-                message = f"unknown key {str(key)!r}"
-                close = difflib.get_close_matches(str(key), allowed, n=1)
-                if close:
-                    message += f" (did you mean {close[0]!r}?)"
-                self.fail(_join(path, key), f"{message}; allowed keys: {', '.join(allowed)}")
-        for key in required:
-            if key not in value:
-                self.fail(_join(path, key), "required key is missing", line_of=path)
-        return value
-
-    def number(self, value, path: str) -> float:
-        """A finite real number (booleans are not numbers)."""
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-            hint = ""
-            if isinstance(value, str):
-                try:
-                    float(value)
-                    hint = " (YAML reads e.g. 1e3 as text: write 1.0e+3)"
-                except ValueError:
-                    pass
-            self.fail(path, f"expected a number, got {_kind(value)}{hint}")
-        x = float(value)
-        if not math.isfinite(x):
-            self.fail(path, f"must be finite, got {x}")
-        return x
-
-    def positive(self, value, path: str) -> float:
-        x = self.number(value, path)
-        if x <= 0:
-            self.fail(path, f"must be > 0, got {_fmt(x)}")
-        return x
-
-    def vector(self, value, path: str, n: int) -> np.ndarray:
-        """Exactly ``n`` finite numbers."""
-        if isinstance(value, np.ndarray):
-            value = value.tolist()
-        if not isinstance(value, (list, tuple)):
-            self.fail(path, f"expected {n} numbers, got {_kind(value)}")
-        if len(value) != n:
-            self.fail(path, f"expected {n} numbers, got {len(value)}")
-        return np.array([self.number(x, f"{path}[{i}]") for i, x in enumerate(value)], dtype=float)
-
-    def per_axis_positive(self, value, path: str) -> np.ndarray:
-        """A positive scalar (same for x, y, z) or three positive numbers ``[x, y, z]``."""
-        if isinstance(value, (list, tuple, np.ndarray)):
-            out = self.vector(value, path, 3)
-            for i, x in enumerate(out):
-                if x <= 0:
-                    self.fail(f"{path}[{i}]", f"must be > 0, got {_fmt(x)}")
-            return out
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-            self.fail(path, f"expected a number or [x, y, z], got {_kind(value)}")
-        return np.full(3, self.positive(value, path))
-
-    def string(self, value, path: str) -> str:
-        """A non-empty string."""
-        if not isinstance(value, str):
-            self.fail(path, f"expected a string, got {_kind(value)}")
-        if not value.strip():
-            self.fail(path, "must not be empty")
-        return value
-
-    def boolean(self, value, path: str) -> bool:
-        if not isinstance(value, (bool, np.bool_)):
-            self.fail(path, f"expected true or false, got {_kind(value)}")
-        return bool(value)
 
 
 def mission_from_dict(data, lines: dict[str, int] | None = None) -> Mission:
@@ -399,64 +222,101 @@ def mission_from_dict(data, lines: dict[str, int] | None = None) -> Mission:
     - only the schema's keys, at every level; ``name``, ``duration_s``, ``avoidance.radius_m``,
       ``vehicles`` (a non-empty list) and each vehicle's ``id``, ``start_m``, ``goal_m`` are
       required; numbers are finite reals (not booleans, NaN or inf), vectors have 3 numbers
-      (2 for a cylinder's ``center_m``);
+      (2 for a cylinder's ``center_m``); a show's ``formations`` is refused with a pointer;
     - ``duration_s``, ``step_s``, ``radius_m`` > 0; ``vertical_scale`` >= 1;
       ``K = duration_s / step_s`` is whole (relative tolerance 1e-9) and ``K >= 3``;
+      ``N K <= MAX_VEHICLE_STEPS`` and ``N <= MAX_VEHICLES`` (checked before anything that size
+      is allocated);
     - velocity / acceleration / jerk limits are a scalar or ``[x, y, z]``, all > 0;
       ``position_min_m < position_max_m`` on every axis; absent position limits mean unbounded;
     - an obstacle is exactly one of ``sphere`` / ``cylinder``, with ``radius_m > 0`` and
       ``z_min_m < z_max_m``;
     - ``origin``: ``lat_deg`` in [-90, 90], ``lon_deg`` in [-180, 180], ``alt_m`` finite;
-    - vehicle ids are non-empty and unique; ``connection`` is a non-empty string;
+    - ``name`` and ``connection`` are non-empty strings without control characters; vehicle ids
+      are unique and follow ``fields.ID_PATTERN``; ``connection`` is a MAVLink URL
+      (``endpoints.parse_url``);
     - every start and goal lies in the position box and outside every obstacle;
     - any two starts, and any two goals, are at least ``R`` apart in the mission's metric
       ``||(dx, dy, dz / vertical_scale)||`` (exactly ``R`` is allowed).
 
     ``mission_from_dict(mission_to_dict(m))`` rebuilds ``m``.
     """
-    r = _Reader(lines)
-    top = r.mapping(data, "", (_TOP_REQUIRED, _TOP_OPTIONAL))
+    r = Reader(lines)
+    top = r.mapping(data, "", (_TOP_REQUIRED, _TOP_OPTIONAL), foreign={
+        "formations": "'formations' makes a file a show (groundstation.show.v1), which has no "
+                      "duration_s or goal_m: remove them, or remove formations (docs/missions.md)"})
 
     name = r.string(top["name"], "name")
     duration_s = r.positive(top["duration_s"], "duration_s")
     step_s = r.positive(top["step_s"], "step_s") if "step_s" in top else DEFAULT_STEP_S
+    radius_m, vertical_scale = read_avoidance(r, top["avoidance"])
+    limits = read_limits(r, top.get("limits", {}), "limits" in top)
+    obstacles = read_obstacles(r, top["obstacles"]) if "obstacles" in top else ()
+    origin = read_origin(r, top["origin"]) if "origin" in top else None
+    assign_goals = r.boolean(top["assign_goals"], "assign_goals") if "assign_goals" in top else False
+    vehicles = read_vehicles(r, top["vehicles"], _VEHICLE_KEYS)
+    starts = np.array([v["start_m"] for v in vehicles]).reshape(-1, 3)
+    goals = np.array([r.vector(v["goal_m"], f"vehicles[{i}].goal_m", 3) for i, v in enumerate(vehicles)])
+    goals = goals.reshape(-1, 3)
+    k = whole_steps(r, "duration_s", duration_s, step_s)
+    check_size(r, "duration_s", len(vehicles), k, step_s)
 
-    avoidance = r.mapping(top["avoidance"], "avoidance", _AVOIDANCE_KEYS)
+    for i in range(len(vehicles)):
+        for what, p in (("start_m", starts[i]), ("goal_m", goals[i])):
+            check_point(r, f"vehicles[{i}].{what}", p, limits, obstacles)
+    labels = [f"{v['id']} (vehicles[{i}])" for i, v in enumerate(vehicles)]
+    check_spacing(r, starts, labels, radius_m, vertical_scale, "vehicles[{}].start_m", "starts of")
+    check_spacing(r, goals, labels, radius_m, vertical_scale, "vehicles[{}].goal_m", "goals of")
+
+    return Mission(name=name, duration_s=duration_s, radius_m=radius_m,
+                   vehicles=tuple(Vehicle(v["id"], starts[i], goals[i], v["connection"])
+                                  for i, v in enumerate(vehicles)),
+                   step_s=step_s, vertical_scale=vertical_scale, limits=limits,
+                   obstacles=tuple(obstacles), origin=origin, assign_goals=assign_goals)
+
+
+# ---------------------------------------------------------------------------------------------
+# Pieces a show (show.py) shares with a mission
+# ---------------------------------------------------------------------------------------------
+
+def read_avoidance(r: Reader, value) -> tuple[float, float]:
+    """``avoidance``: ``(radius_m > 0, vertical_scale >= 1)``."""
+    avoidance = r.mapping(value, "avoidance", _AVOIDANCE_KEYS)
     radius_m = r.positive(avoidance["radius_m"], "avoidance.radius_m")
     vertical_scale = 1.0
     if "vertical_scale" in avoidance:
         vertical_scale = r.number(avoidance["vertical_scale"], "avoidance.vertical_scale")
         if vertical_scale < 1:
-            r.fail("avoidance.vertical_scale", f"must be >= 1, got {_fmt(vertical_scale)}")
+            r.fail("avoidance.vertical_scale", f"must be >= 1, got {fmt(vertical_scale)}")
+    return radius_m, vertical_scale
 
-    limits = _limits(r, top.get("limits", {}), "limits" in top)
-    obstacles = _obstacles(r, top["obstacles"]) if "obstacles" in top else ()
-    origin = _origin(r, top["origin"]) if "origin" in top else None
-    assign_goals = r.boolean(top["assign_goals"], "assign_goals") if "assign_goals" in top else False
-    vehicles = _vehicles(r, top["vehicles"])
 
-    # K = T / h must be a whole number of steps, and at least 3.
+def whole_steps(r: Reader, path: str, duration_s: float, step_s: float) -> int:
+    """``K = duration_s / step_s``, which must be whole (relative 1e-9) and at least 3."""
     k_real = duration_s / step_s
     k = round(k_real)
     if abs(k_real - k) > _REL_TOL * max(1.0, k_real):
-        r.fail("duration_s", f"{_fmt(duration_s)} s is not a whole multiple of step_s "
-               f"{_fmt(step_s)} s: K = duration_s / step_s = {k_real:.6g} would not be whole")
+        r.fail(path, f"{fmt(duration_s)} s is not a whole multiple of step_s "
+               f"{fmt(step_s)} s: K = {path.rsplit('.', 1)[-1]} / step_s = {k_real:.6g} would not be whole")
     if k < 3:
-        r.fail("duration_s", f"K = duration_s / step_s = {k} steps; at least 3 are needed "
-               f"(make step_s smaller or duration_s longer)")
-
-    for i, v in enumerate(vehicles):
-        for what, p in (("start_m", v.start_m), ("goal_m", v.goal_m)):
-            _check_point(r, f"vehicles[{i}].{what}", p, limits, obstacles)
-    _check_spacing(r, vehicles, "start_m", radius_m, vertical_scale)
-    _check_spacing(r, vehicles, "goal_m", radius_m, vertical_scale)
-
-    return Mission(name=name, duration_s=duration_s, radius_m=radius_m, vehicles=tuple(vehicles),
-                   step_s=step_s, vertical_scale=vertical_scale, limits=limits,
-                   obstacles=tuple(obstacles), origin=origin, assign_goals=assign_goals)
+        r.fail(path, f"K = {path.rsplit('.', 1)[-1]} / step_s = {k} steps; at least 3 are needed "
+               f"(make step_s smaller or {path.rsplit('.', 1)[-1]} longer)")
+    return int(k)
 
 
-def _limits(r: _Reader, value, given: bool) -> Limits:
+def check_size(r: Reader, path: str, num_vehicles: int, num_steps: int, step_s: float) -> None:
+    """Refuse a transition larger than the planner takes on this machine: ``N K`` vehicle-steps
+    above ``MAX_VEHICLE_STEPS`` (``N <= MAX_VEHICLES`` is checked when the vehicles are read)."""
+    size = num_vehicles * num_steps
+    if size > MAX_VEHICLE_STEPS:
+        gb = size * 25e3 / 1e9
+        r.fail(path, f"too large to plan: {num_vehicles} vehicle(s) x K = {num_steps} steps of "
+               f"{fmt(step_s)} s = {size:,} vehicle-steps, about {gb:,.0f} GB of memory; the limit is "
+               f"{MAX_VEHICLE_STEPS:,} vehicle-steps per transition (make step_s larger or the "
+               f"duration shorter)")
+
+
+def read_limits(r: Reader, value, given: bool) -> Limits:
     if not given:
         return Limits()
     d = r.mapping(value, "limits", _LIMITS_KEYS)
@@ -472,18 +332,18 @@ def _limits(r: _Reader, value, given: bool) -> Limits:
         if not lo < hi:
             path = "limits.position_max_m" if "position_max_m" in d else "limits.position_min_m"
             r.fail(path, f"position_min_m must be < position_max_m on every axis; on {'xyz'[axis]} "
-                   f"{_fmt(lo)} >= {_fmt(hi)}")
+                   f"{fmt(lo)} >= {fmt(hi)}")
     return lim
 
 
-def _obstacles(r: _Reader, value) -> list[Obstacle]:
+def read_obstacles(r: Reader, value) -> list[Obstacle]:
     if not isinstance(value, (list, tuple)):
-        r.fail("obstacles", f"expected a list of obstacles, got {_kind(value)}")
+        r.fail("obstacles", f"expected a list of obstacles, got {kind_of(value)}")
     out: list[Obstacle] = []
     for i, item in enumerate(value):
         path = f"obstacles[{i}]"
         if not isinstance(item, dict) or len(item) != 1 or next(iter(item)) not in ("sphere", "cylinder"):
-            got = _kind(item)
+            got = kind_of(item)
             if isinstance(item, dict):
                 got = f"keys {', '.join(map(str, item))}" if item else "an empty mapping"
             if isinstance(item, dict) and len(item) == 1:
@@ -503,81 +363,105 @@ def _obstacles(r: _Reader, value) -> list[Obstacle]:
             z_max = r.number(d["z_max_m"], f"{p}.z_max_m") if "z_max_m" in d else math.inf
             if not z_min < z_max:
                 r.fail(f"{p}.z_max_m" if "z_max_m" in d else f"{p}.z_min_m",
-                       f"z_min_m must be < z_max_m, got {_fmt(z_min)} >= {_fmt(z_max)}")
+                       f"z_min_m must be < z_max_m, got {fmt(z_min)} >= {fmt(z_max)}")
             out.append(Cylinder(center_m=center, radius_m=radius, z_min_m=z_min, z_max_m=z_max))
     return out
 
 
-def _origin(r: _Reader, value) -> Origin:
+def read_origin(r: Reader, value) -> Origin:
     d = r.mapping(value, "origin", _ORIGIN_KEYS)
     lat = r.number(d["lat_deg"], "origin.lat_deg")
     lon = r.number(d["lon_deg"], "origin.lon_deg")
     alt = r.number(d["alt_m"], "origin.alt_m")
     if not -90 <= lat <= 90:
-        r.fail("origin.lat_deg", f"must be in [-90, 90], got {_fmt(lat)}")
+        r.fail("origin.lat_deg", f"must be in [-90, 90], got {fmt(lat)}")
     if not -180 <= lon <= 180:
-        r.fail("origin.lon_deg", f"must be in [-180, 180], got {_fmt(lon)}")
+        r.fail("origin.lon_deg", f"must be in [-180, 180], got {fmt(lon)}")
     return Origin(lat_deg=lat, lon_deg=lon, alt_m=alt)
 
 
-def _vehicles(r: _Reader, value) -> list[Vehicle]:
+def read_vehicles(r: Reader, value, keys: tuple[tuple[str, ...], tuple[str, ...]],
+                  foreign: dict[str, str] | None = None) -> list[dict]:
+    """The ``vehicles`` list: per vehicle a mapping with ``keys``, its ``id`` (unique,
+    ``fields.ID_PATTERN``), ``start_m`` (3 numbers, as an array) and ``connection`` (a MAVLink
+    URL, or None). Other keys are returned unread for the caller."""
     if not isinstance(value, (list, tuple)):
-        r.fail("vehicles", f"expected a list of vehicles, got {_kind(value)}")
+        r.fail("vehicles", f"expected a list of vehicles, got {kind_of(value)}")
     if not value:
         r.fail("vehicles", "must list at least one vehicle")
-    out: list[Vehicle] = []
+    if len(value) > MAX_VEHICLES:
+        r.fail("vehicles", f"too many vehicles: {len(value):,}; the limit is {MAX_VEHICLES:,}")
+    out: list[dict] = []
     first_index: dict[str, int] = {}
     for i, item in enumerate(value):
         path = f"vehicles[{i}]"
-        d = r.mapping(item, path, _VEHICLE_KEYS)
-        vid = r.string(d["id"], f"{path}.id")
+        d = dict(r.mapping(item, path, keys, foreign))
+        vid = r.identifier(d["id"], f"{path}.id")
         if vid in first_index:
             j = first_index[vid]
             r.fail(f"{path}.id", f"duplicate vehicle id {vid!r}: vehicles[{j}] and vehicles[{i}] "
                    f"both use it")
         first_index[vid] = i
-        connection = r.string(d["connection"], f"{path}.connection") if "connection" in d else None
-        out.append(Vehicle(id=vid, start_m=r.vector(d["start_m"], f"{path}.start_m", 3),
-                           goal_m=r.vector(d["goal_m"], f"{path}.goal_m", 3), connection=connection))
+        connection = None
+        if "connection" in d:
+            connection = r.string(d["connection"], f"{path}.connection")
+            try:
+                parse_url(connection)
+            except InputError as e:
+                r.fail(f"{path}.connection", f"{connection!r} is not a MAVLink URL: "
+                       f"{str(e).split(': ', 1)[-1]}")
+        d.update(id=vid, start_m=r.vector(d["start_m"], f"{path}.start_m", 3), connection=connection)
+        out.append(d)
     return out
 
 
-def _check_point(r: _Reader, path: str, p: np.ndarray, limits: Limits, obstacles) -> None:
+def check_point(r: Reader, path: str, p: np.ndarray, limits: Limits, obstacles) -> None:
     """``p`` lies inside the position box (bounds inclusive) and not strictly inside any obstacle
     (on its surface is allowed, to a relative tolerance of 1e-9)."""
     for axis in range(3):
         if p[axis] < limits.position_min_m[axis]:
-            r.fail(path, f"{_fmt_vec(p)} is outside the position box: {'xyz'[axis]} {_fmt(p[axis])} "
-                   f"< limits.position_min_m {_fmt(limits.position_min_m[axis])}")
+            r.fail(path, f"{fmt_vec(p)} is outside the position box: {'xyz'[axis]} {fmt(p[axis])} "
+                   f"< limits.position_min_m {fmt(limits.position_min_m[axis])}")
         if p[axis] > limits.position_max_m[axis]:
-            r.fail(path, f"{_fmt_vec(p)} is outside the position box: {'xyz'[axis]} {_fmt(p[axis])} "
-                   f"> limits.position_max_m {_fmt(limits.position_max_m[axis])}")
+            r.fail(path, f"{fmt_vec(p)} is outside the position box: {'xyz'[axis]} {fmt(p[axis])} "
+                   f"> limits.position_max_m {fmt(limits.position_max_m[axis])}")
     for j, ob in enumerate(obstacles):
         if isinstance(ob, Sphere):
             inside = np.linalg.norm(p - ob.center_m) < ob.radius_m * (1 - _REL_TOL)
-            what = f"sphere at {_fmt_vec(ob.center_m)}, radius {_fmt(ob.radius_m)} m"
+            what = f"sphere at {fmt_vec(ob.center_m)}, radius {fmt(ob.radius_m)} m"
         else:
             inside = (np.linalg.norm(p[:2] - ob.center_m) < ob.radius_m * (1 - _REL_TOL)
                       and ob.z_min_m <= p[2] <= ob.z_max_m)
-            what = f"cylinder at {_fmt_vec(ob.center_m)}, radius {_fmt(ob.radius_m)} m"
+            what = f"cylinder at {fmt_vec(ob.center_m)}, radius {fmt(ob.radius_m)} m"
         if inside:
-            r.fail(path, f"{_fmt_vec(p)} is inside obstacles[{j}] ({what})")
+            r.fail(path, f"{fmt_vec(p)} is inside obstacles[{j}] ({what})")
 
 
-def _check_spacing(r: _Reader, vehicles: list[Vehicle], what: str, radius_m: float,
-                   vertical_scale: float) -> None:
-    """No two starts (or goals) closer than R in ``||(dx, dy, dz / s)||``; exactly R is allowed."""
-    if len(vehicles) < 2:
-        return
-    pts = np.array([getattr(v, what) for v in vehicles]) * np.array([1.0, 1.0, 1.0 / vertical_scale])
-    diff = pts[:, None, :] - pts[None, :, :]
-    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    dist[np.tril_indices(len(vehicles))] = np.inf
-    i, j = np.unravel_index(np.argmin(dist), dist.shape)
-    d = dist[i, j]
+def closest_pair(points_m: np.ndarray, vertical_scale: float) -> tuple[float, int, int]:
+    """The two closest of ``points_m`` (n, 3) in ``||(dx, dy, dz / s)||``: ``(d, i, j)``, ``i < j``
+    (``(inf, -1, -1)`` for fewer than two). Compared in row blocks, so memory stays small."""
+    pts = np.asarray(points_m, float) * np.array([1.0, 1.0, 1.0 / vertical_scale])
+    best, bi, bj = math.inf, -1, -1
+    block = 256
+    for lo in range(0, len(pts) - 1, block):
+        rows = pts[lo:lo + block]
+        diff = rows[:, None, :] - pts[None, :, :]
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        dist[np.arange(len(rows))[:, None] + lo >= np.arange(len(pts))[None, :]] = np.inf  # j > i only
+        k = int(np.argmin(dist))
+        i, j = divmod(k, len(pts))
+        if dist[i, j] < best:
+            best, bi, bj = float(dist[i, j]), lo + i, j
+    return best, bi, bj
+
+
+def check_spacing(r: Reader, points_m: np.ndarray, labels: list[str], radius_m: float,
+                  vertical_scale: float, path_of: str, noun: str) -> None:
+    """No two of ``points_m`` closer than R in ``||(dx, dy, dz / s)||``; exactly R is allowed.
+    ``path_of.format(j)`` is the field of point ``j``, ``labels[j]`` how the message names it,
+    after ``noun`` ("starts of")."""
+    d, i, j = closest_pair(points_m, vertical_scale)
     if d < radius_m * (1 - _REL_TOL):
-        metric = "" if vertical_scale == 1 else f", measured as ||(dx, dy, dz/{_fmt(vertical_scale)})||"
-        noun = "starts" if what == "start_m" else "goals"
-        r.fail(f"vehicles[{j}].{what}",
-               f"{noun} of {vehicles[i].id} (vehicles[{i}]) and {vehicles[j].id} (vehicles[{j}]) are "
-               f"{_fmt(d)} m apart, less than avoidance.radius_m {_fmt(radius_m)}{metric}")
+        metric = "" if vertical_scale == 1 else f", measured as ||(dx, dy, dz/{fmt(vertical_scale)})||"
+        r.fail(path_of.format(j), f"{noun} {labels[i]} and {labels[j]} are {fmt(d)} m apart, less than "
+               f"avoidance.radius_m {fmt(radius_m)}{metric}")

@@ -43,12 +43,13 @@ from mcap.writer import CompressionType, Writer
 
 from groundstation.errors import InputError, MissionError
 from groundstation.mission import Sphere, mission_from_dict, mission_to_dict
-from groundstation.trajectory import PLAN_FORMAT, Plan, trajectories_from_json
+from groundstation.show import show_from_dict, show_to_dict
+from groundstation.trajectory import PLAN_FORMAT, FormationSpan, Plan, trajectories_from_json
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 FRAME_ID = "world"
 MAVLINK_ENCODING = "mavlink2"
-EVENT_KINDS = ("arm", "disarm", "mode", "takeoff", "start", "abort", "error", "land", "info")
+EVENT_KINDS = ("arm", "disarm", "mode", "takeoff", "start", "formation", "abort", "error", "land", "info")
 
 #: Matplotlib's "tab10" palette, so Foxglove and ``gs show`` colour vehicle i alike.
 PALETTE_RGB = [(0.122, 0.467, 0.706), (1.000, 0.498, 0.055), (0.173, 0.627, 0.173),
@@ -301,8 +302,47 @@ def _plan_schema() -> dict:
             "vehicles": {"type": "array", "items": vehicle},
             "assignment": {"description": "assignment[i]: index of the mission goal vehicle i flies to",
                            "oneOf": [{"type": "array", "items": {"type": "integer"}}, {"type": "null"}]},
+            "formations": {"description": "a show's formations, in order: vehicle i holds point "
+                                          "assignment[i] of the formation from arrive_s to leave_s",
+                           "type": "array", "items": _formation_span_schema()},
         },
     }
+
+
+def _formation_span_schema() -> dict:
+    return {"type": "object", "required": ["name", "arrive_s", "leave_s", "assignment"],
+            "properties": {"name": {"type": "string"}, "arrive_s": {"type": "number"},
+                           "leave_s": {"type": "number"},
+                           "assignment": {"type": "array", "items": {"type": "integer"}}}}
+
+
+def _show_schema() -> dict:
+    """The ``groundstation.show.v1`` mapping (DESIGN.md) as JSON Schema."""
+    mission = _mission_schema()["properties"]
+    vehicle = {"type": "object", "required": ["id", "start_m"], "additionalProperties": False,
+               "properties": {"id": {"type": "string"}, "start_m": _VEC3, "connection": {"type": "string"}}}
+    formation = {"type": "object", "required": ["name", "transition_s", "points_m"], "additionalProperties": False,
+                 "properties": {"name": {"type": "string"},
+                                "transition_s": {"oneOf": [{"type": "number"}, {"const": "auto"}]},
+                                "hold_s": {"type": "number"}, "assign": {"enum": ["free", "fixed"]},
+                                "points_m": {"type": "array", "items": _VEC3}}}
+    return {
+        "title": "groundstation.show.v1", "type": "object", "additionalProperties": False,
+        "description": "A groundstation show: a fleet's start points, then formations flown in order, "
+                       "each reached in transition_s and held hold_s (local ENU metres, seconds)",
+        "required": ["name", "avoidance", "vehicles", "formations"],
+        "properties": {**{k: mission[k] for k in ("name", "step_s", "avoidance", "limits", "obstacles", "origin")},
+                       "vehicles": {"type": "array", "items": vehicle, "minItems": 1},
+                       "formations": {"type": "array", "items": formation, "minItems": 1}},
+    }
+
+
+def _formation_event_schema() -> dict:
+    return {"title": "groundstation.formation", "type": "object",
+            "description": "A show's fleet arrives at or leaves a formation (log time: plan time)",
+            "required": ["event", "index", "name", "arrive_s", "leave_s", "assignment"],
+            "properties": {"event": {"enum": ["arrive", "leave"]}, "index": {"type": "integer"},
+                           **_formation_span_schema()["properties"]}}
 
 
 def _stats_schema() -> dict:
@@ -343,7 +383,7 @@ def _recording_schema() -> dict:
 SCHEMAS: dict[str, dict] = {s["title"]: s for s in (
     _scene_update_schema(), _pose_in_frame_schema(), _poses_in_frame_schema(), _location_fix_schema(),
     _log_schema(), _mission_schema(), _plan_schema(), _stats_schema(), _vehicle_state_schema(),
-    _event_schema(), _recording_schema())}
+    _event_schema(), _recording_schema(), _show_schema(), _formation_event_schema())}
 
 
 # =============================================================================================
@@ -470,14 +510,24 @@ def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> dict:
                                 texts=[_label(tr.position_m[0], tr.vehicle_id)]))
     if plan.mission.obstacles:
         entities.append(_obstacle_entity(plan, t_ns))
+    for f, formation in enumerate(getattr(plan.show, "formations", None) or ()):
+        grey = {"r": 0.85, "g": 0.85, "b": 0.85, "a": 0.5}
+        centre = formation.points_m.mean(axis=0)
+        entities.append(_entity(f"formation/{formation.name}", t_ns,
+                                spheres=[_sphere(p, 0.12, grey) for p in formation.points_m],
+                                texts=[_label(centre + [0, 0, np.ptp(formation.points_m[:, 2]) / 2],
+                                              f"{f + 1}. {formation.name}", 0.5)]))
     return {"deletions": [], "entities": entities}
 
 
 def _write_plan_topics(out: _Out, plan: Plan, t_ns: int) -> None:
-    """``/mission``, ``/plan``, ``/plan/stats`` and ``/plan/paths``, all at log time ``t_ns``."""
+    """``/mission``, ``/show`` (a show's plan), ``/plan``, ``/plan/stats`` and ``/plan/paths``,
+    all at log time ``t_ns``, in this order (``read_plan_mcap`` stops after ``/plan/stats``)."""
     doc = plan.to_json()
     doc["assignment"] = None if plan.assignment is None else [int(i) for i in plan.assignment]
     out.json("/mission", "groundstation.mission.v1", mission_to_dict(plan.mission), t_ns)
+    if plan.show is not None:
+        out.json("/show", "groundstation.show.v1", show_to_dict(plan.show), t_ns)
     out.json("/plan", PLAN_FORMAT, doc, t_ns)
     out.json("/plan/stats", "groundstation.plan_stats", plan.stats or {}, t_ns)
     out.json("/plan/paths", "foxglove.SceneUpdate", _paths_scene(plan, t_ns), t_ns)
@@ -502,6 +552,21 @@ def _write_plan_timeline(out: _Out, plan: Plan, rate_hz: float) -> None:
                             texts=[_label(p[i, k], tr.vehicle_id, 0.5 * R * s + 0.15)])
                     for i, tr in enumerate(plan.trajectories)]
         out.json("/plan/vehicles", "foxglove.SceneUpdate", {"deletions": [], "entities": entities}, t_ns)
+    _write_formation_events(out, plan)
+
+
+def _write_formation_events(out: _Out, plan: Plan) -> None:
+    """A show's ``/plan/formations`` and ``/plan/log`` (foxglove.Log) at each formation's
+    arrival and departure, log time = plan time: the formations on Foxglove's timeline."""
+    for f, span in enumerate(plan.formations or ()):
+        for event, t_s in (("arrive", span.arrive_s), ("leave", span.leave_s)):
+            t_ns = int(round(t_s * 1e9))
+            out.json("/plan/formations", "groundstation.formation",
+                     {"event": event, "index": f, **span.to_json()}, t_ns)
+            verb = "arrive at" if event == "arrive" else "leave"
+            out.json("/plan/log", "foxglove.Log",
+                     {"timestamp": _stamp(t_ns), "level": 2, "name": "plan", "file": "", "line": 0,
+                      "message": f"{verb} formation {f + 1} of {len(plan.formations)}: {span.name}"}, t_ns)
 
 
 def write_plan_mcap(path, plan: Plan, rate_hz: float = 10.0) -> None:
@@ -599,8 +664,9 @@ def _loads(path, topic: str, data: bytes):
         raise InputError(f"{path}: {topic}: message is not valid JSON ({e})") from None
 
 
-def _plan_from_messages(path, mission_doc, plan_doc, stats) -> Plan:
-    """Rebuild a ``Plan`` from the ``/mission``, ``/plan`` and ``/plan/stats`` messages."""
+def _plan_from_messages(path, mission_doc, plan_doc, stats, show_doc=None) -> Plan:
+    """Rebuild a ``Plan`` from the ``/mission``, ``/plan``, ``/plan/stats`` (and a show's
+    ``/show``) messages."""
     try:
         mission = mission_from_dict(mission_doc)
     except MissionError as e:
@@ -615,8 +681,20 @@ def _plan_from_messages(path, mission_doc, plan_doc, stats) -> Plan:
     if not trajectories:
         raise InputError(f"{path}: /plan: the plan has no vehicles")
     assignment = plan_doc.get("assignment")
+    show = formations = None
+    if show_doc is not None:
+        try:
+            show = show_from_dict(show_doc)
+        except MissionError as e:
+            raise InputError(f"{path}: /show: {e}") from None
+    if plan_doc.get("formations") is not None:
+        try:
+            formations = [FormationSpan(str(f["name"]), float(f["arrive_s"]), float(f["leave_s"]),
+                                        tuple(int(i) for i in f["assignment"])) for f in plan_doc["formations"]]
+        except (KeyError, TypeError, ValueError) as e:
+            raise InputError(f"{path}: /plan: bad formations ({type(e).__name__}: {e})") from None
     return Plan(mission, trajectories, stats if isinstance(stats, dict) else {},
-                None if assignment is None else [int(i) for i in assignment])
+                None if assignment is None else [int(i) for i in assignment], show=show, formations=formations)
 
 
 def read_plan_mcap(path) -> Plan:
@@ -625,18 +703,19 @@ def read_plan_mcap(path) -> Plan:
     Raises ``InputError`` naming the file and what is wrong: missing, not MCAP, no ``/plan``,
     invalid JSON or an invalid mission. Numbers come back exactly as written.
     """
-    wanted = ("/mission", "/plan", "/plan/stats")
+    wanted = ("/mission", "/show", "/plan", "/plan/stats")
     found: dict[str, object] = {}
     scan = _Scan(Path(path))
     for topic, _enc, _t, data in scan:
         if topic in wanted and topic not in found:
             found[topic] = _loads(path, topic, data)
-            if len(found) == len(wanted):
+            if topic == "/plan/stats":  # the last of them (``_write_plan_topics``)
                 break
     for topic in ("/plan", "/mission"):
         if topic not in found:
             raise InputError(f"{path}: no {topic} message: not a groundstation plan file{scan.where()}")
-    return _plan_from_messages(path, found["/mission"], found["/plan"], found.get("/plan/stats", {}))
+    return _plan_from_messages(path, found["/mission"], found["/plan"], found.get("/plan/stats", {}),
+                               found.get("/show"))
 
 
 # =============================================================================================
@@ -873,7 +952,7 @@ def read_flight(path) -> Flight:
             mavlink.setdefault(parts[1], {"rx": [], "tx": []}).setdefault(parts[2], []).append((t_ns, data))
         elif topic == "/recording":
             start_ns = int(_loads(path, topic, data).get("start_ns", t_ns))
-        elif topic in ("/mission", "/plan", "/plan/stats"):
+        elif topic in ("/mission", "/show", "/plan", "/plan/stats"):
             plan_docs[topic] = _loads(path, topic, data)
         elif len(parts) == 3 and parts[0] == "vehicles" and parts[2] == "state":
             states.setdefault(parts[1], []).append((t_ns, _loads(path, topic, data)))
@@ -889,7 +968,7 @@ def read_flight(path) -> Flight:
     plan = None
     if "/plan" in plan_docs and "/mission" in plan_docs:
         plan = _plan_from_messages(path, plan_docs["/mission"], plan_docs["/plan"],
-                                   plan_docs.get("/plan/stats", {}))
+                                   plan_docs.get("/plan/stats", {}), plan_docs.get("/show"))
     vehicle_ids = list(dict.fromkeys([*(plan.ids if plan else []), *states, *fixes]))
     vehicles = {v: _track(v, states.get(v, []), fixes.get(v, []), start_ns or 0) for v in vehicle_ids}
     return Flight(path=str(path), plan=plan, start_ns=start_ns, vehicles=vehicles, mavlink=mavlink,

@@ -108,6 +108,21 @@ class Trajectory:
         return p, v, a
 
 
+@dataclass(frozen=True)
+class FormationSpan:
+    """When a show's fleet holds a formation: from ``arrive_s`` to ``leave_s``, vehicle ``i``
+    (in file order) at rest at point ``assignment[i]`` of the formation's ``points_m``."""
+
+    name: str
+    arrive_s: float
+    leave_s: float
+    assignment: tuple[int, ...]
+
+    def to_json(self) -> dict:
+        return {"name": self.name, "arrive_s": self.arrive_s, "leave_s": self.leave_s,
+                "assignment": [int(i) for i in self.assignment]}
+
+
 @dataclass
 class Plan:
     """A fleet plan: one trajectory per mission vehicle, in mission order, plus how it was found.
@@ -116,12 +131,18 @@ class Plan:
     (``iterations`` is a list of per-SCP-iteration dicts with ``iteration``, ``objective``,
     ``max_violation_m``, ``trust_region_m``, ``time_s``). ``assignment[i]`` is the index of the
     mission goal vehicle ``i`` flies to (identity unless the mission has ``assign_goals``).
+
+    A show's plan (planning/show.py) is one plan over the whole show: ``show`` is the
+    ``groundstation.show.Show``, ``formations`` when each formation is held, and ``mission`` the
+    show as one mission (its starts, the last formation's points as goals, its whole duration).
     """
 
     mission: object
     trajectories: list[Trajectory]
     stats: dict = field(default_factory=dict)
     assignment: list[int] | None = None
+    show: object | None = None
+    formations: list[FormationSpan] | None = None
 
     @property
     def step_s(self) -> float:
@@ -151,9 +172,9 @@ class Plan:
         return float(np.sum(a * a) * self.step_s)
 
     def to_json(self) -> dict:
-        """The ``groundstation.plan.v1`` export (DESIGN.md)."""
+        """The ``groundstation.plan.v1`` export (DESIGN.md), with ``formations`` for a show."""
         t = [round(x, 9) for x in self.trajectories[0].t_s.tolist()]
-        return {
+        doc = {
             "format": PLAN_FORMAT,
             "mission": getattr(self.mission, "name", ""),
             "frame": "ENU",
@@ -170,6 +191,9 @@ class Plan:
                 for tr in self.trajectories
             ],
         }
+        if self.formations is not None:
+            doc["formations"] = [f.to_json() for f in self.formations]
+        return doc
 
 
 def trajectories_from_json(data: dict) -> list[Trajectory]:

@@ -37,7 +37,7 @@ from groundstation.mission import (
 from groundstation.planning.feasibility import max_rest_to_rest_distance_m, reachability_problems
 
 REPO = Path(__file__).resolve().parents[1]
-MISSIONS = sorted((REPO / "missions").glob("*.yaml"))
+MISSIONS = sorted(p for p in (REPO / "missions").glob("*.yaml") if not p.name.startswith("show_"))
 
 # A valid mission; the bad cases below each change one thing in it.
 BASE = """\

@@ -275,7 +275,7 @@ def test_samples_alone_are_not_enough_verifier_catches_collision_between_samples
     assert report.min_separation_m < 0.5
 
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in MISSIONS.glob("*.yaml")))
+@pytest.mark.parametrize("name", sorted(p.stem for p in MISSIONS.glob("*.yaml") if not p.name.startswith("show_")))
 def test_every_shipped_mission_plans_and_checks(name, tmp_path):
     out = tmp_path / f"{name}.mcap"
     r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(MISSIONS / f"{name}.yaml"),

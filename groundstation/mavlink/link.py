@@ -33,6 +33,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
+from groundstation.endpoints import Endpoint, parse_url  # noqa: E402,F401 (parse_url: re-exported)
 from groundstation.errors import InputError  # noqa: E402
 
 #: Our own identity on every link: a GCS (MAV_COMP_ID_MISSIONPLANNER).
@@ -40,48 +41,6 @@ GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = mavlink2.MAV_COMP_ID_MISSIONPLANNER
 #: Signing timestamps count 10 us units since 2015-01-01T00:00:00Z.
 SIGNING_EPOCH_S = 1420070400
-
-
-@dataclass(frozen=True)
-class Endpoint:
-    """A parsed connection URL: ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``.
-
-    MAVSDK spellings (``udpin://0.0.0.0:14540``, ``udp://:14540``, ``tcp://host:port``) and
-    pymavlink's ``udp:`` (= ``udpin:``) are accepted too.
-    """
-
-    scheme: str  # "udpin" | "udpout" | "tcp"
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.scheme}:{self.host}:{self.port}"
-
-    def mavsdk_url(self) -> str:
-        """The same endpoint as a MAVSDK connection URL."""
-        host = self.host or "0.0.0.0"
-        if self.scheme == "udpin":
-            return f"udpin://{host}:{self.port}"
-        if self.scheme == "udpout":
-            return f"udpout://{host}:{self.port}"
-        return f"tcpout://{host}:{self.port}"
-
-
-def parse_url(url: str) -> Endpoint:
-    """Parse a connection URL (see ``Endpoint``); raises ``InputError`` naming the URL."""
-    text = url.strip()
-    scheme, sep, rest = text.partition(":")
-    if not sep:
-        raise InputError(f"connection {url!r}: expected SCHEME:HOST:PORT, e.g. udpin:127.0.0.1:14540")
-    rest = rest[2:] if rest.startswith("//") else rest
-    scheme = {"udp": "udpin", "udpin": "udpin", "udpout": "udpout", "udpbcast": "udpout",
-              "tcp": "tcp", "tcpout": "tcp"}.get(scheme.lower())
-    host, sep, port = rest.rpartition(":")
-    if scheme is None or not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise InputError(f"connection {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or "
-                         "tcp:HOST:PORT")
-    host = host.strip("[]") or ("0.0.0.0" if scheme == "udpin" else "127.0.0.1")
-    return Endpoint(scheme, host, int(port))
 
 
 def signing_timestamp(now_s: float | None = None) -> int:

@@ -251,8 +251,11 @@ def _rounds(pb: PlanningProblem, start: SCPResult, own_effort: np.ndarray, setti
 
 
 def solve_blocks(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
-                 optima: tuple | None = None, **kwargs) -> SCPResult:
-    """The decoupled plan (``solve_decoupled``), refined block by block (``refine_blocks``)."""
+                 optima: tuple | None = None, workers: int | None = None, **kwargs) -> SCPResult:
+    """The decoupled plan (``solve_decoupled``), refined block by block (``refine_blocks``);
+    ``workers``: processes for both (``parallel.Pair``)."""
     optima = own_trajectories(pb, settings) if optima is None else optima
-    start = solve_decoupled(pb, replace(settings, epsilon=START_EPSILON), progress=progress, optima=optima)
-    return refine_blocks(pb, start, vehicle_efforts(optima[2], pb.step_s), settings, progress, **kwargs)
+    start = solve_decoupled(pb, replace(settings, epsilon=START_EPSILON), progress=progress, optima=optima,
+                            workers=workers)
+    return refine_blocks(pb, start, vehicle_efforts(optima[2], pb.step_s), settings, progress,
+                         workers=workers, **kwargs)

@@ -20,11 +20,14 @@ from dataclasses import replace
 import numpy as np
 
 from groundstation.errors import InfeasibleError
-from groundstation.mission import Mission
+from groundstation.mission import MAX_VEHICLE_STEPS, Mission
 
 
-def with_duration(mission: Mission, duration_s: float) -> Mission:
-    """The mission with duration ``T`` and step ``h' = T / ceil(T / h) <= h``."""
+def with_duration(mission: Mission, duration_s: float, keep_step: bool = False) -> Mission:
+    """The mission with duration ``T`` and step ``h' = T / ceil(T / h) <= h``; with
+    ``keep_step`` the step stays ``h`` (``T`` must then be a whole number of steps)."""
+    if keep_step:
+        return replace(mission, duration_s=float(duration_s))
     K = max(3, int(math.ceil(duration_s / mission.step_s - 1e-9)))
     return replace(mission, duration_s=float(duration_s), step_s=float(duration_s) / K)
 
@@ -45,20 +48,28 @@ def reachability_lower_bound_s(mission: Mission) -> float:
 
 
 def shortest_duration(mission: Mission, plan_fn, resolution_s: float = 0.1, max_duration_s: float = 600.0,
-                      progress=None):
+                      progress=None, keep_step: bool = False):
     """Return ``(T, plan)`` with ``T`` the shortest grid duration whose plan verifies.
 
     ``plan_fn(mission) -> Plan`` raises ``InfeasibleError`` when it finds no safe plan.
-    ``progress(T, ok, message)`` is called after every probe.
+    ``progress(T, ok, message)`` is called after every probe. ``keep_step`` keeps the mission's
+    step ``h`` (a show's legs must share it): the grid is then the smallest whole number of steps
+    of at least ``resolution_s``, and no duration above ``MAX_VEHICLE_STEPS`` steps in all is tried.
     """
+    if keep_step:
+        h = mission.step_s
+        resolution_s = h * max(1, math.ceil(resolution_s / h - 1e-9))
+        max_duration_s = min(max_duration_s, MAX_VEHICLE_STEPS // len(mission.vehicles) * h)
     grid = lambda t: round(round(t / resolution_s) * resolution_s, 9)  # noqa: E731
     tried: dict[float, object] = {}
 
     def probe(t: float):
         t = grid(t)
+        if keep_step and t < 3 * mission.step_s - 1e-9:
+            return None  # fewer than the 3 steps a plan needs
         if t not in tried:
             try:
-                tried[t] = plan_fn(with_duration(mission, t))
+                tried[t] = plan_fn(with_duration(mission, t, keep_step))
                 ok, msg = True, "verified"
             except InfeasibleError as e:
                 tried[t] = None
@@ -68,7 +79,7 @@ def shortest_duration(mission: Mission, plan_fn, resolution_s: float = 0.1, max_
         return tried[t]
 
     lo = grid(math.floor(reachability_lower_bound_s(mission) / resolution_s) * resolution_s)
-    lo = max(lo, resolution_s)
+    lo = max(lo, resolution_s, 3 * mission.step_s if keep_step else 0.0)
     hi = grid(max(lo + resolution_s, lo * 1.25))
     while probe(hi) is None:
         lo = hi

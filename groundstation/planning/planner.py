@@ -60,8 +60,10 @@ AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
 
 
-def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, optima=None):
-    """Run one method; ``optima``: ``decoupled.own_trajectories(pb)`` when already computed."""
+def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, optima=None,
+         workers: int | None = None):
+    """Run one method; ``optima``: ``decoupled.own_trajectories(pb)`` when already computed;
+    ``workers``: processes the decoupled pass and the blocks may use (``parallel.Pair``)."""
     from dataclasses import replace
 
     from groundstation.planning.decoupled import solve_decoupled, solve_sweeps
@@ -75,15 +77,15 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, opti
     if method == "roundabout":  # hybrid from the roundabout warm start; auto's fallback for large fleets
         return solve_scp(pb, replace(settings, coupling="hybrid", warm_start="roundabout"), progress=progress)
     if method == "decoupled":
-        return solve_decoupled(pb, settings, progress=progress, optima=optima)
+        return solve_decoupled(pb, settings, progress=progress, optima=optima, workers=workers)
     if method == "blocks":  # the decoupled plan refined by the joint SCP on blocks of vehicles
         from groundstation.planning.blocks import solve_blocks
 
-        return solve_blocks(pb, settings, progress=progress, optima=optima)
+        return solve_blocks(pb, settings, progress=progress, optima=optima, workers=workers)
     if method == "sweep":  # Gauss-Seidel from the roundabout start: crowds
         return solve_sweeps(pb, settings, progress=progress, optima=optima)
     if method == "refine":  # the joint SCP started from the decoupled plan (collision-free)
-        start = solve_decoupled(pb, settings, progress=progress, optima=optima)
+        start = solve_decoupled(pb, settings, progress=progress, optima=optima, workers=workers)
         res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress,
                         initial_a=start.accelerations_mps2)
         return replace(res, iterations=start.iterations + res.iterations, qp_solves=start.qp_solves + res.qp_solves,
@@ -108,7 +110,7 @@ def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[st
 
 
 def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
-                 settings: SCPSettings | None = None, method: str = "auto") -> Plan:
+                 settings: SCPSettings | None = None, method: str = "auto", workers: int | None = None) -> Plan:
     """Plan ``mission``; returns a Plan verified collision-free in continuous time.
 
     ``method``: ``scp`` (joint SCP, the seed formulation), ``split`` (SCP with each pair row split
@@ -120,7 +122,9 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     ``refine`` up to 64 and ``blocks`` beyond; the others as fallbacks). Whatever the method, the
     result is verified independently (``verify.py``) before it is returned; a failing method
     falls back to the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
-    when the limits make a vehicle's move impossible or no method finds a safe plan.
+    when the limits make a vehicle's move impossible or no method finds a safe plan. ``workers``:
+    how many processes the plan may use (``parallel.Pair``, in the decoupled pass and the blocks;
+    default two on two cores); the plan is the same for any number.
     """
     from dataclasses import replace
 
@@ -152,7 +156,7 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
         crowd = meets_in_a_crowd(pb, optima)
     for name in method_chain(method, len(mission.vehicles), crowd):
         try:
-            result = _run(name, pb, settings, progress, optima)
+            result = _run(name, pb, settings, progress, optima, workers)
         except LimitsInfeasibleError:
             raise  # no method can beat an infeasible limit
         except InfeasibleError as e:

@@ -10,7 +10,11 @@ Nothing here trusts the solver. Checks, all in continuous time where it matters:
   the samples bound it), acceleration, jerk ``(a_k - a_{k-1}) / h`` including the step to the
   final hover;
 - separation ``||E (p_i(t) - p_j(t))|| >= R`` for all ``t`` and every pair (exact minimum per step);
-- obstacle clearance for all ``t``.
+- obstacle clearance for all ``t``;
+- for a show's plan, every formation: reached ``transition_s`` after the one before is left (as
+  the show says, or any whole number of steps for ``auto``), held ``hold_s``, each vehicle at rest
+  (``v = 0``, ``a = 0``) on its assigned point for the whole hold, the assignment a permutation
+  (the identity for ``assign: fixed``), and the plan ending when the last hold does.
 """
 
 from __future__ import annotations
@@ -157,9 +161,58 @@ def verify_plan(plan) -> VerifyReport:
             if clr[n, worst] < -POSITION_TOL_M:
                 v_.append(f"{name}: {-clr[n, worst]:.4f} m inside obstacles[{o}] ({kind}) at "
                           f"t = {worst * h + tau[n, worst]:.3f} s")
+    if plan.formations is not None:
+        v_ += formation_violations(plan)
     report.violations = v_
     report.ok = not v_
     return report
+
+
+def formation_violations(plan) -> list[str]:
+    """The formation checks of a show's plan (module docstring, last item)."""
+    show, spans = plan.show, plan.formations
+    if show is None:
+        return ["formations: the plan lists formations but holds no show to check them against"]
+    if [f.name for f in spans] != [f.name for f in show.formations]:
+        return [f"formations: plan has {[f.name for f in spans]}, show has {[f.name for f in show.formations]}"]
+    h = float(plan.step_s)
+    n = len(plan.ids)
+    p, v, a = plan.positions_m(), plan.velocities_mps(), plan.accelerations_mps2()
+    out = []
+    left = 0.0
+    for span, formation in zip(spans, show.formations):
+        tag = f"formation {span.name!r}"
+        transition, hold = span.arrive_s - left, span.leave_s - span.arrive_s
+        ka, kl = int(round(span.arrive_s / h)), int(round(span.leave_s / h))
+        if abs(ka * h - span.arrive_s) > 1e-6 or abs(kl * h - span.leave_s) > 1e-6 or not 0 < ka <= kl <= p.shape[1] - 1:
+            out.append(f"{tag}: arrive_s {span.arrive_s:g} / leave_s {span.leave_s:g} are not steps of the plan")
+            break
+        if not formation.auto and abs(transition - formation.transition_s) > 1e-6:
+            out.append(f"{tag}: reached {transition:g} s after the previous one, transition_s is "
+                       f"{formation.transition_s:g}")
+        if abs(hold - formation.hold_s) > 1e-6:
+            out.append(f"{tag}: held {hold:g} s, hold_s is {formation.hold_s:g}")
+        assignment = np.asarray(span.assignment, dtype=int)
+        if assignment.shape != (n,) or sorted(assignment.tolist()) != list(range(n)):
+            out.append(f"{tag}: assignment {span.assignment} is not a permutation of the {n} points")
+            continue
+        if formation.assign == "fixed" and (assignment != np.arange(n)).any():
+            out.append(f"{tag}: assign is fixed, but the plan assigns {span.assignment}")
+        target = formation.points_m[assignment]  # (n, 3)
+        off = np.abs(p[:, ka:kl + 1] - target[:, None, :]).max(axis=(1, 2))
+        moving = np.abs(v[:, ka:kl + 1]).max(axis=(1, 2))
+        pushing = np.abs(a[:, ka:kl]).max(axis=(1, 2)) if kl > ka else np.zeros(n)
+        for i, vid in enumerate(plan.ids):
+            if off[i] > POSITION_TOL_M:
+                out.append(f"{vid}: {off[i]:.4f} m off its point {assignment[i]} of {tag} while holding it")
+            elif moving[i] > 1e-9 or pushing[i] > 1e-9:
+                out.append(f"{vid}: not at rest while holding {tag} (|v| {moving[i]:.2e} m/s, "
+                           f"|a| {pushing[i]:.2e} m/s^2)")
+        left = span.leave_s
+    if spans and abs(spans[-1].leave_s - plan.duration_s) > 1e-6:
+        out.append(f"formations: the plan lasts {plan.duration_s:g} s, the last formation is left at "
+                   f"{spans[-1].leave_s:g} s")
+    return out
 
 
 def plan_summary(plan) -> dict:
