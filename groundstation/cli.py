@@ -196,21 +196,26 @@ def replay(flight_file, as_json, plot_file, to_url, speed) -> None:
 
 
 @cli.command()
+@click.argument("mission_arg", required=False, metavar="[MISSION_OR_SHOW.yaml]", type=click.Path(dir_okay=False))
 @click.option("-o", "--output-dir", "output_dir", type=click.Path(file_okay=False), default=".",
               show_default=True, help="Directory for plan.mcap and flight.mcap.")
 @click.option("--autopilot", type=click.Choice(["px4", "ardupilot"]), default="px4", show_default=True,
               help="Dialect of the loopback simulator.")
 @click.option("--mission", "mission_file", type=click.Path(dir_okay=False), default=None,
-              help="Mission to fly instead of missions/demo.yaml.")
+              help="Mission or show to fly instead of missions/demo.yaml (same as the argument).")
 @click.option("--instance-base", type=int, default=0, show_default=True,
               help="Instance number of the first simulated vehicle (ports, system ids).")
 @click.option("--host", default="127.0.0.1", show_default=True,
               help="Loopback address of the simulator's sockets (another 127.x.y.z keeps it apart).")
 @click.option("--json", "as_json", is_flag=True, help="Print the replay summary as JSON on stdout.")
-def demo(output_dir, autopilot, mission_file, instance_base, host, as_json) -> None:
-    """Plan missions/demo.yaml, fly it in the loopback simulator with recording, print the replay."""
+def demo(mission_arg, output_dir, autopilot, mission_file, instance_base, host, as_json) -> None:
+    """Plan missions/demo.yaml (or the mission or show given), fly it in the loopback simulator
+    with recording, print the replay."""
     from groundstation.demo import demo_command
 
+    if mission_arg and mission_file and mission_arg != mission_file:
+        raise click.UsageError("give the mission either as the argument or with --mission, not both")
+    mission_file = mission_arg or mission_file
     sys.exit(demo_command(output_dir, autopilot=autopilot, mission_file=mission_file,
                           instance_base=instance_base, host=host, as_json=as_json))
 

@@ -289,8 +289,10 @@ def check_command(plan_file: str, as_json: bool = False) -> int:
         sep = report.min_separation_m
         sep_txt = "n/a" if sep == float("inf") else f"{sep:.4f} m"
         if report.ok:
+            held = "" if plan.formations is None else f", {len(plan.formations)} formations reached and held"
             print(f"OK: {plan_file}: {len(plan.trajectories)} vehicles, min separation {sep_txt} in "
-                  f"continuous time (R = {m.radius_m:g} m); limits, boundary conditions and obstacles hold")
+                  f"continuous time (R = {m.radius_m:g} m); limits, boundary conditions and obstacles "
+                  f"hold{held}")
         else:
             print(f"FAILED: {plan_file}: {len(report.violations)} violation(s)")
             for line in report.violations:

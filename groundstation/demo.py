@@ -1,7 +1,8 @@
 """``gs demo``: plan the demo mission, fly it in the loopback simulator with recording, replay it.
 
-One command shows the whole product: ``plan_mission`` on missions/demo.yaml (five vehicles
-crossing a pentagon), ``write_plan_mcap`` to ``DIR/plan.mcap``, the loopback simulator started
+One command shows the whole product: ``plan_one`` on missions/demo.yaml (five vehicles
+crossing a pentagon), or on the mission or show given (``gs demo missions/show_demo.yaml``: eight
+vehicles, three formations, one take-off and one landing), ``write_plan_mcap`` to ``DIR/plan.mcap``, the loopback simulator started
 in-process (``SimFleet``, PX4 dialect unless ``--autopilot ardupilot``), ``fly`` recording to
 ``DIR/flight.mcap`` exactly as ``gs upload --record`` does, then the ``gs replay``
 summary of that recording. Takes about 25 s.
@@ -22,13 +23,14 @@ DEMO_MISSION = Path(__file__).resolve().parent.parent / "missions" / "demo.yaml"
 def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: str | None = None,
                  instance_base: int = 0, host: str = "127.0.0.1", as_json: bool = False, out=None) -> int:
     """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4)."""
+    from groundstation.executors import open_executor
     from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
     from groundstation.mavlink.recorder_process import RecorderProcess
     from groundstation.mavlink.sim import SimFleet
-    from groundstation.mission import load_mission
-    from groundstation.planning import plan_mission
+    from groundstation.planning.batch import PlanOptions, plan_one
     from groundstation.recording import write_plan_mcap
     from groundstation.replay import replay_file
+    from groundstation.show import load_mission_or_show
 
     err = out if out is not None else sys.stderr
 
@@ -46,9 +48,17 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
     plan_path, flight_path = directory / "plan.mcap", directory / "flight.mcap"
 
     t_start = time.monotonic()
-    mission = load_mission(mission_path)
-    say(f"planning {mission.name}: {len(mission.vehicles)} vehicles, T = {mission.duration_s:g} s")
-    plan = plan_mission(mission)
+    mission = load_mission_or_show(mission_path)
+    if hasattr(mission, "formations"):
+        say(f"planning show {mission.name}: {len(mission.vehicles)} vehicles, "
+            f"{len(mission.formations)} formations ({', '.join(f.name for f in mission.formations)})")
+    else:
+        say(f"planning {mission.name}: {len(mission.vehicles)} vehicles, T = {mission.duration_s:g} s")
+    executor = open_executor()
+    try:
+        plan = plan_one(mission, PlanOptions(), executor)
+    finally:
+        executor.close()
     write_plan_mcap(plan_path, plan)
     say(f"planned in {time.monotonic() - t_start:.1f} s -> {plan_path}")
 

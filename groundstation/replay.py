@@ -47,6 +47,38 @@ class VehicleReplay:
 
 
 @dataclass
+class HoldError:
+    """One vehicle in one formation of a show: how far it was from its point while the
+    formation was held (every position received from ``arrive_s`` to ``leave_s``; with no hold,
+    the position interpolated at ``arrive_s``)."""
+
+    id: str
+    point_m: list[float]
+    samples: int
+    rms_error_m: float | None
+    max_error_m: float | None
+
+
+@dataclass
+class FormationReplay:
+    name: str
+    arrive_s: float
+    leave_s: float
+    vehicles: list[HoldError]
+
+    @property
+    def worst(self) -> HoldError | None:
+        known = [v for v in self.vehicles if v.max_error_m is not None]
+        return max(known, key=lambda v: v.max_error_m) if known else None
+
+    def rms_error_m(self) -> float | None:
+        known = [v for v in self.vehicles if v.rms_error_m is not None]
+        if not known:
+            return None
+        return math.sqrt(sum(v.rms_error_m ** 2 * v.samples for v in known) / sum(v.samples for v in known))
+
+
+@dataclass
 class Abort:
     t_s: float | None  # plan time (None: before the start)
     vehicle_id: str | None
@@ -72,6 +104,7 @@ class ReplayReport:
     closest_pair: tuple[str, str] | None = None
     planned_closest_approach_m: float | None = None
     notes: list[str] = field(default_factory=list)
+    formations: list[FormationReplay] = field(default_factory=list)
 
     def to_json(self) -> dict:
         def num(x):
@@ -96,6 +129,14 @@ class ReplayReport:
                 "planned_closest_to": v.planned_closest_to,
                 "rx_frames": v.rx_frames, "tx_frames": v.tx_frames} for v in self.vehicles],
             "notes": self.notes,
+            "formations": [{
+                "name": f.name, "arrive_s": f.arrive_s, "leave_s": f.leave_s,
+                "rms_error_m": num(f.rms_error_m()),
+                "max_error_m": num(f.worst.max_error_m) if f.worst else None,
+                "worst": f.worst.id if f.worst else None,
+                "vehicles": [{"id": v.id, "point_m": v.point_m, "samples": v.samples,
+                              "rms_error_m": num(v.rms_error_m), "max_error_m": num(v.max_error_m)}
+                             for v in f.vehicles]} for f in self.formations],
         }
 
     def format(self) -> str:
@@ -119,12 +160,63 @@ class ReplayReport:
             lines.append(f"  closest approach flown {f(self.closest_approach_m)} m "
                          f"({self.closest_pair[0]}-{self.closest_pair[1]}), planned "
                          f"{f(self.planned_closest_approach_m)} m, R = {self.radius_m} m")
+        if self.formations:
+            lines += _format_formations(self.formations, f)
         for a in self.aborts:
             when = "before the start" if a.t_s is None else f"at plan time {a.t_s:.2f} s"
             lines.append(f"  ABORT {when}: {a.reason}")
         for n in self.notes:
             lines.append(f"  note: {n}")
         return "\n".join(lines)
+
+
+def _format_formations(formations: list[FormationReplay], f) -> list[str]:
+    """Per formation the hold error (rms, max, who), then each vehicle's max error per formation
+    (up to eight formations side by side)."""
+    lines = [f"  {'formation':<16} {'arrive s':>8} {'leave s':>8} {'rms at point m':>14} "
+             f"{'max m':>7}  worst"]
+    for fr in formations:
+        w = fr.worst
+        lines.append(f"  {fr.name[:16]:<16} {fr.arrive_s:8.2f} {fr.leave_s:8.2f} {f(fr.rms_error_m()):>14} "
+                     f"{f(w.max_error_m) if w else '-':>7}  {w.id if w else '-'}")
+    shown = formations[:8]
+    lines.append("  max error at the formation point while holding it (m):")
+    lines.append(f"  {'vehicle':<10} " + " ".join(f"{fr.name[:9]:>9}" for fr in shown))
+    for i, v in enumerate(shown[0].vehicles):
+        lines.append(f"  {v.id:<10} " + " ".join(f"{f(fr.vehicles[i].max_error_m):>9}" for fr in shown))
+    return lines
+
+
+def formation_errors(plan, tracks: dict, t0_ns: int, t_stop: float) -> list[FormationReplay]:
+    """Each vehicle's distance from its point while each formation of a show was held, from the
+    flown ``tracks`` (``flown_tracks``), up to an abort at plan time ``t_stop``."""
+    out = []
+    for span, formation in zip(plan.formations or [], getattr(plan.show, "formations", [])):
+        if span.arrive_s > t_stop:
+            break  # never reached: the flight was aborted before
+        rows = []
+        for i, vid in enumerate(plan.ids):
+            point = formation.points_m[span.assignment[i]]
+            track = tracks.get(vid)
+            rms = mx = None
+            n = 0
+            if track is not None and track.t_ns.size:
+                tp = (track.t_ns - t0_ns) / 1e9
+                inside = (tp >= span.arrive_s) & (tp <= min(span.leave_s, t_stop))
+                if inside.any():
+                    err = np.linalg.norm(track.position_m[inside] - point, axis=1)
+                elif tp.size >= 2 and tp.min() <= span.arrive_s <= tp.max():
+                    order = np.argsort(tp)
+                    at = [np.interp(span.arrive_s, tp[order], track.position_m[order, axis]) for axis in range(3)]
+                    err = np.array([np.linalg.norm(np.array(at) - point)])
+                else:
+                    err = np.zeros(0)
+                n = int(err.size)
+                if n:
+                    rms, mx = float(np.sqrt(np.mean(err * err))), float(err.max())
+            rows.append(HoldError(vid, [float(x) for x in point], n, rms, mx))
+        out.append(FormationReplay(span.name, span.arrive_s, span.leave_s, rows))
+    return out
 
 
 def _metric(d: np.ndarray, vscale: float) -> np.ndarray:
@@ -290,13 +382,16 @@ def analyse_flight(flight: Flight) -> ReplayReport:
             if np.isfinite(fbest).any():
                 k = int(np.nanargmin(np.where(np.isfinite(fbest), fbest, np.nan)))
                 closest_m, pair = float(fbest[k]), (ids[k], fto[k])
+    formations = []
+    if plan is not None and plan.formations is not None and t0_ns is not None:
+        formations = formation_errors(plan, tracks, t0_ns, t_stop)
     return ReplayReport(
         path=flight.path, mission=getattr(plan.mission, "name", "") if plan else "",
         radius_m=float(plan.mission.radius_m) if plan else None, duration_s=T,
         started=t0_ns is not None, recovered=flight.recovered, bytes_read=flight.bytes_read,
         bytes_total=flight.bytes_total, damage=flight.damage, message_count=flight.message_count,
         vehicles=vehicles, aborts=aborts, events=len(flight.events), closest_approach_m=closest_m,
-        closest_pair=pair, planned_closest_approach_m=planned_m, notes=notes)
+        closest_pair=pair, planned_closest_approach_m=planned_m, notes=notes, formations=formations)
 
 
 def replay_file(path) -> tuple[Flight, ReplayReport]:

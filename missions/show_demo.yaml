@@ -1,10 +1,11 @@
 # A small show for `gs demo missions/show_demo.yaml`: eight vehicles take off from a line, then
-# fly three formations, held in turn:
-#   1. ring: an octagon of radius 2.5 m at z = 2.5 m (6 s to reach it, held 2 s);
-#   2. cube: the corners of a 1.6 m cube centred at (0, 0, 2.5) (the shortest safe transition,
+# fly three formations, held in turn, and land from the last:
+#   1. cube: the corners of a 1.6 m cube centred at (0, 0, 2.5) (the shortest safe transition,
 #      held 2 s);
-#   3. wall: two rows of four in the vertical plane y = 1 (6 s, held 1 s), with a fixed
-#      assignment: vehicle i takes point i, so paths cross and the planner routes them apart.
+#   2. wall: two rows of four in the vertical plane y = 1 (6 s, held 1 s), with a fixed
+#      assignment: vehicle i takes point i, so paths cross and the planner routes them apart;
+#   3. ring: an octagon of radius 2.5 m at z = 2.5 m (6 s, held 2 s). The show ends here, flat:
+#      every vehicle lands in place, and none is above another (stacked formations cannot land).
 # Free formations take the assignment with the least sum of squared distances (docs/planner.md).
 # No `connection` is given: `gs demo` attaches the loopback simulator's ports itself.
 name: show-demo-8
@@ -28,18 +29,6 @@ vehicles:                      # a line along x at y = -3, 1.2 m apart
   - {id: uav7, start_m: [3.0, -3.0, 1.5]}
   - {id: uav8, start_m: [4.2, -3.0, 1.5]}
 formations:
-  - name: ring                 # octagon, radius 2.5 m: points at 45 deg steps
-    transition_s: 6.0
-    hold_s: 2.0
-    points_m:
-      - [2.5, 0.0, 2.5]
-      - [1.767767, 1.767767, 2.5]
-      - [0.0, 2.5, 2.5]
-      - [-1.767767, 1.767767, 2.5]
-      - [-2.5, 0.0, 2.5]
-      - [-1.767767, -1.767767, 2.5]
-      - [0.0, -2.5, 2.5]
-      - [1.767767, -1.767767, 2.5]
   - name: cube                 # corners of a 1.6 m cube
     transition_s: auto
     hold_s: 2.0
@@ -65,3 +54,15 @@ formations:
       - [0.6, 1.0, 3.0]
       - [-0.6, 1.0, 3.0]
       - [-1.8, 1.0, 3.0]
+  - name: ring                 # octagon, radius 2.5 m: points at 45 deg steps
+    transition_s: 6.0
+    hold_s: 2.0
+    points_m:
+      - [2.5, 0.0, 2.5]
+      - [1.767767, 1.767767, 2.5]
+      - [0.0, 2.5, 2.5]
+      - [-1.767767, 1.767767, 2.5]
+      - [-2.5, 0.0, 2.5]
+      - [-1.767767, -1.767767, 2.5]
+      - [0.0, -2.5, 2.5]
+      - [1.767767, -1.767767, 2.5]

@@ -943,11 +943,31 @@ class Fleet:
         if worst is not None:
             checks.append(Check(None, "separation", worst[0] >= self.radius_m,
                                 f"closest pair {worst[1]}-{worst[2]} {worst[0]:.2f} m apart (R = {self.radius_m} m)"))
+        if self.opt.on_finish == "land":
+            checks.append(self._landing_check())
         self.checks = checks
         for c in checks:
             if not c.ok:
                 self.event("error", None, f"preflight: {c}")
         return checks
+
+    def _landing_check(self) -> Check:
+        """``--on-finish land`` lands every vehicle in place, lowest first: a vehicle that ends
+        within R horizontally above another could only land on top of it (``land_in_order``
+        keeps it holding), so such a plan is refused before take-off."""
+        ends = self.plan.positions_m()[:, -1]
+        ids = self.plan.ids
+        dxy = np.hypot(ends[:, None, 0] - ends[None, :, 0], ends[:, None, 1] - ends[None, :, 1])
+        above = (dxy < self.radius_m) & (ends[:, None, 2] > ends[None, :, 2])  # i above j
+        pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero(above))]
+        if not pairs:
+            return Check(None, "land in place", True, "no vehicle ends above another within R horizontally")
+        text = ", ".join(f"{ids[i]} above {ids[j]} ({dxy[i, j]:.2f} m)" for i, j in pairs[:5])
+        more = f" and {len(pairs) - 5} more" if len(pairs) > 5 else ""
+        return Check(None, "land in place", False,
+                     f"{len(pairs)} vehicle(s) end within R = {self.radius_m:g} m horizontally above another "
+                     f"and could only land on it: {text}{more}; end the plan where every vehicle has a "
+                     f"clear column below it, or fly with --on-finish hold")
 
     def _start_point_amsl(self, v: VehicleState) -> tuple[float, float]:
         """Climb above home and AMSL altitude of ``v``'s plan start (takeoff targets)."""
@@ -1020,9 +1040,19 @@ class Fleet:
         return t0
 
     def follow_plan(self) -> None:
-        """Step 5: stream the plan until its end plus ``settle_s``; the watchdog may abort."""
+        """Step 5: stream the plan until its end plus ``settle_s``; the watchdog may abort. A
+        show's formations are announced and recorded as the plan reaches and leaves each one."""
         self.pause(max(0.0, self.t0 - time.monotonic()))
         self.watch_tracking = True
+        spans = self.plan.formations or []
+        for f, span in enumerate(spans):
+            for event, t_s in (("arrive", span.arrive_s), ("leave", span.leave_s)):
+                self.pause(max(0.0, self.t0 + t_s - time.monotonic()))
+                verb = "at" if event == "arrive" else "leaving"
+                text = f"{verb} formation {f + 1} of {len(spans)}: {span.name}"
+                self.rec.event(self.wall_ns(self.t0 + t_s), "formation", None, text, event=event, index=f,
+                               name=span.name, plan_time_s=t_s)
+                self._status.say(text)
         self.pause(max(0.0, self.plan_end + self.opt.settle_s - time.monotonic()))
         self.watch_tracking = False
         goals = self.plan.positions_m()[:, -1]

@@ -46,6 +46,7 @@ from groundstation.mavlink.sim_transport import TcpServerLink, UdpLink
 from groundstation.mavlink.sim_vehicle import SimVehicle
 from groundstation.mission import (DEFAULT_ACCELERATION_MAX_MPS2, DEFAULT_VELOCITY_MAX_MPS, Mission,
                                    Origin)
+from groundstation.show import Show
 
 #: PX4 SITL's default home, used when a mission has no ``origin``.
 DEFAULT_ORIGIN = Origin(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
@@ -136,7 +137,8 @@ class _ArrayOrigin:
 class SimFleet:
     """Simulated vehicles on the DESIGN.md loopback ports; one thread drives them all.
 
-    ``mission``: vehicles start landed below each ``start_m``, limits and ``origin`` come from it.
+    ``mission`` (a mission or a show): vehicles start landed below each ``start_m``, limits and
+    ``origin`` come from it.
     Without a mission (or with ``vehicles`` greater than its count) extra vehicles stand 2 m
     apart along east. ``vehicles`` caps or extends the count.
 
@@ -152,7 +154,7 @@ class SimFleet:
     faults applied).
     """
 
-    def __init__(self, mission: Mission | None = None, *, autopilot: str = "px4", vehicles: int | None = None,
+    def __init__(self, mission: Mission | Show | None = None, *, autopilot: str = "px4", vehicles: int | None = None,
                  loss: float = 0.0, latency_ms: float = 0.0, silence: Iterable[Silence | str] = (),
                  signing_key: bytes | None = None, seed: int = 0, ekf_delay_s: float | None = None,
                  ekf_origin: str = "mission", params: dict[str, float] | None = None, instance_base: int = 0,
@@ -539,7 +541,7 @@ def _enu_axes_to_ned(value) -> np.ndarray:
     return a.reshape(3)[[1, 0, 2]]
 
 
-def _vehicle_layout(mission: Mission | None, count: int | None) -> tuple[list[str], np.ndarray]:
+def _vehicle_layout(mission: Mission | Show | None, count: int | None) -> tuple[list[str], np.ndarray]:
     ids: list[str] = []
     starts: list[np.ndarray] = []
     if mission is not None:
@@ -593,9 +595,9 @@ def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: i
 
     mission = None
     if mission_file is not None:
-        from groundstation.mission import load_mission  # noqa: PLC0415 (kept lazy: the CLI stays fast)
+        from groundstation.show import load_mission_or_show  # noqa: PLC0415 (kept lazy: the CLI stays fast)
 
-        mission = load_mission(mission_file)
+        mission = load_mission_or_show(mission_file)  # a show's fleet stands below its start points
     key = None
     if signing_key_file is not None:
         from groundstation.mavlink.signing_key import load_signing_key

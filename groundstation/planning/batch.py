@@ -180,3 +180,12 @@ def _show_stats(options: PlanOptions, legs: list[Leg], results: list[JobResult])
                         "min_separation_m": s.get("min_separation_m"), "fallbacks": s.get("fallbacks", [])})
     return {"solver": options.solver, "method": "show", "legs": per_leg, "iterations": [],
             "solve_time_s": sum(r.seconds for r in results)}
+
+
+def plan_one(item: Mission | Show, options: PlanOptions, executor) -> Plan:
+    """The verified plan of one mission or show (a show's legs on ``executor``); raises the
+    error that stopped it (exit 2 or 3)."""
+    outcome = plan_all([item.name], [item], options, executor)[0]
+    if outcome.error is not None:
+        raise outcome.error
+    return outcome.plan
