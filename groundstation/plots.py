@@ -5,6 +5,8 @@ axes; (b) the smallest pairwise distance in the mission's metric ``||(dx, dy, dz
 time, sampled exactly between steps, against the avoidance radius ``R``; (c) each vehicle's speed
 ``||v||`` against the per-axis velocity limit; (d) each vehicle's largest per-axis acceleration
 ``max(|ax|, |ay|, |az|)`` against the acceleration limit; (e) SCP convergence per iteration.
+For a show, (a) marks every formation's points and names it, (b)-(d) shade each hold and name its
+formation, and (e) draws the legs' iterations one after the other.
 
 Uses matplotlib's object API on an Agg canvas (no pyplot, no global state).
 """
@@ -35,14 +37,19 @@ def vehicle_colors(n: int) -> list:
     return [matplotlib.colormaps["turbo"](x) for x in np.linspace(0.05, 0.95, n)]
 
 
-def min_pairwise_distance(plan: Plan, subsamples: int = 10):
+def min_pairwise_distance(plan: Plan, subsamples: int | None = None):
     """Smallest distance over all vehicle pairs at finely sampled times.
 
     Distances are in the mission's metric ``||(dx, dy, dz / vertical_scale)||``; the paths are
     sampled exactly (``Trajectory.sample``) ``subsamples`` times per step. Returns ``(t_s, d_m,
     pair)``: times (n,), the minimum distance at each time (n,), and for each time the index pair
-    ``(i, j)`` attaining it (n, 2). With fewer than two vehicles ``d_m`` is all ``inf``.
+    ``(i, j)`` attaining it (n, 2). With fewer than two vehicles ``d_m`` is all ``inf``. The
+    default ``subsamples`` is 10, fewer for big fleets and long plans (at most about 2e8 pair
+    distances in all, at least one sample per step).
     """
+    if subsamples is None:
+        pairs_x_steps = len(plan.trajectories) ** 2 / 2 * plan.trajectories[0].num_steps
+        subsamples = int(np.clip(2e8 // max(pairs_x_steps, 1), 1, 10))
     t = np.linspace(0.0, plan.duration_s, plan.trajectories[0].num_steps * subsamples + 1)
     scale = np.array([1.0, 1.0, 1.0 / plan.mission.vertical_scale])
     p = np.stack([tr.sample(t)[0] for tr in plan.trajectories]) * scale  # (N, n, 3)
@@ -118,6 +125,7 @@ def _draw_paths(ax, plan: Plan, colors) -> None:
         ax.plot(p[:, 0], p[:, 1], p[:, 2], color=c, linewidth=1.8, label=tr.vehicle_id)
         ax.scatter(*p[0], color=c, marker="o", s=45, edgecolors="k", linewidths=0.6, depthshade=False)
         ax.scatter(*p[-1], color=c, marker="*", s=170, edgecolors="k", linewidths=0.6, depthshade=False)
+    _draw_formation_points(ax, plan)
     bounds = [allp]
     for ob in plan.mission.obstacles:
         if isinstance(ob, Sphere):
@@ -143,6 +151,32 @@ def _draw_paths(ax, plan: Plan, colors) -> None:
               ncol=2 if len(handles) > 6 else 1)
 
 
+def _draw_formation_points(ax, plan: Plan) -> None:
+    """A show's formations on the 3D paths: every point as a small grey square, the formation's
+    number and name above its points."""
+    if plan.show is None:
+        return
+    for f, formation in enumerate(plan.show.formations):
+        pts = formation.points_m
+        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], marker="s", s=14, color="0.45", alpha=0.7,
+                   depthshade=False)
+        top = pts[np.argmax(pts[:, 2])]
+        ax.text(pts[:, 0].mean(), pts[:, 1].mean(), top[2] + 0.4, f"{f + 1}. {formation.name}",
+                fontsize=9, ha="center", color="0.2")
+
+
+def _shade_holds(ax, plan: Plan, label_y: float | None = None) -> None:
+    """A show's holds as grey spans over time, each named (at ``label_y``, data units) once."""
+    for f, span in enumerate(plan.formations or []):
+        if span.leave_s > span.arrive_s:
+            ax.axvspan(span.arrive_s, span.leave_s, color="0.5", alpha=0.12, linewidth=0)
+        else:
+            ax.axvline(span.arrive_s, color="0.5", alpha=0.5, linewidth=1)
+        if label_y is not None:
+            ax.text((span.arrive_s + span.leave_s) / 2, label_y, f"{f + 1}. {span.name}", ha="center",
+                    va="top", fontsize=8, color="0.3", rotation=90 if len(plan.formations) > 6 else 0)
+
+
 def _draw_separation(ax, plan: Plan) -> None:
     mission = plan.mission
     R = mission.radius_m
@@ -160,6 +194,7 @@ def _draw_separation(ax, plan: Plan) -> None:
     ax.fill_between(t, 0, R, color="#c0392b", alpha=0.07, linewidth=0)
     ax.set_ylim(0, top)
     ax.set_xlim(0, plan.duration_s)
+    _shade_holds(ax, plan, label_y=top * 0.8)
     k = int(np.argmin(d))
     i, j = pair[k]
     ids = plan.ids
@@ -183,6 +218,7 @@ def _draw_speed(ax, plan: Plan, colors) -> None:
     for value, axes in _per_axis_label(plan.mission.limits.velocity_max_mps):
         ax.axhline(value, label=f"per-axis limit |v_{axes.replace(', ', '|,|v_')}| ≤ {value:g} m/s", **LIMIT_STYLE)
     ax.plot([], [], color="0.3", label="speed ‖v‖ per vehicle (the norm may exceed a per-axis limit)")
+    _shade_holds(ax, plan)
     ax.set_title("(c) speed", loc="left", fontsize=11)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("‖v‖ [m/s]")
@@ -201,6 +237,7 @@ def _draw_acceleration(ax, plan: Plan, colors) -> None:
     for value, axes in _per_axis_label(plan.mission.limits.acceleration_max_mps2):
         ax.axhline(value, label=f"limit on {axes}: {value:g} m/s²", **LIMIT_STYLE)
     ax.plot([], [], color="0.3", label="max(|ax|, |ay|, |az|) per vehicle (held over each step)")
+    _shade_holds(ax, plan)
     ax.set_title(f"(d) acceleration (largest axis; worst {worst:.2f} m/s²)", loc="left", fontsize=11)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("max-abs axis acceleration [m/s²]")
@@ -211,8 +248,14 @@ def _draw_acceleration(ax, plan: Plan, colors) -> None:
 
 def _draw_convergence(ax, stats: dict) -> None:
     iterations = [it for it in (stats or {}).get("iterations") or [] if isinstance(it, dict)]
+    legs = [leg for leg in (stats or {}).get("legs") or [] if isinstance(leg, dict)]
+    starts = []  # a show: the legs' iterations one after the other, numbered on
+    for leg in legs:
+        starts.append((len(iterations), leg.get("formation", "")))
+        iterations += [{**it, "iteration": len(iterations) + k} for k, it in enumerate(leg.get("iterations") or [])
+                       if isinstance(it, dict)]
     solver = (stats or {}).get("solver")
-    title = "(e) SCP convergence" + (f" ({solver})" if solver else "")
+    title = "(e) SCP convergence" + (f" ({solver})" if solver else "") + (", legs in turn" if legs else "")
     ax.set_title(title, loc="left", fontsize=11)
     if not iterations:
         ax.text(0.5, 0.5, "no solver iterations recorded in this plan", ha="center", va="center",
@@ -247,6 +290,10 @@ def _draw_convergence(ax, stats: dict) -> None:
             ax2.set_yscale("log")
         ax2.set_ylabel("objective", color="#27ae60")
     ax.xaxis.get_major_locator().set_params(integer=True)
+    for k0, name in starts[1:]:
+        ax.axvline(k0 - 0.5, color="0.6", linewidth=0.8)
+    for k0, name in starts:
+        ax.text(k0, 1.0, name, transform=ax.get_xaxis_transform(), fontsize=7, color="0.35", va="bottom")
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8,
               frameon=False)
 
@@ -257,12 +304,17 @@ def _title(plan: Plan) -> str:
     m = plan.mission
     line1 = (f"{m.name}:  N = {len(plan.trajectories)} vehicles,  T = {plan.duration_s:g} s,  "
              f"h = {plan.step_s:g} s,  R = {m.radius_m:g} m")
+    if plan.formations is not None:
+        line1 += f",  {len(plan.formations)} formations"
     if m.vertical_scale != 1:
         line1 += f"  (vertical scale {m.vertical_scale:g})"
     facts = [f"effort ∫‖a‖² dt = {plan.effort():.3g} m²/s³"]
     stats = plan.stats or {}
     if stats.get("iterations"):
         facts.append(f"{len(stats['iterations'])} SCP iterations")
+    if stats.get("legs"):
+        facts.append(f"{sum(max(len(leg.get('iterations') or []) - 1, 0) for leg in stats['legs'])} SCP "
+                     f"iterations over {len(stats['legs'])} legs")
     if isinstance(stats.get("solve_time_s"), (int, float)):
         facts.append(f"solved in {stats['solve_time_s']:.2f} s")
     return line1 + "\n" + ",  ".join(facts)
@@ -270,6 +322,14 @@ def _title(plan: Plan) -> str:
 
 def plot_plan(plan: Plan, path_png, dpi: int = 110) -> Path:
     """Draw ``plan`` (panels in the module docstring) into the PNG ``path_png``; returns its path."""
+    fig = plan_figure(plan, dpi)
+    path = Path(path_png)
+    fig.savefig(path, format="png")
+    return path
+
+
+def plan_figure(plan: Plan, dpi: int = 110) -> Figure:
+    """The ``gs show`` figure of ``plan`` (panels in the module docstring)."""
     colors = vehicle_colors(len(plan.trajectories))
     fig = Figure(figsize=(19, 10), dpi=dpi, layout="constrained")
     fig.get_layout_engine().set(wspace=0.05)  # room for the 3D panel's z label
@@ -283,6 +343,4 @@ def plot_plan(plan: Plan, path_png, dpi: int = 110) -> Path:
         if ax.name != "3d":
             ax.grid(True, alpha=0.3)
     fig.suptitle(_title(plan), fontsize=14)
-    path = Path(path_png)
-    fig.savefig(path, format="png")
-    return path
+    return fig

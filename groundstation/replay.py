@@ -445,6 +445,12 @@ def plot_flight(flight: Flight, report: ReplayReport, path) -> None:
         ax_xy.legend(fontsize=8)
     ax_z.set(title="altitude", xlabel="plan time (s)", ylabel="z up (m)")
     ax_e.set(title="tracking error vs plan", xlabel="plan time (s)", ylabel="m")
+    for f, span in enumerate(plan.formations or []):  # a show: its holds, named
+        for ax in (ax_z, ax_e):
+            ax.axvspan(span.arrive_s, max(span.leave_s, span.arrive_s + 0.05), color="0.5", alpha=0.12,
+                       linewidth=0)
+        ax_z.text((span.arrive_s + span.leave_s) / 2, 1.0, f"{f + 1}. {span.name}", fontsize=8, ha="center",
+                  va="bottom", color="0.3", transform=ax_z.get_xaxis_transform())
     for a in report.aborts:
         if a.t_s is not None:
             for ax in (ax_z, ax_e):
