@@ -199,6 +199,9 @@ _REL_TOL = 1e-9
 MAX_VEHICLE_STEPS = 500_000
 #: Validation compares every pair of points; more vehicles than this are refused outright.
 MAX_VEHICLES = 5_000
+#: A whole plan (a show: every transition and hold) holds at most this many vehicle-samples:
+#: positions, velocities and accelerations are 72 bytes a sample, written as JSON text too.
+MAX_PLAN_SAMPLES = 5_000_000
 
 
 def load_mission(path) -> Mission:

@@ -21,6 +21,8 @@ import numpy as np
 from groundstation.fields import Reader, fmt, kind_of, read_yaml
 from groundstation.mission import (
     DEFAULT_STEP_S,
+    MAX_PLAN_SAMPLES,
+    MAX_VEHICLE_STEPS,
     Limits,
     Mission,
     Obstacle,
@@ -222,6 +224,13 @@ def show_from_dict(data, lines: dict[str, int] | None = None) -> Show:
                       f"{path}.points_m[{{}}]", f"formation {fname!r}:")
         formations.append(Formation(fname, points, transition_s, hold_s, assign))
 
+    total = sum(round(f.hold_s / step_s) + (MAX_VEHICLE_STEPS // len(vehicles) if f.auto else
+                                            round(f.transition_s / step_s)) for f in formations)
+    if len(vehicles) * total > MAX_PLAN_SAMPLES:
+        r.fail("formations", f"too large a show: {len(vehicles)} vehicle(s) x {total:,} steps (auto transitions "
+               f"counted at their longest) = {len(vehicles) * total:,} vehicle-samples; the limit is "
+               f"{MAX_PLAN_SAMPLES:,} for the whole plan (shorten the holds or the transitions, or make "
+               f"step_s larger)")
     return Show(name=name, radius_m=radius_m,
                 vehicles=tuple(ShowVehicle(v["id"], starts[i], v["connection"]) for i, v in enumerate(vehicles)),
                 formations=tuple(formations), step_s=step_s, vertical_scale=vertical_scale,

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from groundstation.errors import MissionError
-from groundstation.mission import MAX_VEHICLE_STEPS, load_mission
+from groundstation.mission import MAX_PLAN_SAMPLES, MAX_VEHICLE_STEPS, load_mission
 from groundstation.show import Show, load_mission_or_show, load_show, show_from_dict, show_to_dict
 
 REPO = Path(__file__).resolve().parents[1]
@@ -145,6 +145,12 @@ def test_a_too_large_transition_is_refused_with_its_size_and_the_limit(tmp_path)
                                                                                                 "step_s: 0.001"))
     assert e.field == "formations[0].transition_s"
     assert "3 vehicle(s) x K = 100000000 steps" in str(e) and f"{MAX_VEHICLE_STEPS:,}" in str(e)
+
+
+def test_a_show_too_long_to_hold_in_memory_is_refused(tmp_path):
+    e = error_of(tmp_path, BASE.replace("hold_s: 1.0", "hold_s: 1.0e+6"))
+    assert e.field == "formations" and "too large a show: 3 vehicle(s) x" in str(e)
+    assert f"the limit is {MAX_PLAN_SAMPLES:,}" in str(e)
 
 
 def gs(*args, **kwargs):
