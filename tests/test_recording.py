@@ -159,9 +159,15 @@ def test_every_message_validates_against_its_schema(tmp_path):
         rec.fix("a", 12, 47.39, 8.54, 490.0)
         rec.event(13, "abort", "b", "link lost", timeout_s=2.0)
         rec.mavlink("a", "rx", b"\xfd\x09", 14)
+    from groundstation.executors import InProcess
+    from groundstation.planning.batch import PlanOptions, plan_one
+    from groundstation.show import load_show
+
+    show = load_show(Path(__file__).resolve().parents[1] / "missions" / "show_demo.yaml")
+    write_plan_mcap(tmp_path / "show.mcap", plan_one(show, PlanOptions(), InProcess()))
     checked = set()
     per_topic: dict[str, int] = {}
-    for name in ("plan.mcap", "flight.mcap"):
+    for name in ("plan.mcap", "flight.mcap", "show.mcap"):
         with open(tmp_path / name, "rb") as f:
             for schema, channel, message in make_reader(f).iter_messages():
                 if schema is None:
