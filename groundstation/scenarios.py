@@ -1,7 +1,9 @@
-"""Mission generators for tests and benchmarks: antipodal swaps, random boxes, and the random
-point-to-point transition benchmark of Luis & Schoellig (RA-L 2019).
+"""Mission and show generators for tests and benchmarks: antipodal swaps, random boxes, the random
+point-to-point transition benchmark of Luis & Schoellig (RA-L 2019), and drone shows (a fleet
+taking off from a ground grid and flying a sequence of formations: ``formation_show``).
 
-All are deterministic given their seed and return ``groundstation.mission.Mission`` objects.
+All are deterministic given their arguments (and seed) and return
+``groundstation.mission.Mission`` or ``groundstation.show.Show`` objects.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import math
 
 import numpy as np
 
-from groundstation.mission import Limits, Mission, Vehicle
+from groundstation.mission import Limits, Mission, Vehicle, closest_pair
 
 #: The transition benchmark's workspace: a 4 m^3 cube (their test/comp_3approaches.m).
 TRANSITION_MIN_M = np.array([-0.7937, -0.7937, 0.2])
@@ -103,3 +105,295 @@ def random_box(n: int, seed: int, radius_m: float = 0.5, duration_s: float = 10.
                  jerk_max_mps3=np.full(3, 50.0))
     return Mission(f"random-{n}-{seed}", duration_s, radius_m,
                    tuple(Vehicle(f"uav{i + 1}", starts[i], goals[i]) for i in range(n)), step_s=step_s, limits=lim)
+
+
+# ---------------------------------------------------------------------------------------------
+# Drone shows: a fleet takes off from a ground grid and flies a sequence of formations
+# ---------------------------------------------------------------------------------------------
+
+#: The formations ``shape_points`` builds, with what each is. Every one is ``n`` points for any
+#: ``n``, pairwise at least the spacing apart, centred on the z axis with its lowest point at z = 0.
+SHAPES = {
+    "grid": "a flat square lattice, the spacing apart, row by row (the last row centred); as a "
+            "formation it is the ground layout the fleet starts from (landing)",
+    "wall": "a vertical square lattice in the plane y = 0, about twice as wide as high",
+    "rings": "concentric horizontal rings of radius 1, 2, 3, ... spacings, each holding as many "
+             "points as the spacing allows (6, 12, 18, ...), filled from the inside (the outermost "
+             "one evenly)",
+    "ring": "one horizontal circle, neighbours the spacing apart (its radius grows with n: small fleets)",
+    "sphere": "a Fibonacci sphere (golden-angle spiral over the surface), its radius the smallest that "
+              "keeps the spacing",
+    "helix": "one helix about the z axis, about 1.44 sqrt(n) points a turn and a turn every spacing of "
+             "height",
+    "cube": "a cubic lattice, filled layer by layer from the bottom",
+    "heart": "a filled heart in the vertical plane y = 0: the square lattice points inside the smallest "
+             "scaled heart (x^2 + z^2 - 1)^3 <= x^2 z^3 that holds n of them",
+    "star": "a filled five-pointed star in the vertical plane y = 0 (the lattice points inside the "
+            "smallest scaled star that holds n of them)",
+}
+
+#: The default show: rings, a sphere, a helix and a heart, in that order.
+DEFAULT_SHOW_SHAPES = ("rings", "sphere", "helix", "heart")
+#: Realistic limits for a show (per axis) and its timing.
+SHOW_VELOCITY_MAX_MPS = 3.0
+SHOW_ACCELERATION_MAX_MPS2 = 2.5
+SHOW_JERK_MAX_MPS3 = 30.0
+#: Shape coordinates are rounded to this many decimals (as the YAML files write them); the
+#: spacing is then checked to ``SPACING_TOL_M``.
+SHOW_DECIMALS = 6
+SPACING_TOL_M = 1e-5
+
+
+def _lattice_rows(n: int, columns: int, spacing_m: float) -> np.ndarray:
+    """``n`` lattice points (x, row) in rows of ``columns``, each row centred on x = 0."""
+    out = np.zeros((n, 2))
+    for i in range(n):
+        row, col = divmod(i, columns)
+        in_row = min(columns, n - row * columns)
+        out[i] = ((col - (in_row - 1) / 2) * spacing_m, row * spacing_m)
+    return out
+
+
+def _heart_inside(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    return (x * x + z * z - 1.0) ** 3 - x * x * z ** 3 <= 0.0
+
+
+def _star_polygon() -> np.ndarray:
+    outer, inner = 1.0, math.sin(math.radians(18)) / math.sin(math.radians(126))  # a regular star
+    return np.array([[(outer if k % 2 == 0 else inner) * math.cos(math.pi / 2 + k * math.pi / 5),
+                      (outer if k % 2 == 0 else inner) * math.sin(math.pi / 2 + k * math.pi / 5)]
+                     for k in range(10)])
+
+
+def _star_inside(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Even-odd rule against the star polygon, on the right half (exactly mirror-symmetric)."""
+    x = np.abs(x)
+    poly = _star_polygon()
+    inside = np.zeros(np.shape(x), dtype=bool)
+    for (x1, z1), (x2, z2) in zip(poly, np.roll(poly, -1, axis=0)):
+        crosses = (z1 > z) != (z2 > z)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x_cross = x1 + (z - z1) * (x2 - x1) / (z2 - z1)
+        inside ^= crosses & (x < x_cross)
+    return inside
+
+
+def _filled_region(n: int, spacing_m: float, inside, reach: float) -> np.ndarray:
+    """The ``n`` points of the square lattice (spacing ``spacing_m``, through the origin) in the
+    vertical plane y = 0 with the smallest gauge ``g(p) = min{L : p / L inside}`` of a region
+    star-shaped about the origin (``inside(x, z)`` on the unit region, within ``reach`` of the
+    origin): the lattice points inside the smallest scaled region that holds ``n`` of them,
+    ties broken nearest the axis x = 0 first, then x < 0 first. Gauges by bisection (60 halvings)."""
+    half = max(2, int(math.ceil(math.sqrt(n))))
+    while True:
+        ij = np.array([(i, j) for j in range(-half, half + 1) for i in range(-half, half + 1)], dtype=float)
+        pts = ij * spacing_m
+        norm = np.hypot(pts[:, 0], pts[:, 1])
+        lo = np.zeros(len(pts))
+        hi = np.full(len(pts), max(1.0, float(norm.max())) * 1e3)
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            ok = inside(pts[:, 0] / mid, pts[:, 1] / mid)
+            hi = np.where(ok, mid, hi)
+            lo = np.where(ok, lo, mid)
+        gauge = np.round(hi, 9)  # mirror images tie exactly (the polygon's float asymmetry aside)
+        order = np.lexsort((pts[:, 1], pts[:, 0], np.abs(pts[:, 0]), gauge))[:n]
+        # the scaled region must lie inside the lattice window, or points outside it were missed
+        if gauge[order[-1]] * reach < half * spacing_m:
+            chosen = np.sort(order)
+            return np.column_stack([pts[chosen, 0], np.zeros(n), pts[chosen, 1]])
+        half *= 2
+
+
+def shape_points(shape: str, n: int, spacing_m: float) -> np.ndarray:
+    """``n`` points (n, 3) of ``shape`` (``SHAPES``), pairwise at least ``spacing_m`` apart
+    (Euclidean; checked, and the shape scaled up about its base if it falls short), centred on
+    the z axis (bounding box) with its lowest point at z = 0."""
+    if n < 1:
+        raise ValueError(f"a shape needs at least one point, got n = {n}")
+    s = float(spacing_m)
+    if shape == "grid":
+        xy = _lattice_rows(n, int(math.ceil(math.sqrt(n) - 1e-9)), s)
+        pts = np.column_stack([xy[:, 0], xy[:, 1], np.zeros(n)])
+    elif shape == "wall":
+        xz = _lattice_rows(n, int(math.ceil(math.sqrt(2 * n) - 1e-9)), s)
+        pts = np.column_stack([xz[:, 0], np.zeros(n), xz[:, 1]])
+    elif shape == "rings":
+        out: list[tuple[float, float, float]] = []
+        k = 0
+        while len(out) < n:
+            k += 1
+            r = k * s
+            count = int(math.floor(math.pi / math.asin(min(1.0, s / (2 * r))) + 1e-9))
+            take = min(count, n - len(out))
+            phase = 0.5 * k * 2 * math.pi / count  # turn alternate rings by half a step
+            out += [(r * math.cos(phase + 2 * math.pi * j / take), r * math.sin(phase + 2 * math.pi * j / take), 0.0)
+                    for j in range(take)]
+        pts = np.array(out)
+    elif shape == "ring":
+        r = s / (2 * math.sin(math.pi / n)) if n > 1 else 0.0
+        th = 2 * math.pi * np.arange(n) / n
+        pts = np.column_stack([r * np.cos(th), r * np.sin(th), np.zeros(n)])
+    elif shape == "sphere":
+        i = np.arange(n) + 0.5
+        z = 1.0 - 2.0 * i / n
+        rho = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+        th = math.pi * (3.0 - math.sqrt(5.0)) * np.arange(n)
+        pts = np.column_stack([rho * np.cos(th), rho * np.sin(th), z])
+        d = closest_pair(pts, 1.0)[0] if n > 1 else 1.0
+        pts = pts * (s / d)
+    elif shape == "helix":
+        per_turn = max(6, int(math.ceil(1.44 * math.sqrt(n))))
+        r = s / (2 * math.sin(math.pi / per_turn))
+        th = 2 * math.pi * np.arange(n) / per_turn
+        pts = np.column_stack([r * np.cos(th), r * np.sin(th), s * np.arange(n) / per_turn])
+    elif shape == "cube":
+        side = int(math.ceil(n ** (1.0 / 3.0) - 1e-9))
+        side += side ** 3 < n
+        i = np.arange(n)
+        pts = np.column_stack([i % side, (i // side) % side, i // (side * side)]).astype(float) * s
+    elif shape == "heart":
+        pts = _filled_region(n, s, _heart_inside, 1.25)
+    elif shape == "star":
+        pts = _filled_region(n, s, _star_inside, 1.0)
+    else:
+        raise ValueError(f"unknown shape {shape!r}: expected one of {', '.join(SHAPES)}")
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    pts = pts - np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+    if n > 1:
+        d = closest_pair(pts, 1.0)[0]
+        if d < s - SPACING_TOL_M:
+            pts = pts * (s / d)
+    return pts + 0.0
+
+
+def _per_formation(value, count: int, what: str) -> list:
+    if isinstance(value, (list, tuple)):
+        if len(value) != count:
+            raise ValueError(f"{what}: expected one value per formation ({count}), got {len(value)}")
+        return list(value)
+    return [value] * count
+
+
+def formation_show(n: int, shapes=DEFAULT_SHOW_SHAPES, *, radius_m: float = 0.5, spacing_m: float | None = None,
+                   transition_s=20.0, hold_s=2.0, assign="free", step_s: float = 0.1,
+                   ground_z_m: float = 1.5, lift_m: float = 3.0, margin_m: float = 2.0,
+                   vertical_scale: float = 1.0, velocity_max_mps: float = SHOW_VELOCITY_MAX_MPS,
+                   acceleration_max_mps2: float = SHOW_ACCELERATION_MAX_MPS2,
+                   jerk_max_mps3: float = SHOW_JERK_MAX_MPS3, name: str | None = None):
+    """A drone show of ``n`` vehicles (``groundstation.show.Show``), deterministic in its arguments.
+
+    The vehicles start on the ``grid`` shape at ``z = ground_z_m`` (the ground layout), then
+    fly one formation per entry of ``shapes`` (``SHAPES``; ``grid`` is the ground layout again:
+    landing), each centred over the ground grid with its lowest point ``lift_m`` above it. ``transition_s`` (seconds, or ``"auto"``), ``hold_s`` and ``assign``
+    (``free`` or ``fixed``: vehicle ``i`` takes the shape's point ``i``) are one value for every
+    formation or one per formation.
+
+    Spacing: every formation's points are at least ``spacing_m`` apart (default ``2 R``, between
+    the ``√2 R`` of the CAPT bound, where straight synchronised lines of a free assignment keep
+    ``R``, and ``2√2 R``), in the avoidance metric ``||(dx, dy, dz / s)||`` (the shapes are built
+    in it and stretched by ``vertical_scale`` in z), to ``SPACING_TOL_M`` after rounding to
+    ``SHOW_DECIMALS`` decimals. With a spacing of at least ``√2 R`` and limits that do not bind
+    (every vehicle's own optimum then has the same time scaling), a free leg's straight lines are
+    already safe; a ``fixed`` formation (a landing on the own start points: ``grid`` with
+    ``assign="fixed"``), a spacing below ``√2 R`` or binding limits make a leg need real
+    planning. The position box is the bounding box of the starts and every formation grown by
+    ``margin_m`` (outward to 0.1 m), with ``z_min >= 0.5 m``; ids are ``uav001``... (zero-padded
+    to the width of ``n``).
+
+    Raises ``ValueError`` if a transition (not ``auto``) cannot be flown in its ``transition_s``
+    within the velocity and acceleration limits (``feasibility.reachability_problems`` on every
+    leg of ``planning.show.show_legs``); the show also passes the loader's own checks
+    (``show.show_from_dict``).
+    """
+    from groundstation.planning.feasibility import reachability_problems
+    from groundstation.planning.show import show_legs
+    from groundstation.show import AUTO, Formation, Show, ShowVehicle, show_from_dict, show_to_dict
+
+    shapes = tuple(shapes)
+    if not shapes:
+        raise ValueError("a show needs at least one formation")
+    spacing = 2.0 * radius_m if spacing_m is None else float(spacing_m)
+    if spacing < radius_m:
+        raise ValueError(f"spacing_m {spacing} is less than the avoidance radius {radius_m}")
+    if ground_z_m < 0.5:
+        raise ValueError(f"ground_z_m {ground_z_m} is below the lowest allowed altitude 0.5 m")
+    stretch = np.array([1.0, 1.0, float(vertical_scale)])
+
+    def place(shape: str, base_z: float) -> np.ndarray:
+        pts = shape_points(shape, n, spacing) * stretch + np.array([0.0, 0.0, base_z])
+        pts = np.round(pts, SHOW_DECIMALS) + 0.0
+        if n > 1:
+            d = closest_pair(pts, vertical_scale)[0]
+            if d < spacing - SPACING_TOL_M:
+                raise ValueError(f"shape {shape!r}: points {d} m apart, less than spacing_m {spacing}")
+        return pts
+
+    starts = place("grid", ground_z_m)
+    points = [starts if shape == "grid" else place(shape, ground_z_m + lift_m) for shape in shapes]
+    every = np.vstack([starts, *points])
+    low = np.floor((every.min(axis=0) - margin_m) * 10) / 10
+    high = np.ceil((every.max(axis=0) + margin_m) * 10) / 10
+    low[2] = max(0.5, low[2])
+    limits = Limits(position_min_m=low, position_max_m=high, velocity_max_mps=np.full(3, float(velocity_max_mps)),
+                    acceleration_max_mps2=np.full(3, float(acceleration_max_mps2)),
+                    jerk_max_mps3=np.full(3, float(jerk_max_mps3)))
+    width = len(str(n))
+    vehicles = tuple(ShowVehicle(f"uav{i + 1:0{max(3, width)}d}", starts[i]) for i in range(n))
+    transitions = _per_formation(transition_s, len(shapes), "transition_s")
+    holds = _per_formation(hold_s, len(shapes), "hold_s")
+    assigns = _per_formation(assign, len(shapes), "assign")
+    names: list[str] = []
+    for shape in shapes:  # unique names: ring, ring-2, ...
+        names.append(shape if shape not in names else f"{shape}-{sum(x.split('-')[0] == shape for x in names) + 1}")
+    formations = tuple(Formation(fname, pts, None if t in (None, AUTO) else float(t), float(hold), a)
+                       for fname, pts, t, hold, a in zip(names, points, transitions, holds, assigns))
+    show = Show(name=name or f"show-{n}", radius_m=float(radius_m), vehicles=vehicles, formations=formations,
+                step_s=float(step_s), vertical_scale=float(vertical_scale), limits=limits)
+    show_from_dict(show_to_dict(show))  # the loader's rules (MissionError if one is broken)
+    problems = [f"formation {leg.formation!r}: {p}" for leg in show_legs(show) if not leg.auto_duration
+                for p in reachability_problems(leg.mission)]
+    if problems:
+        raise ValueError(f"{len(problems)} moves cannot be flown in time: " + "; ".join(problems[:3]))
+    return show
+
+
+def ring_swap_show(n: int, swaps: int = 4, *, radius_m: float = 0.5, ring_radius_m: float | None = None,
+                   transition_s: float = 10.0, hold_s: float = 1.0, step_s: float = 0.2, z_m: float = 2.0,
+                   turn_rad: float = 0.0, velocity_max_mps: float = SHOW_VELOCITY_MAX_MPS,
+                   acceleration_max_mps2: float = SHOW_ACCELERATION_MAX_MPS2,
+                   jerk_max_mps3: float = SHOW_JERK_MAX_MPS3, name: str | None = None):
+    """A show whose legs cost the same: ``n`` vehicles on a horizontal circle at ``z_m`` (vehicle
+    ``i`` at angle ``2 pi i / n``) swap to the opposite point ``swaps`` times, each formation the
+    ring turned by another ``pi + turn_rad`` with ``assign: fixed`` (vehicle ``i`` keeps its
+    place in the ring), so every leg is the antipodal swap of ``antipodal_swap`` turned about
+    the z axis: all straight lines meet at the centre and every leg needs real planning. The ring
+    radius defaults to ``max(4, 1.3 n R / 2 pi)``; the box is the ring's bounding box plus 3 m."""
+    from groundstation.planning.feasibility import reachability_problems
+    from groundstation.planning.show import show_legs
+    from groundstation.show import Formation, Show, ShowVehicle, show_from_dict, show_to_dict
+
+    r = ring_radius_m or max(4.0, n * radius_m * 1.3 / (2 * math.pi))
+
+    def ring(turn: float) -> np.ndarray:
+        th = 2 * math.pi * np.arange(n) / n + turn
+        return np.round(np.column_stack([r * np.cos(th), r * np.sin(th), np.full(n, float(z_m))]),
+                        SHOW_DECIMALS) + 0.0
+
+    starts = ring(0.0)
+    formations = tuple(Formation(f"swap-{k + 1}", ring((k + 1) * (math.pi + turn_rad)), float(transition_s),
+                                 float(hold_s), "fixed") for k in range(swaps))
+    limits = Limits(position_min_m=np.array([-r - 3, -r - 3, max(0.5, z_m - 3)]),
+                    position_max_m=np.array([r + 3, r + 3, z_m + 3]),
+                    velocity_max_mps=np.full(3, float(velocity_max_mps)),
+                    acceleration_max_mps2=np.full(3, float(acceleration_max_mps2)),
+                    jerk_max_mps3=np.full(3, float(jerk_max_mps3)))
+    vehicles = tuple(ShowVehicle(f"uav{i + 1:0{max(3, len(str(n)))}d}", starts[i]) for i in range(n))
+    show = Show(name=name or f"ring-swap-{n}x{swaps}", radius_m=float(radius_m), vehicles=vehicles,
+                formations=formations, step_s=float(step_s), limits=limits)
+    show_from_dict(show_to_dict(show))  # the loader's rules (MissionError if one is broken)
+    problems = [f"formation {leg.formation!r}: {p}" for leg in show_legs(show)
+                for p in reachability_problems(leg.mission)]
+    if problems:
+        raise ValueError(f"{len(problems)} moves cannot be flown in time: " + "; ".join(problems[:3]))
+    return show
