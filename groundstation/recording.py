@@ -440,6 +440,10 @@ class _Out:
     def json(self, topic: str, schema_name: str, message: dict, t_ns: int) -> None:
         self._add(self._channel(topic, "json", schema_name, {}), int(t_ns), _dumps(message))
 
+    def raw_json(self, topic: str, schema_name: str, text: str, t_ns: int) -> None:
+        """A message already encoded as JSON text (``_Template``)."""
+        self._add(self._channel(topic, "json", schema_name, {}), int(t_ns), text.encode())
+
     def raw(self, topic: str, encoding: str, data: bytes, t_ns: int, metadata: dict) -> None:
         self._add(self._channel(topic, encoding, None, metadata), int(t_ns), bytes(data))
 
@@ -497,17 +501,21 @@ def _obstacle_entity(plan: Plan, t_ns: int) -> dict:
     return _entity("obstacles", t_ns, spheres=spheres, cylinders=cylinders)
 
 
-def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> dict:
-    """One entity per vehicle (path line strip, start and goal spheres, a label) plus obstacles."""
+def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> str:
+    """One entity per vehicle (path line strip, start and goal spheres, a label) plus obstacles
+    and a show's formations, as JSON text (the line strips' points through ``_Template``)."""
     t = np.linspace(0.0, plan.duration_s, plan.trajectories[0].num_steps * subsamples + 1)
-    entities = []
+    texts = []
+    point = _Template(_vec3([_Template.NUM] * 3))
     for i, tr in enumerate(plan.trajectories):
         p = tr.sample(t)[0]
         line = {"type": 0, "pose": _pose_msg([0, 0, 0]), "thickness": 0.03, "scale_invariant": False,
-                "points": [_vec3(q) for q in p], "color": _rgba(i), "colors": [], "indices": []}
+                "points": [_Template.LIST], "color": _rgba(i), "colors": [], "indices": []}
         ends = [_sphere(tr.position_m[0], 0.15, _rgba(i)), _sphere(tr.position_m[-1], 0.25, _rgba(i, 0.5))]
-        entities.append(_entity(f"path/{tr.vehicle_id}", t_ns, lines=[line], spheres=ends,
-                                texts=[_label(tr.position_m[0], tr.vehicle_id)]))
+        entity = _Template(_entity(f"path/{tr.vehicle_id}", t_ns, lines=[line], spheres=ends,
+                                   texts=[_label(tr.position_m[0], tr.vehicle_id)]))
+        texts.append(entity % ",".join(point % tuple(q) for q in p.tolist()))
+    entities = []
     if plan.mission.obstacles:
         entities.append(_obstacle_entity(plan, t_ns))
     for f, formation in enumerate(getattr(plan.show, "formations", None) or ()):
@@ -517,7 +525,8 @@ def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> dict:
                                 spheres=[_sphere(p, 0.12, grey) for p in formation.points_m],
                                 texts=[_label(centre + [0, 0, np.ptp(formation.points_m[:, 2]) / 2],
                                               f"{f + 1}. {formation.name}", 0.5)]))
-    return {"deletions": [], "entities": entities}
+    texts += [_dumps(e).decode() for e in entities]
+    return _Template({"deletions": [], "entities": [_Template.LIST]}) % ",".join(texts)
 
 
 def _write_plan_topics(out: _Out, plan: Plan, t_ns: int) -> None:
@@ -530,7 +539,31 @@ def _write_plan_topics(out: _Out, plan: Plan, t_ns: int) -> None:
         out.json("/show", "groundstation.show.v1", show_to_dict(plan.show), t_ns)
     out.json("/plan", PLAN_FORMAT, doc, t_ns)
     out.json("/plan/stats", "groundstation.plan_stats", plan.stats or {}, t_ns)
-    out.json("/plan/paths", "foxglove.SceneUpdate", _paths_scene(plan, t_ns), t_ns)
+    out.raw_json("/plan/paths", "foxglove.SceneUpdate", _paths_scene(plan, t_ns), t_ns)
+
+
+class _Template:
+    """A JSON message written once, with the numbers that change from message to message left
+    as slots, then filled with ``%`` formatting: the timeline repeats the same entities every
+    tenth of a second, and for big fleets encoding them dict by dict was most of ``gs plan``'s time
+    (200 vehicles, 880 frames: 15 s of a 44 s run). The message is built by the same helpers as
+    every other (``_entity``, ``_sphere``, ...) with sentinel values where the slots go:
+    ``NUM`` becomes a coordinate written to 0.1 mm (``%.4f``: these messages only draw),
+    ``TIME`` (as ``t_ns``) a timestamp's ``sec`` and ``nsec`` (``%d``), ``LIST`` raw JSON text
+    (``[LIST]``: the items of a list, comma-separated)."""
+
+    NUM = 9.87654321e+299
+    TIME = 987654321_987654321
+    LIST = "\x00list\x00"
+
+    def __init__(self, message: dict):
+        text = _dumps(message).decode().replace("%", "%%")
+        sec, nsec = (f'"{key}":{value}' for key, value in _stamp(self.TIME).items())
+        self.text = (text.replace(repr(self.NUM), "%.4f").replace(sec, '"sec":%d').replace(nsec, '"nsec":%d')
+                     .replace(json.dumps(self.LIST), "%s"))
+
+    def __mod__(self, values: tuple) -> str:
+        return self.text % values
 
 
 def _write_plan_timeline(out: _Out, plan: Plan, rate_hz: float) -> None:
@@ -542,16 +575,22 @@ def _write_plan_timeline(out: _Out, plan: Plan, rate_hz: float) -> None:
         t = np.append(t, T)
     p = np.stack([tr.sample(t)[0] for tr in plan.trajectories])  # (N, n, 3)
     R, s = float(plan.mission.radius_m), float(plan.mission.vertical_scale)
+    X, TIME, LIST = [_Template.NUM] * 3, _Template.TIME, _Template.LIST
+    poses = _Template({"timestamp": _stamp(TIME), "frame_id": FRAME_ID, "poses": [LIST]})
+    pose = _Template(_pose_msg(X))
+    scene = _Template({"deletions": [], "entities": [LIST]})
+    dz = 0.5 * R * s + 0.15  # labels above the avoidance ellipsoids
+    entities = [_Template(_entity(f"vehicle/{tr.vehicle_id}", TIME, spheres=[_sphere(X, R, _rgba(i, 0.6), s)],
+                                  texts=[_label(X, tr.vehicle_id, 0.0)]))
+                for i, tr in enumerate(plan.trajectories)]
     for k, tk in enumerate(t):
         t_ns = int(round(tk * 1e9))
-        out.json("/plan/poses", "foxglove.PosesInFrame",
-                 {"timestamp": _stamp(t_ns), "frame_id": FRAME_ID,
-                  "poses": [_pose_msg(p[i, k]) for i in range(len(p))]}, t_ns)
-        entities = [_entity(f"vehicle/{tr.vehicle_id}", t_ns,
-                            spheres=[_sphere(p[i, k], R, _rgba(i, 0.6), s)],
-                            texts=[_label(p[i, k], tr.vehicle_id, 0.5 * R * s + 0.15)])
-                    for i, tr in enumerate(plan.trajectories)]
-        out.json("/plan/vehicles", "foxglove.SceneUpdate", {"deletions": [], "entities": entities}, t_ns)
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        here = p[:, k].tolist()
+        text = poses % (sec, nsec, ",".join(pose % tuple(q) for q in here))
+        out.raw_json("/plan/poses", "foxglove.PosesInFrame", text, t_ns)
+        text = scene % ",".join(e % (sec, nsec, x, y, z, x, y, z + dz) for e, (x, y, z) in zip(entities, here))
+        out.raw_json("/plan/vehicles", "foxglove.SceneUpdate", text, t_ns)
     _write_formation_events(out, plan)
 
 

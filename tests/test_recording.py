@@ -126,7 +126,8 @@ def test_a_plan_file_holds_foxglove_viewable_content(tmp_path):
     (_, doc), = messages["/plan"]
     assert doc == {**plan.to_json(), "assignment": [0, 1, 2]}
 
-    # One entity per vehicle: its path as a LINE_STRIP in the world frame, from start to goal.
+    # One entity per vehicle: its path as a LINE_STRIP in the world frame, from start to goal
+    # (drawings are written to 0.1 mm: recording._Template).
     (_, scene), = messages["/plan/paths"]
     paths = {e["id"]: e for e in scene["entities"]}
     assert set(paths) == {"path/uav1", "path/uav2", "path/uav3"}
@@ -136,8 +137,8 @@ def test_a_plan_file_holds_foxglove_viewable_content(tmp_path):
         (line,) = e["lines"]
         assert line["type"] == 0
         first, last = line["points"][0], line["points"][-1]
-        assert [first["x"], first["y"], first["z"]] == tr.position_m[0].tolist()
-        assert [last["x"], last["y"], last["z"]] == tr.position_m[-1].tolist()
+        assert [first["x"], first["y"], first["z"]] == pytest.approx(tr.position_m[0].tolist(), abs=0.5e-4)
+        assert [last["x"], last["y"], last["z"]] == pytest.approx(tr.position_m[-1].tolist(), abs=0.5e-4)
 
     # The timeline: 10 Hz, log time = plan time, every vehicle where the plan says it is then.
     poses = messages["/plan/poses"]
@@ -146,7 +147,7 @@ def test_a_plan_file_holds_foxglove_viewable_content(tmp_path):
     assert msg["timestamp"] == {"sec": 2, "nsec": 0}
     for pose, tr in zip(msg["poses"], plan.trajectories):
         p = tr.sample(2.0)[0]
-        assert [pose["position"][a] for a in "xyz"] == pytest.approx(p.tolist(), abs=1e-12)
+        assert [pose["position"][a] for a in "xyz"] == pytest.approx(p.tolist(), abs=0.5e-4)
     assert len(messages["/plan/vehicles"]) == len(poses)
 
 

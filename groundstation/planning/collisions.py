@@ -244,21 +244,34 @@ def closest_approach_per_vehicle(p: np.ndarray, v: np.ndarray, a: np.ndarray, st
     """For each vehicle, the closest approach to any other (distance, other index, time).
 
     Only pairs within ``search_radius_m`` are examined; vehicles with no neighbour that close
-    get ``inf`` and index -1.
+    get ``inf`` and index -1. Exact distances are computed only for segments that could be a
+    vehicle's closest: a segment whose lower bound ``||E(p_i - p_j)|| - m_i - m_j`` exceeds the
+    smallest sampled distance of both its vehicles cannot be (as in ``closest_approach``). Of
+    equal distances the first pair segment found is kept.
     """
     N = p.shape[0]
     best_d = np.full(N, np.inf)
     best_j = np.full(N, -1)
     best_t = np.zeros(N)
-    i, j, k = candidate_pair_segments(p, v, step_s, search_radius_m, scale)
-    if i.size:
-        dist, tau = pair_segment_distances(p, v, a, step_s, i, j, k, scale)
-        t = k * step_s + tau
-        order = np.argsort(-dist)  # ascending assignment last wins -> smallest distance kept
-        for idx in order:
-            for me, other in ((i[idx], j[idx]), (j[idx], i[idx])):
-                if dist[idx] < best_d[me]:
-                    best_d[me], best_j[me], best_t[me] = dist[idx], other, t[idx]
+    motion = segment_motion_bound(p, v, step_s, scale)
+    i, j, k = candidate_pair_segments(p, v, step_s, search_radius_m, scale, motion)
+    if not i.size:
+        return best_d, best_j, best_t
+    start = np.linalg.norm((p[i, k] - p[j, k]) * scale, axis=1)
+    end = np.linalg.norm((p[i, k + 1] - p[j, k + 1]) * scale, axis=1)
+    sampled = np.full(N, np.inf)  # an upper bound on each vehicle's closest approach
+    np.minimum.at(sampled, i, np.minimum(start, end))
+    np.minimum.at(sampled, j, np.minimum(start, end))
+    need = start - motion[i, k] - motion[j, k] <= np.maximum(sampled[i], sampled[j])
+    i, j, k = i[need], j[need], k[need]
+    dist, tau = pair_segment_distances(p, v, a, step_s, i, j, k, scale)
+    me = np.concatenate([i, j])
+    other = np.concatenate([j, i])
+    d2 = np.concatenate([dist, dist])
+    t2 = np.concatenate([k * step_s + tau] * 2)
+    order = np.lexsort((np.arange(me.size), d2, me))  # per vehicle, smallest distance first
+    first = order[np.r_[True, me[order][1:] != me[order][:-1]]]
+    best_d[me[first]], best_j[me[first]], best_t[me[first]] = d2[first], other[first], t2[first]
     return best_d, best_j, best_t
 
 
