@@ -6,6 +6,8 @@ exceptions and mapped to exit codes by ``groundstation.cli.main``.
 
 from __future__ import annotations
 
+from groundstation.show import Show
+
 
 def _progress_printer():
     """Per-SCP-iteration progress line on stderr (iteration, objective, worst violation, rho, time)."""
@@ -39,6 +41,7 @@ def plan_command(mission_files, output: str | None, solver: str = "osqp", as_jso
     from groundstation.errors import InputError, MissionError
     from groundstation.executors import open_executor
     from groundstation.planning.batch import PlanOptions, Progress, plan_all
+    from groundstation.recording import write_plan_mcap
     from groundstation.show import load_mission_or_show
 
     files = [mission_files] if isinstance(mission_files, str) else list(mission_files)
@@ -73,7 +76,7 @@ def plan_command(mission_files, output: str | None, solver: str = "osqp", as_jso
     try:
         for f, item in zip(files, items):
             print(_describe(f, item, solver, batch), file=sys.stderr, flush=True)
-        single_mission = not batch and not hasattr(items[0], "formations")
+        single_mission = not batch and not isinstance(items[0], Show)
         progress = Progress(iteration=_progress_printer(), probe=_probe_printer()) if single_mission else None
         outcomes = plan_all(files, items, options, executor, on_result=_leg_printer(files, items),
                             progress=progress)
@@ -85,19 +88,13 @@ def plan_command(mission_files, output: str | None, solver: str = "osqp", as_jso
               file=sys.stderr)
     for outcome, target in zip(outcomes, targets):
         if outcome.plan is not None:
-            write_plan_mcap_file(target, outcome.plan)
+            write_plan_mcap(target, outcome.plan)
     if not batch:
         outcome = outcomes[0]
         if outcome.error is not None:
             raise outcome.error
         return _print_one(outcome.plan, targets[0], solver, as_json)
     return _print_batch(outcomes, targets, as_json)
-
-
-def write_plan_mcap_file(path, plan) -> None:
-    from groundstation.recording import write_plan_mcap
-
-    write_plan_mcap(path, plan)
 
 
 def _probe_printer():
@@ -113,7 +110,7 @@ def _probe_printer():
 
 def _describe(source: str, item, solver: str, batch: bool) -> str:
     where = f"{source}: " if batch else ""
-    if hasattr(item, "formations"):
+    if isinstance(item, Show):
         timing = ", ".join(f"{f.name} ({'auto' if f.auto else f'{f.transition_s:g} s'}"
                            f"{f' + {f.hold_s:g} s' if f.hold_s else ''})" for f in item.formations)
         return (f"{where}planning show {item.name}: {len(item.vehicles)} vehicles, {len(item.formations)} "
@@ -128,10 +125,10 @@ def _leg_printer(files, items):
 
     def show(index: int, result) -> None:
         item = items[index]
-        if len(items) == 1 and not hasattr(item, "formations"):
+        if len(items) == 1 and not isinstance(item, Show):
             return  # a single mission: the per-iteration lines said it all
         head = f"{files[index]}: " if len(items) > 1 else ""
-        if hasattr(item, "formations"):
+        if isinstance(item, Show):
             f = result.key[1]
             head += f"  leg {f + 1}/{len(item.formations)} to {item.formations[f].name!r}: "
         if result.plan is None:
@@ -226,7 +223,7 @@ def _print_batch(outcomes, targets, as_json: bool) -> int:
     rows = []
     for outcome, target in zip(outcomes, targets):
         item = outcome.item
-        row = {"source": outcome.source, "name": item.name, "kind": "show" if hasattr(item, "formations") else "mission",
+        row = {"source": outcome.source, "name": item.name, "kind": "show" if isinstance(item, Show) else "mission",
                "vehicles": len(item.vehicles), "plan_file": None, "ok": outcome.plan is not None,
                "method": None, "duration_s": None, "iterations": None, "effort": None,
                "min_separation_m": None, "solve_time_s": outcome.seconds,

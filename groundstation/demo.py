@@ -30,7 +30,7 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
     from groundstation.planning.batch import PlanOptions, plan_one
     from groundstation.recording import write_plan_mcap
     from groundstation.replay import replay_file
-    from groundstation.show import load_mission_or_show
+    from groundstation.show import Show, load_mission_or_show
 
     err = out if out is not None else sys.stderr
 
@@ -49,7 +49,7 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
 
     t_start = time.monotonic()
     mission = load_mission_or_show(mission_path)
-    if hasattr(mission, "formations"):
+    if isinstance(mission, Show):
         say(f"planning show {mission.name}: {len(mission.vehicles)} vehicles, "
             f"{len(mission.formations)} formations ({', '.join(f.name for f in mission.formations)})")
     else:
