@@ -8,10 +8,7 @@ Progress goes to stderr, results to stdout.
 
 from __future__ import annotations
 
-import os
 import sys
-
-os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 everywhere; must be set before pymavlink loads
 
 import click
 
@@ -255,7 +252,7 @@ def demo(mission_arg, output_dir, autopilot, mission_file, instance_base, host, 
 def sim(mission_file, autopilot, num_vehicles, loss, latency_ms, silence, signing_key, ekf_delay, gcs_failsafe,
         ekf_origin, params, instance_base, seed, duration, host, as_json) -> None:
     """Run loopback vehicles that behave like PX4 or ArduCopter SITLs, landed, until Ctrl-C."""
-    from groundstation.mavlink.sim import sim_command
+    from groundstation.sim.fleet import sim_command
 
     sys.exit(sim_command(mission_file, autopilot=autopilot, vehicles=num_vehicles, loss=loss,
                          latency_ms=latency_ms, silence=silence, signing_key_file=signing_key,

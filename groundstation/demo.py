@@ -26,7 +26,7 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
     from groundstation.executors import open_executor
     from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
     from groundstation.mavlink.recorder_process import RecorderProcess
-    from groundstation.mavlink.sim import SimFleet
+    from groundstation.sim.fleet import SimFleet
     from groundstation.planning.batch import PlanOptions, plan_one
     from groundstation.recording import write_plan_mcap
     from groundstation.replay import replay_file

@@ -18,7 +18,6 @@ QGroundControl or MAVProxy can watch.
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass, field
 
@@ -262,8 +261,7 @@ def flown_tracks(flight: Flight) -> dict[str, Track]:
     mission has an ``origin``. Vehicles without raw frames (``--backend mavsdk``) use the decoded
     positions the recorder wrote (``/vehicles/<id>/state``, decimated).
     """
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+    from groundstation.wire import mavlink2
 
     from groundstation.mavlink.fleet import GeoPoint
     from groundstation.mavlink.setpoints import FrameTransform
@@ -466,7 +464,6 @@ def plot_flight(flight: Flight, report: ReplayReport, path) -> None:
 def resend(flight: Flight, url: str, speed: float = 1.0, progress=None) -> int:
     """Re-send every recorded rx frame (all vehicles, in recorded order) to ``url`` in real time
     divided by ``speed``. Returns how many frames were sent."""
-    os.environ.setdefault("MAVLINK20", "1")
     from groundstation.mavlink.link import Link
 
     if speed <= 0:

@@ -40,7 +40,6 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-os.environ.setdefault("MAVLINK20", "1")
 
 from groundstation.mavlink.fleet import Fleet, FlightOptions, fly, resolve_links  # noqa: E402
 from groundstation.mavlink.recorder_process import RecorderProcess  # noqa: E402

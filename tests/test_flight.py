@@ -23,7 +23,7 @@ import pytest
 from groundstation.errors import FlightAborted
 from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
 from groundstation.mavlink.setpoints import FleetSampler, FrameTransform
-from groundstation.mavlink.sim import SimFleet
+from groundstation.sim.fleet import SimFleet
 from groundstation.mission import Mission, Origin, Vehicle
 from groundstation.recording import FlightRecorder, read_flight, write_plan_mcap
 from groundstation.trajectory import Plan, Trajectory
@@ -232,7 +232,7 @@ def test_silent_vehicle_makes_the_others_hold_and_land_and_upload_exits_4(tmp_pa
     landing = {e.vehicle_id for e in flight.events if e.kind == "land" and e.t_ns > t_abort}
     assert landing == set(others)
     # between the abort and the landing, the others were sent holds: position setpoints at rest
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+    from groundstation.wire import mavlink2
 
     parser = mavlink2.MAVLink(None)
     held = 0

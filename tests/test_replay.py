@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
-from groundstation.mavlink.sim import SimFleet
+from groundstation.sim.fleet import SimFleet
 from groundstation.mission import Mission, Origin, Vehicle
 from groundstation.recording import FlightRecorder, read_flight
 from groundstation.replay import analyse_flight, resend
@@ -129,7 +129,7 @@ def test_replay_of_an_aborted_flight_names_the_reason(tmp_path):
 def test_replay_to_a_udp_viewer_resends_the_vehicle_frames(recorded):
     import threading
 
-    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+    from groundstation.wire import mavlink2
 
     path, flown = recorded
     flight = read_flight(path)

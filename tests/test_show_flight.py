@@ -18,7 +18,7 @@ import pytest
 
 from groundstation.errors import FlightAborted
 from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
-from groundstation.mavlink.sim import SimFleet
+from groundstation.sim.fleet import SimFleet
 from groundstation.mission import Mission, Vehicle
 from groundstation.recording import read_flight
 from groundstation.show import load_show

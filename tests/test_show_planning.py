@@ -27,7 +27,7 @@ from groundstation.errors import InfeasibleError
 from groundstation.executors import InProcess, LocalPool
 from groundstation.mission import Limits
 from groundstation.planning import plan_mission
-from groundstation.planning.batch import PlanOptions, plan_all, plan_one
+from groundstation.planning.batch import PlanOptions, plan_one
 from groundstation.planning.show import show_legs
 from groundstation.planning.verify import verify_plan
 from groundstation.plots import plan_figure

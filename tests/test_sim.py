@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 
-os.environ["MAVLINK20"] = "1"
 
 import functools
 import itertools
@@ -24,13 +23,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pymavlink import mavutil
+from groundstation.wire import mavutil
 
 from groundstation import geo
-from groundstation.mavlink.sim import DEFAULT_ORIGIN, SimFleet
-from groundstation.mavlink.sim_firmware import (
+from groundstation.sim.fleet import DEFAULT_ORIGIN, SimFleet
+from groundstation.sim.firmware import (
     AC_GUIDED, AC_LAND, AC_STABILIZE, PX4_AUTO, PX4_AUTO_LAND, PX4_AUTO_LOITER, PX4_OFFBOARD, px4_custom_mode)
-from groundstation.mavlink.signing_key import load_signing_key
+from groundstation.signing_key import load_signing_key
 from groundstation.mission import Limits, Mission, Origin, Vehicle, load_mission
 
 ML = mavutil.mavlink
@@ -362,8 +361,8 @@ def test_controller_follows_a_consistent_trajectory_exactly_and_respects_the_lim
     """Pure dynamics (no sockets): p+v+a of a trajectory of the plan's own form is tracked to
     round-off; a far position-only setpoint is flown at the velocity limit with the acceleration
     limit, per axis; the takeoff profile arrives at rest without overshoot."""
-    from groundstation.mavlink.sim_dynamics import FleetDynamics
-    from groundstation.mavlink.sim_vehicle import trapezoid_step
+    from groundstation.sim.dynamics import FleetDynamics
+    from groundstation.sim.vehicle import trapezoid_step
 
     dt = 0.01
     d = FleetDynamics([[0, 0, -1], [0, 0, -1]], velocity_max_mps=[2.0, 3.0, 1.0], acceleration_max_mps2=4.0,

@@ -1,8 +1,5 @@
-"""Everything that touches a MAVLink link: dialects, links, the fleet runner, the loopback simulator.
+"""The real MAVLink edge: links and signing, the autopilot dialects, the flight as phases,
+telemetry into vehicle state, the setpoint stream, the MAVSDK backend (docs/architecture.md).
 
-MAVLink 2 everywhere: ``MAVLINK20`` is set here, before any submodule imports pymavlink.
+pymavlink is imported through ``groundstation.wire`` (MAVLink 2 everywhere).
 """
-
-import os
-
-os.environ["MAVLINK20"] = "1"

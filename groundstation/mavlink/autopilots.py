@@ -31,12 +31,9 @@ References (read, not guessed):
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+from groundstation.wire import mavlink2  # noqa: E402
 
 from groundstation.errors import FlightAborted  # noqa: E402
 

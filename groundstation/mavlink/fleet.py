@@ -21,7 +21,6 @@ runs the steps, sends commands through the loop and shows status.
 from __future__ import annotations
 
 import math
-import os
 import signal
 import sys
 import threading
@@ -31,9 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+from groundstation.wire import mavlink2  # noqa: E402
 
 from groundstation.errors import FlightAborted, InputError  # noqa: E402
 from groundstation.mavlink.autopilots import (  # noqa: E402
@@ -1365,7 +1362,7 @@ def upload_command(plan_file: str, *, connect=(), sysid=(), autopilot_ports: str
                           parse_assignments(sysid, "--sysid", int), autopilot_ports, instance_base, host)
     key = None
     if signing_key_file is not None:
-        from groundstation.mavlink.signing_key import load_signing_key
+        from groundstation.signing_key import load_signing_key
 
         key = load_signing_key(signing_key_file)
     recorder = RecorderProcess(record, plan) if record else None

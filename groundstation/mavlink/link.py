@@ -29,9 +29,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
-os.environ.setdefault("MAVLINK20", "1")
-
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+from groundstation.wire import mavlink2  # noqa: E402
 
 from groundstation.endpoints import Endpoint, parse_url  # noqa: E402,F401 (parse_url: re-exported)
 from groundstation.errors import InputError  # noqa: E402

@@ -22,13 +22,11 @@ are recorded as usual).
 from __future__ import annotations
 
 import math
-import os
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
-
 import numpy as np  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402
+
+from groundstation.wire import mavlink2 as M  # noqa: E402
 
 from groundstation.errors import FlightAborted, InputError  # noqa: E402
 from groundstation.mavlink.autopilots import PX4, Command  # noqa: E402

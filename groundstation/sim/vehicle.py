@@ -20,9 +20,7 @@ moves the bytes and injects link faults.
 
 from __future__ import annotations
 
-import os
 
-os.environ["MAVLINK20"] = "1"
 
 import math
 import struct
@@ -31,14 +29,14 @@ from enum import Enum
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
-from pymavlink import mavutil
+from groundstation.wire import mavutil
 
 from groundstation import geo
-from groundstation.mavlink import sim_telemetry
-from groundstation.mavlink.sim_dynamics import FleetDynamics
+from groundstation.sim import telemetry as sim_telemetry
+from groundstation.sim.dynamics import FleetDynamics
 
 if TYPE_CHECKING:
-    from groundstation.mavlink.sim_firmware import Firmware
+    from groundstation.sim.firmware import Firmware
 
 ML = mavutil.mavlink
 

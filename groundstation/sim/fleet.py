@@ -19,9 +19,7 @@ system id ``k + 1``, component 1. docs/sim.md describes what each dialect models
 
 from __future__ import annotations
 
-import os
 
-os.environ["MAVLINK20"] = "1"
 
 import heapq
 import json
@@ -40,10 +38,10 @@ import numpy as np
 
 from groundstation import geo
 from groundstation.errors import InputError
-from groundstation.mavlink.sim_dynamics import ControllerGains, FleetDynamics
-from groundstation.mavlink.sim_firmware import FIRMWARES
-from groundstation.mavlink.sim_transport import TcpServerLink, UdpLink
-from groundstation.mavlink.sim_vehicle import SimVehicle
+from groundstation.sim.dynamics import ControllerGains, FleetDynamics
+from groundstation.sim.firmware import FIRMWARES
+from groundstation.sim.transport import TcpServerLink, UdpLink
+from groundstation.sim.vehicle import SimVehicle
 from groundstation.mission import (DEFAULT_ACCELERATION_MAX_MPS2, DEFAULT_VELOCITY_MAX_MPS, Mission,
                                    Origin)
 from groundstation.show import Show
@@ -600,7 +598,7 @@ def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: i
         mission = load_mission_or_show(mission_file)  # a show's fleet stands below its start points
     key = None
     if signing_key_file is not None:
-        from groundstation.mavlink.signing_key import load_signing_key
+        from groundstation.signing_key import load_signing_key
 
         key = load_signing_key(signing_key_file)
     overrides = parse_params(params)

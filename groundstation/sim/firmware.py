@@ -14,19 +14,17 @@ MAVLink parameter protocol, and ``gs sim --param NAME=VALUE`` overrides them at 
 
 from __future__ import annotations
 
-import os
 
-os.environ["MAVLINK20"] = "1"
 
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from pymavlink import mavutil
+from groundstation.wire import mavutil
 
 from groundstation import geo
-from groundstation.mavlink import sim_telemetry
-from groundstation.mavlink.sim_vehicle import Behaviour, Command, Setpoint
+from groundstation.sim import telemetry as sim_telemetry
+from groundstation.sim.vehicle import Behaviour, Command, Setpoint
 
 ML = mavutil.mavlink
 

@@ -9,14 +9,12 @@ WGS-84 conversion (``fleet.geodetic(row)``, one vectorised pymap3d call for all 
 
 from __future__ import annotations
 
-import os
 
-os.environ["MAVLINK20"] = "1"
 
 import math
 
 import numpy as np
-from pymavlink import mavutil
+from groundstation.wire import mavutil
 
 ML = mavutil.mavlink
 
