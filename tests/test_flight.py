@@ -10,12 +10,9 @@ subprocess where the behaviour under test is the command's (exit codes, signals,
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,81 +23,10 @@ from groundstation.mavlink.setpoints import FleetSampler, FrameTransform
 from groundstation.sim.fleet import SimFleet
 from groundstation.mission import Mission, Origin, Vehicle
 from groundstation.recording import FlightRecorder, read_flight, write_plan_mcap
-from groundstation.trajectory import Plan, Trajectory
+from groundstation.trajectory import Plan
 
-REPO = Path(__file__).resolve().parent.parent
-RADIUS_M = 0.6
-LANE_M = 0.8  # neighbouring lanes: the plan's closest approach is exactly this
-#: How far the loopback sim's tracking may take two vehicles inside their planned separation.
-SIM_TRACKING_TOLERANCE_M = 0.1
-ORIGIN = Origin(47.3977, 8.5456, 488.0)
-#: The flights' loopback address: DESIGN.md's ports, apart from anything else on 127.0.0.1 (a
-#: `gs demo`, a benchmark or another test run on a shared machine); `gs sim/upload/demo --host`.
-HOST = "127.0.0.8"
-
-
-def rest_to_rest(vehicle_id: str, start, goal, duration_s: float, step_s: float = 0.1) -> Trajectory:
-    """Exact rest-to-rest profile: still for one step, accelerate, decelerate, still (a_0 = a_K = 0)."""
-    K = int(round(duration_s / step_s))
-    m = (K - 2) // 2
-    d = np.asarray(goal, float) - np.asarray(start, float)
-    a = np.zeros((K, 3))
-    a[1:1 + m] = d / (m * step_s) ** 2
-    a[1 + m:1 + 2 * m] = -d / (m * step_s) ** 2
-    return Trajectory.from_accelerations(vehicle_id, start, a, step_s)
-
-
-def lanes_plan(duration_s: float = 3.0, z_m: float = 1.2) -> Plan:
-    """uav1/uav3 fly east, uav2/uav4 west, in lanes y = -1.2, -0.4, 0.4, 1.2."""
-    ys = [-1.2, -0.4, 0.4, 1.2]
-    ends = [((-2.0, y, z_m), (2.0, y, z_m)) if i % 2 == 0 else ((2.0, y, z_m), (-2.0, y, z_m))
-            for i, y in enumerate(ys)]
-    vehicles = tuple(Vehicle(f"uav{i + 1}", np.array(s), np.array(g)) for i, (s, g) in enumerate(ends))
-    mission = Mission("lanes-4", duration_s, RADIUS_M, vehicles, step_s=0.1, origin=ORIGIN)
-    return Plan(mission, [rest_to_rest(v.id, v.start_m, v.goal_m, duration_s) for v in vehicles])
-
-
-FAST = dict(start_lead_s=1.5, settle_s=0.5, status="off")
-
-
-def env() -> dict:
-    e = dict(os.environ)
-    e["PYTHONPATH"] = str(REPO) + os.pathsep + e.get("PYTHONPATH", "")
-    return e
-
-
-def gs(*args) -> list[str]:
-    return [sys.executable, "-m", "groundstation", *map(str, args)]
-
-
-def free_base(preferred: int, autopilot: str = "px4", count: int = 4) -> int:
-    """An instance range whose ports are free now: ``preferred`` unless another test run (of this
-    or another suite) holds one of them, else the next free range (system ids stay <= 254)."""
-    import socket
-
-    def free(base: int) -> bool:
-        for k in range(base, base + count):
-            for kind, port in ((socket.SOCK_DGRAM, 14540 + k), (socket.SOCK_DGRAM, 14580 + k),
-                               (socket.SOCK_STREAM, 5760 + 10 * k)):
-                if autopilot == "px4" and kind == socket.SOCK_STREAM:
-                    continue
-                if autopilot == "ardupilot" and kind == socket.SOCK_DGRAM:
-                    continue
-                with socket.socket(socket.AF_INET, kind) as s:
-                    try:
-                        s.bind((HOST, port))
-                    except OSError:
-                        return False
-        return True
-
-    for base in [preferred, *range(preferred + count, 250 - count, count), *range(0, preferred, count)]:
-        if free(base):
-            return base
-    raise RuntimeError("no free instance range")
-
-
-def landed(sim: SimFleet, ids) -> bool:
-    return all(s.landed_state == 1 for s in sim.snapshot() if s.vehicle_id in ids)
+from support.flying import (FAST, HOST, ORIGIN, RADIUS_M, REPO, SIM_TRACKING_TOLERANCE_M, env,  # noqa: E402
+                            free_base, gs, landed, lanes_plan)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -23,8 +23,7 @@ from groundstation.recording import FlightRecorder, read_flight
 from groundstation.replay import analyse_flight, resend
 from groundstation.trajectory import Plan, Trajectory
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_flight import HOST, free_base  # noqa: E402
+from support.flying import HOST, free_base  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 LANE_M = 0.8

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -24,8 +23,7 @@ from groundstation.recording import read_flight
 from groundstation.show import load_show
 from groundstation.trajectory import Plan
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_flight import HOST, ORIGIN, env, free_base, gs, rest_to_rest  # noqa: E402
+from support.flying import HOST, ORIGIN, env, free_base, gs, rest_to_rest  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 DEMO_SHOW = REPO / "missions" / "show_demo.yaml"

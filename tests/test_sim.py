@@ -8,7 +8,6 @@ ids never collide.
 
 from __future__ import annotations
 
-import os
 
 
 import functools

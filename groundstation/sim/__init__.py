@@ -4,3 +4,7 @@ It talks to the rest of the product only through MAVLink bytes on its sockets an
 (or show) it stands its fleet on, as a real SITL would; it imports nothing of the flight code
 (``groundstation.mavlink``), nor the flight code anything of it (docs/architecture.md).
 """
+
+from groundstation.sim.fleet import SimFleet, sim_command
+
+__all__ = ["SimFleet", "sim_command"]
