@@ -21,7 +21,7 @@ from groundstation.errors import MissionError
 from groundstation.mission import MAX_PLAN_SAMPLES, MAX_VEHICLE_STEPS, load_mission
 from groundstation.show import Show, load_mission_or_show, load_show, show_from_dict, show_to_dict
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SHOWS = sorted((REPO / "missions").glob("show_*.yaml"))
 
 # A valid show; the bad cases below each change one thing in it.

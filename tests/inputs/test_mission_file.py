@@ -1,15 +1,8 @@
-"""Mission files: what a user gets for good and bad input.
-
-A bad mission stops with one ``MissionError`` that names the field path and the YAML line (exit 2);
-every mission shipped in missions/ loads; a mission survives the dict round trip used by plan files;
-the reachability bound names the vehicle that cannot make it in time.
-"""
+"""A mission file, read and checked: every field, the defaults, and one message naming the field and
+the YAML line for each bad input (exit 2 through ``gs plan``)."""
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import json
 import math
 import os
 import subprocess
@@ -20,6 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support.missions import BASE, line_of, load_error, variant, write  # noqa: E402
 
 from groundstation.errors import MissionError
 from groundstation.mission import (
@@ -28,71 +22,14 @@ from groundstation.mission import (
     DEFAULT_STEP_S,
     DEFAULT_VELOCITY_MAX_MPS,
     Cylinder,
-    Mission,
     Sphere,
     load_mission,
     mission_from_dict,
     mission_to_dict,
 )
-from groundstation.planning.feasibility import max_rest_to_rest_distance_m, reachability_problems
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 MISSIONS = sorted(p for p in (REPO / "missions").glob("*.yaml") if not p.name.startswith("show_"))
-
-# A valid mission; the bad cases below each change one thing in it.
-BASE = """\
-# a valid mission
-name: base
-duration_s: 8.0
-step_s: 0.1
-avoidance:
-  radius_m: 0.5
-  vertical_scale: 1.0
-limits:
-  position_min_m: [-5, -5, 0.3]
-  position_max_m: [5, 5, 4]
-  velocity_max_mps: 3.0
-  acceleration_max_mps2: [5, 5, 4]
-  jerk_max_mps3: 40.0
-obstacles:
-  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}
-  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}
-origin: {lat_deg: 47.3977, lon_deg: 8.5456, alt_m: 488.0}
-assign_goals: false
-vehicles:
-  - id: uav1
-    start_m: [-3, 0, 1.5]
-    goal_m: [3, 0, 1.5]
-    connection: udpin:127.0.0.1:14540
-  - id: uav2
-    start_m: [0, -3, 1.5]
-    goal_m: [0, -2, 2.5]
-"""
-
-
-def write(tmp_path: Path, text: str, name: str = "mission.yaml") -> Path:
-    path = tmp_path / name
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
-def line_of(text: str, snippet: str, occurrence: int = 1) -> int:
-    """1-based line of the ``occurrence``-th line containing ``snippet`` (computed from the text,
-    independently of the loader)."""
-    hits = [i + 1 for i, line in enumerate(text.splitlines()) if snippet in line]
-    assert len(hits) >= occurrence, f"{snippet!r} not in the test YAML"
-    return hits[occurrence - 1]
-
-
-def variant(old: str, new: str, base: str = BASE) -> str:
-    assert base.count(old) == 1, f"{old!r} must occur once in the base mission"
-    return base.replace(old, new)
-
-
-def load_error(tmp_path: Path, text: str) -> MissionError:
-    with pytest.raises(MissionError) as info:
-        load_mission(write(tmp_path, text))
-    return info.value
 
 
 def test_base_mission_loads_with_every_field(tmp_path):
@@ -389,161 +326,3 @@ def test_every_bad_input_class_exits_2_naming_the_field(tmp_path, capsys, label,
     assert not (tmp_path / "out.mcap").exists()
 
 
-# ---------------------------------------------------------------------------------------------
-# The shipped missions
-# ---------------------------------------------------------------------------------------------
-
-def test_the_missions_folder_has_every_experiment():
-    names = {p.name for p in MISSIONS}
-    expected = {"exp1_perpendicular_3.yaml", "exp2_perpendicular_diagonal_4.yaml",
-                "exp3_plane_crossing_4.yaml", "exp4_planar_crossing_4.yaml", "exp5_formation.yaml",
-                "radius_0.5.yaml", "radius_1.5.yaml", "radius_2.5.yaml", "non_intersecting.yaml",
-                "swap_16.yaml", "swap_64.yaml", "random_32.yaml", "demo.yaml"}
-    assert expected <= names
-
-
-@pytest.mark.parametrize("path", MISSIONS, ids=[p.name for p in MISSIONS])
-def test_every_shipped_mission_loads_and_is_reachable(path):
-    m = load_mission(path)
-    assert reachability_problems(m) == []
-    assert m.limits.has_workspace  # every shipped mission states its box
-    round_trip = mission_from_dict(json.loads(json.dumps(mission_to_dict(m))))
-    assert_same_mission(round_trip, m)
-
-
-def test_demo_mission_is_as_documented():
-    m = load_mission(REPO / "missions" / "demo.yaml")
-    assert len(m.vehicles) == 5 and m.radius_m == 0.6 and m.duration_s == 8.0 and m.step_s == 0.1
-    assert all(v.connection is None for v in m.vehicles)
-    assert (m.origin.lat_deg, m.origin.lon_deg, m.origin.alt_m) == (47.3977, 8.5456, 488.0)
-    margin = 0.5
-    pts = np.vstack([m.starts_m, m.goals_m])
-    assert np.all(pts >= m.limits.position_min_m + margin) and np.all(pts <= m.limits.position_max_m - margin)
-
-
-@pytest.mark.parametrize("n,radius", [(16, 4.0), (64, 8.0)])
-def test_swaps_are_exact_antipodal_circles(n, radius):
-    m = load_mission(REPO / "missions" / f"swap_{n}.yaml")
-    assert len(m.vehicles) == n and m.radius_m == 0.5
-    np.testing.assert_array_equal(m.goals_m[:, :2], -m.starts_m[:, :2])
-    np.testing.assert_allclose(np.linalg.norm(m.starts_m[:, :2], axis=1), radius, atol=1e-5)
-    np.testing.assert_array_equal(m.starts_m[:, 2], 2.0)
-
-
-def test_random_32_keeps_starts_and_goals_1_5_R_apart():
-    m = load_mission(REPO / "missions" / "random_32.yaml")
-    assert len(m.vehicles) == 32
-    for pts in (m.starts_m, m.goals_m):
-        d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(32) * 1e9
-        assert d.min() >= 1.5 * m.radius_m
-
-
-def test_radius_study_differs_only_in_R():
-    ms = [load_mission(REPO / "missions" / f"radius_{r}.yaml") for r in ("0.5", "1.5", "2.5")]
-    assert [m.radius_m for m in ms] == [0.5, 1.5, 2.5]
-    for m in ms[1:]:
-        np.testing.assert_array_equal(m.starts_m, ms[0].starts_m)
-        np.testing.assert_array_equal(m.goals_m, ms[0].goals_m)
-
-
-def test_non_intersecting_baselines_stay_R_apart():
-    m = load_mission(REPO / "missions" / "non_intersecting.yaml")
-    s = np.linspace(0, 1, 401)[:, None]
-    lines = [v.start_m + s * (v.goal_m - v.start_m) for v in m.vehicles]
-    for i in range(len(lines)):
-        for j in range(i + 1, len(lines)):
-            gap = np.linalg.norm(lines[i][:, None] - lines[j][None], axis=2).min()
-            assert gap > m.radius_m
-
-
-def test_generator_script_reproduces_the_generated_missions():
-    spec = importlib.util.spec_from_file_location("make_missions", REPO / "scripts" / "make_missions.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    for filename, text in module.generate().items():
-        assert (REPO / "missions" / filename).read_text(encoding="utf-8") == text, filename
-
-
-# ---------------------------------------------------------------------------------------------
-# Round trip through the plan file's mission dict
-# ---------------------------------------------------------------------------------------------
-
-def assert_same_mission(a: Mission, b: Mission) -> None:
-    assert (a.name, a.duration_s, a.step_s, a.radius_m, a.vertical_scale, a.assign_goals) == \
-           (b.name, b.duration_s, b.step_s, b.radius_m, b.vertical_scale, b.assign_goals)
-    for f in ("position_min_m", "position_max_m", "velocity_max_mps", "acceleration_max_mps2", "jerk_max_mps3"):
-        np.testing.assert_array_equal(getattr(a.limits, f), getattr(b.limits, f))
-    assert a.origin == b.origin
-    assert len(a.obstacles) == len(b.obstacles)
-    for oa, ob in zip(a.obstacles, b.obstacles):
-        assert type(oa) is type(ob) and oa.radius_m == ob.radius_m
-        np.testing.assert_array_equal(oa.center_m, ob.center_m)
-        if isinstance(oa, Cylinder):
-            assert (oa.z_min_m, oa.z_max_m) == (ob.z_min_m, ob.z_max_m)
-    assert [(v.id, v.connection) for v in a.vehicles] == [(v.id, v.connection) for v in b.vehicles]
-    np.testing.assert_array_equal(a.starts_m, b.starts_m)
-    np.testing.assert_array_equal(a.goals_m, b.goals_m)
-
-
-def test_round_trip_keeps_every_field(tmp_path):
-    text = variant("assign_goals: false", "assign_goals: true")
-    text = variant("  vertical_scale: 1.0", "  vertical_scale: 1.5", text)
-    text = variant("  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}",
-                   "  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}\n"
-                   "  - cylinder: {center_m: [-3, 3], radius_m: 0.4}", text)
-    m = load_mission(write(tmp_path, text))
-    assert m.assign_goals and m.vertical_scale == 1.5 and m.obstacles[2].z_max_m == math.inf
-    d = mission_to_dict(m)
-    back = mission_from_dict(json.loads(json.dumps(d)))
-    assert_same_mission(back, m)
-    assert mission_to_dict(back) == d
-
-
-def test_round_trip_of_an_unbounded_mission():
-    m = mission_from_dict({"name": "open", "duration_s": 3.0, "avoidance": {"radius_m": 0.5},
-                           "vehicles": [{"id": "a", "start_m": [0, 0, 0], "goal_m": [1, 2, 3]}]})
-    back = mission_from_dict(mission_to_dict(m))
-    assert_same_mission(back, m)
-    assert not back.limits.has_workspace
-
-
-# ---------------------------------------------------------------------------------------------
-# Reachability
-# ---------------------------------------------------------------------------------------------
-
-def _one_vehicle(move_m, duration_s, step_s=0.1, vmax=3.0, amax=5.0, vid="uav2"):
-    return mission_from_dict({
-        "name": "reach", "duration_s": duration_s, "step_s": step_s, "avoidance": {"radius_m": 0.5},
-        "limits": {"velocity_max_mps": vmax, "acceleration_max_mps2": amax},
-        "vehicles": [{"id": "uav1", "start_m": [0, 0, 0], "goal_m": [0, 0, 0]},
-                     {"id": vid, "start_m": [5, 0, 0], "goal_m": [5 + move_m[0], move_m[1], move_m[2]]}]})
-
-
-def test_a_20_m_move_in_2_s_is_reported_with_vehicle_distance_and_bound():
-    problems = reachability_problems(_one_vehicle((20, 0, 0), 2.0))
-    # T' = 2 - 0.1 = 1.9 s > 2 vmax / amax = 1.2 s, so the bound is vmax (T' - vmax/amax) = 3.9 m
-    assert problems == ["vehicle uav2 must travel 20.0 m along x in 2.0 s but can cover at most 3.9 m "
-                        "(velocity_max_mps 3.0, acceleration_max_mps2 5.0)"]
-
-
-def test_a_feasible_mission_has_no_reachability_problems():
-    assert reachability_problems(_one_vehicle((3.8, -3.8, 3.8), 2.0)) == []
-
-
-def test_reachability_reports_each_axis_and_vehicle():
-    problems = reachability_problems(_one_vehicle((0, 0, 12.0), 4.1, vid="tall"))
-    assert len(problems) == 1 and "vehicle tall" in problems[0] and "along z" in problems[0]
-
-
-def test_triangle_profile_bound_when_vmax_is_never_reached():
-    # vmax 10, amax 2, T' = 3.9 s <= 2 vmax / amax: bound amax T'^2 / 4 = 7.605 m
-    assert math.isclose(max_rest_to_rest_distance_m(3.9, 10, 2), 7.605)
-    assert reachability_problems(_one_vehicle((7.6, 0, 0), 4.0, vmax=10, amax=2)) == []
-    problems = reachability_problems(_one_vehicle((7.7, 0, 0), 4.0, vmax=10, amax=2))
-    assert len(problems) == 1 and "at most 7.605 m" in problems[0]
-
-
-def test_the_first_interval_is_not_usable():
-    # In T = 2 s with h = 0.5, only 1.5 s can be used: bound 3 (1.5 - 0.6) = 2.7 m, not 4.2 m.
-    assert reachability_problems(_one_vehicle((2.7, 0, 0), 2.0, step_s=0.5)) == []
-    assert len(reachability_problems(_one_vehicle((3.0, 0, 0), 2.0, step_s=0.5))) == 1
