@@ -108,8 +108,11 @@ class RayCluster:
         try:
             ray.init(address=address, **kwargs)
         except (ConnectionError, RuntimeError, ValueError, SystemExit) as e:
-            raise InputError(f"--ray {address}: no Ray cluster answers there "
-                             f"({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+            first = str(e).splitlines()[0] if str(e) else type(e).__name__
+            if "token" in first.lower() and "authentication" in first.lower():
+                # Ray >= 2.5x clusters use token authentication by default (docs/shows.md, "Ray")
+                raise InputError(f"--ray {address}: the cluster refused this client ({first})") from None
+            raise InputError(f"--ray {address}: no Ray cluster answers there ({first})") from None
         self.parallel = max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     def run(self, fn, jobs, progress=None):

@@ -8,6 +8,7 @@ executor ran it (this process, forked workers, a real Ray cluster).
 from __future__ import annotations
 
 import itertools
+import secrets
 import json
 import os
 import shutil
@@ -189,7 +190,13 @@ def ray_cluster(tmp_path_factory):
     ray_bin = shutil.which("ray", path=os.path.dirname(sys.executable)) or shutil.which("ray")
     port = _free_port()
     temp = tmp_path_factory.mktemp("ray")
-    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0")
+    # Ray 2.5x and later start clusters with token authentication: the head and every client
+    # (our gs processes, which inherit os.environ) read the same token file
+    token = temp / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    saved = {k: os.environ.get(k) for k in ("RAY_AUTH_TOKEN_PATH", "RAY_USAGE_STATS_ENABLED")}
+    os.environ.update(RAY_AUTH_TOKEN_PATH=str(token), RAY_USAGE_STATS_ENABLED="0")
+    env = dict(os.environ)
     subprocess.run([ray_bin, "start", "--head", "--num-cpus", "2", "--port", str(port), "--node-ip-address",
                     "127.0.0.1", "--include-dashboard", "false", "--temp-dir", str(temp),
                     "--object-store-memory", str(200 * 1024 * 1024)],
@@ -198,6 +205,11 @@ def ray_cluster(tmp_path_factory):
         yield f"127.0.0.1:{port}"
     finally:
         subprocess.run([ray_bin, "stop", "--force"], capture_output=True, env=env, timeout=120)
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 def test_ray_tasks_give_the_plan_of_local_workers(ray_cluster, tmp_path):
