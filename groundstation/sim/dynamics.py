@@ -62,8 +62,15 @@ class FleetDynamics:
     hold NaN where a component is not used. ``armed`` (n,) gates thrust.
     """
 
-    def __init__(self, position_ned_m, *, velocity_max_mps, acceleration_max_mps2,
-                 ground_down_m=None, gains: ControllerGains = ControllerGains()):
+    def __init__(
+        self,
+        position_ned_m,
+        *,
+        velocity_max_mps,
+        acceleration_max_mps2,
+        ground_down_m=None,
+        gains: ControllerGains = ControllerGains(),
+    ):
         p = np.array(position_ned_m, dtype=float).reshape(-1, 3)
         n = p.shape[0]
         self.n = n
@@ -81,8 +88,9 @@ class FleetDynamics:
         self.armed = np.zeros(n, dtype=bool)
         self.v_max = _per_axis(velocity_max_mps, n)
         self.a_max = _per_axis(acceleration_max_mps2, n)
-        self.ground_down_m = (np.asarray(ground_down_m, dtype=float).reshape(n) if ground_down_m is not None
-                              else p[:, 2].copy())
+        self.ground_down_m = (
+            np.asarray(ground_down_m, dtype=float).reshape(n) if ground_down_m is not None else p[:, 2].copy()
+        )
         self.on_ground = self.p[:, 2] >= self.ground_down_m - 1e-3
         self._kp = np.array([gains.position_p_xy, gains.position_p_xy, gains.position_p_z])
         self._kv = np.array([gains.velocity_p_xy, gains.velocity_p_xy, gains.velocity_p_z])
@@ -137,8 +145,9 @@ class FleetDynamics:
     def _step_yaw(self, dt: float) -> None:
         g = self.gains
         has_yaw = ~np.isnan(self.yaw_sp)
-        err = np.where(has_yaw, np.remainder(np.where(has_yaw, self.yaw_sp, 0.0) - self.yaw + math.pi,
-                                             2 * math.pi) - math.pi, 0.0)
+        err = np.where(
+            has_yaw, np.remainder(np.where(has_yaw, self.yaw_sp, 0.0) - self.yaw + math.pi, 2 * math.pi) - math.pi, 0.0
+        )
         rate = np.where(has_yaw, g.yaw_p * err, 0.0)
         rate += np.where(np.isnan(self.yaw_rate_sp), 0.0, np.nan_to_num(self.yaw_rate_sp))
         np.clip(rate, -g.yaw_rate_max_rad_s, g.yaw_rate_max_rad_s, out=rate)

@@ -1,9 +1,9 @@
 """The loopback simulator: a fleet of MAVLink vehicles that behave like PX4 or ArduCopter SITLs.
 
 ``SimFleet`` runs every vehicle in ONE thread: a selector over all sockets, a fixed physics step
-(``physics_rate_hz``, default 100 Hz) for the whole fleet at once (``sim_dynamics``), a heap of
-due telemetry messages, and the fault injector (loss, latency, silence). It scales to a couple of
-hundred vehicles on one core. Use it in-process::
+(``physics_rate_hz``, default 100 Hz) for the whole fleet at once (``dynamics.FleetDynamics``),
+a heap of due telemetry messages (``streams``), and the fault injector (``faults``: loss,
+latency, silence). It scales to a couple of hundred vehicles on one core. Use it in-process::
 
     with SimFleet(mission, autopilot="px4") as fleet:      # starts a background thread
         url = fleet.endpoints()[0].url                     # "udpin:127.0.0.1:14540"
@@ -14,122 +14,41 @@ or from the command line (``gs sim``, ``sim_command``), which runs until Ctrl-C 
 
 Ports and ids (DESIGN.md): vehicle index ``k = instance_base + i``; PX4 sends to UDP
 127.0.0.1:(14540+k) (from an ephemeral port); ArduPilot listens on TCP 127.0.0.1:(5760+10 k);
-system id ``k + 1``, component 1. docs/sim.md describes what each dialect models.
+system id ``k + 1``, component 1. The dialect (``dialects.firmware_for``) opens the sockets and
+names the URLs; docs/sim.md describes what each dialect models.
 """
 
 from __future__ import annotations
 
-
-
-import heapq
+import functools
 import json
 import math
 import random
-import re
 import selectors
 import sys
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
 from groundstation import geo
 from groundstation.errors import InputError
-from groundstation.sim.dynamics import ControllerGains, FleetDynamics
-from groundstation.sim.firmware import FIRMWARES
-from groundstation.sim.transport import TcpServerLink, UdpLink
-from groundstation.sim.vehicle import SimVehicle
-from groundstation.mission import (DEFAULT_ACCELERATION_MAX_MPS2, DEFAULT_VELOCITY_MAX_MPS, Mission,
-                                   Origin)
+from groundstation.mission import Mission
 from groundstation.show import Show
+from groundstation.sim import handlers
+from groundstation.sim.dialects import firmware_for
+from groundstation.sim.dynamics import ControllerGains, FleetDynamics
+from groundstation.sim.faults import LinkFaults, Silence
+from groundstation.sim.geodesy import FleetGeodesy
+from groundstation.sim.layout import DEFAULT_ORIGIN, stand
+from groundstation.sim.streams import StreamScheduler
+from groundstation.sim.transport import Link
+from groundstation.sim.types import FleetStats, SimEndpoint, VehicleState
+from groundstation.sim.vehicle import SimVehicle
 
-#: PX4 SITL's default home, used when a mission has no ``origin``.
-DEFAULT_ORIGIN = Origin(lat_deg=47.397742, lon_deg=8.545594, alt_m=488.0)
-PX4_GCS_PORT = 14540
-ARDUPILOT_TCP_PORT = 5760
-#: default time until the position estimate is ready (arming refused before), per dialect
-DEFAULT_EKF_DELAY_S = {"px4": 0.0, "ardupilot": 3.0}
-_MIN_INTERVAL_S = 0.005
-
-
-@dataclass(frozen=True)
-class Silence:
-    """Fault: vehicle ``vehicle`` stops sending and receiving ``after_s`` after ``since``.
-
-    ``since`` is ``"arm"`` (the first time it is armed) or ``"start"`` (the fleet's start).
-    ``vehicle`` is a vehicle id, or a system id as a decimal string.
-    """
-
-    vehicle: str
-    after_s: float
-    since: str = "arm"
-
-    @classmethod
-    def parse(cls, text: str) -> "Silence":
-        """``"uav3@4.0"`` (4 s after uav3 is first armed) or ``"uav3@start+4.0"`` (after the start)."""
-        m = re.fullmatch(r"\s*([^@\s]+)@(start\+)?([0-9]*\.?[0-9]+)\s*", text)
-        if m is None:
-            raise InputError(f"--silence {text!r}: expected VEHICLE@SECONDS or VEHICLE@start+SECONDS")
-        return cls(m.group(1), float(m.group(3)), "start" if m.group(2) else "arm")
-
-
-@dataclass(frozen=True)
-class SimEndpoint:
-    """Where a ground station reaches one simulated vehicle."""
-
-    vehicle_id: str
-    sysid: int
-    url: str  # pymavlink: "udpin:127.0.0.1:14540" / "tcp:127.0.0.1:5760"
-    mavsdk_url: str  # MAVSDK: "udpin://0.0.0.0:14540" / "tcpout://127.0.0.1:5760"
-
-
-@dataclass(frozen=True)
-class VehicleState:
-    """Ground truth of one simulated vehicle (mission ENU frame), for tests and `gs demo`."""
-
-    vehicle_id: str
-    sysid: int
-    mode: str
-    armed: bool
-    landed_state: int
-    behaviour: str
-    position_enu_m: np.ndarray
-    velocity_enu_mps: np.ndarray
-    position_ned_m: np.ndarray  # in the vehicle's own local frame (what LOCAL_POSITION_NED says)
-    battery_remaining: float
-    link_down: bool
-
-
-@dataclass
-class FleetStats:
-    ticks: int = 0
-    late_ticks: int = 0  # physics steps run more than one step late
-    resyncs: int = 0  # times the loop fell > 0.25 s behind and skipped ahead
-    packets_out: int = 0
-    packets_dropped_out: int = 0
-    messages_in: int = 0
-    messages_dropped_in: int = 0
-    bad_messages_in: int = 0  # bad CRC, bad or missing signature, garbage
-    loop_cpu_s: float = 0.0
-    wall_s: float = 0.0
-    longest_pass_s: float = 0.0  # longest single pass of the loop (how long it held the GIL at most)
-
-
-class _ArrayOrigin:
-    """Per-vehicle origins as arrays (pymap3d broadcasts them)."""
-
-    def __init__(self, origins: Sequence):
-        self.lat_deg = np.array([o.lat_deg for o in origins], dtype=float)
-        self.lon_deg = np.array([o.lon_deg for o in origins], dtype=float)
-        self.alt_m = np.array([o.alt_m for o in origins], dtype=float)
-
-    def take(self, rows) -> "_ArrayOrigin":
-        o = object.__new__(_ArrayOrigin)
-        o.lat_deg, o.lon_deg, o.alt_m = self.lat_deg[rows], self.lon_deg[rows], self.alt_m[rows]
-        return o
+__all__ = ["DEFAULT_ORIGIN", "FleetStats", "Silence", "SimEndpoint", "SimFleet", "VehicleState", "sim_command"]
 
 
 class SimFleet:
@@ -152,14 +71,27 @@ class SimFleet:
     faults applied).
     """
 
-    def __init__(self, mission: Mission | Show | None = None, *, autopilot: str = "px4", vehicles: int | None = None,
-                 loss: float = 0.0, latency_ms: float = 0.0, silence: Iterable[Silence | str] = (),
-                 signing_key: bytes | None = None, seed: int = 0, ekf_delay_s: float | None = None,
-                 ekf_origin: str = "mission", params: dict[str, float] | None = None, instance_base: int = 0,
-                 physics_rate_hz: float = 100.0, gains: ControllerGains = ControllerGains(),
-                 host: str = "127.0.0.1", log: Callable[[str], None] | None = None):
-        if autopilot not in FIRMWARES:
-            raise InputError(f"autopilot: expected one of {sorted(FIRMWARES)}, got {autopilot!r}")
+    def __init__(
+        self,
+        mission: Mission | Show | None = None,
+        *,
+        autopilot: str = "px4",
+        vehicles: int | None = None,
+        loss: float = 0.0,
+        latency_ms: float = 0.0,
+        silence: Iterable[Silence | str] = (),
+        signing_key: bytes | None = None,
+        seed: int = 0,
+        ekf_delay_s: float | None = None,
+        ekf_origin: str = "mission",
+        params: dict[str, float] | None = None,
+        instance_base: int = 0,
+        physics_rate_hz: float = 100.0,
+        gains: ControllerGains = ControllerGains(),
+        host: str = "127.0.0.1",
+        log: Callable[[str], None] | None = None,
+    ):
+        fw_cls = firmware_for(autopilot)
         if not 0.0 <= loss < 1.0:
             raise InputError(f"loss: expected a probability in [0, 1), got {loss}")
         if latency_ms < 0:
@@ -169,6 +101,7 @@ class SimFleet:
         if ekf_origin not in ("mission", "home"):
             raise InputError(f"ekf_origin: expected 'mission' or 'home', got {ekf_origin!r}")
         self.autopilot = autopilot
+        self.fw_cls = fw_cls
         self.loss = float(loss)
         self.latency_s = float(latency_ms) / 1000.0
         self.signing_key = signing_key
@@ -176,77 +109,68 @@ class SimFleet:
         self.dt = 1.0 / float(physics_rate_hz)
         self.host = host
         self._log = log
-        self._rng = random.Random(seed)
+        rng = random.Random(seed)  # one generator: stream phases and loss draws, in loop order
         self.stats = FleetStats()
+        self.faults = LinkFaults(loss=self.loss, latency_s=self.latency_s, rng=rng, stats=self.stats, log=log)
+        self._streams = StreamScheduler(rng)
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._started = False
         self._closed = False
 
-        ids, starts_enu = _vehicle_layout(mission, vehicles)
-        n = len(ids)
+        st = stand(mission, vehicles, ekf_origin)
+        n = len(st.ids)
         if self.instance_base < 0 or self.instance_base + n > 255:
-            raise InputError(f"instance_base {self.instance_base} with {n} vehicles: system ids must stay "
-                             f"within 1..255 (instance_base + vehicles <= 255)")
-        self.origin = mission.origin if mission is not None and mission.origin is not None else DEFAULT_ORIGIN
-        home_enu = starts_enu.copy()
-        home_enu[:, 2] = 0.0  # landed, directly below the start point
-        lat, lon, alt = geo.enu_to_geodetic(home_enu, self.origin)
-        homes = [(float(lat[i]), float(lon[i]), float(alt[i])) for i in range(n)]
-        if ekf_origin == "mission":
-            ekf_origins = [self.origin] * n
-            home_ned = geo.enu_to_ned(home_enu)
-        else:
-            ekf_origins = [Origin(*h) for h in homes]
-            home_ned = np.zeros((n, 3))
-        self._same_origin = ekf_origin == "mission"
-        self._origins = _ArrayOrigin(ekf_origins)
-        limits = mission.limits if mission is not None else None
-        v_max = _enu_axes_to_ned(limits.velocity_max_mps if limits is not None else DEFAULT_VELOCITY_MAX_MPS)
-        a_max = _enu_axes_to_ned(limits.acceleration_max_mps2 if limits is not None
-                                 else DEFAULT_ACCELERATION_MAX_MPS2)
-        self.dyn = FleetDynamics(home_ned, velocity_max_mps=v_max, acceleration_max_mps2=a_max,
-                                 ground_down_m=home_ned[:, 2], gains=gains)
+            raise InputError(
+                f"instance_base {self.instance_base} with {n} vehicles: system ids must stay "
+                f"within 1..255 (instance_base + vehicles <= 255)"
+            )
+        self.origin = st.origin
+        self._geodesy = FleetGeodesy(st.origin, st.ekf_origins, st.same_origin)
+        self.dyn = FleetDynamics(
+            st.home_ned_m,
+            velocity_max_mps=st.velocity_max_mps,
+            acceleration_max_mps2=st.acceleration_max_mps2,
+            ground_down_m=st.home_ned_m[:, 2],
+            gains=gains,
+        )
 
-        self._heap: list = []
-        self._heap_seq = 0
-        self._out_q: deque = deque()
-        self._in_q: deque = deque()
-        self._pending_global: list = []
-        self._geo_tick = -1
-        self._geo = None
         self._now = time.monotonic()
         self.start_time = self._now
         self._sel = selectors.DefaultSelector()
 
-        fw_cls = FIRMWARES[autopilot]
-        delay = DEFAULT_EKF_DELAY_S[autopilot] if ekf_delay_s is None else float(ekf_delay_s)
+        delay_s = fw_cls.EKF_DELAY_S if ekf_delay_s is None else float(ekf_delay_s)
         overrides = dict(params or {})
         unknown = [k for k in overrides if k not in fw_cls.PARAMS]
         if unknown:
-            raise InputError(f"param {unknown[0]}: not a {autopilot} parameter the sim models "
-                             f"(known: {', '.join(sorted(fw_cls.PARAMS))})")
+            raise InputError(
+                f"param {unknown[0]}: not a {autopilot} parameter the sim models "
+                f"(known: {', '.join(sorted(fw_cls.PARAMS))})"
+            )
         self.vehicles: list[SimVehicle] = []
-        self.links: list = []
+        self.links: list[Link] = []
         self._booting = True
         try:
             for i in range(n):
                 k = self.instance_base + i
-                v = SimVehicle(fleet=self, row=i, index=k, sysid=k + 1, vehicle_id=ids[i], dyn=self.dyn,
-                               ekf_origin=ekf_origins[i], home_geodetic=homes[i], home_ned=home_ned[i],
-                               firmware_cls=fw_cls, ekf_delay_s=delay, params=overrides,
-                               signing_key=signing_key, now=self._now)
-                if autopilot == "px4":
-                    # PX4 SITL sends from 14580+k, which is also the ground-station port of
-                    # vehicle k+40 (of this fleet or of another run on the machine): send from a
-                    # free port instead; a udpin peer replies to wherever the packets come from
-                    link = UdpLink(host, 0, PX4_GCS_PORT + k, v.new_parser)
-                else:
-                    link = TcpServerLink(host, ARDUPILOT_TCP_PORT + 10 * k, v.new_parser)
-                    # ArduPilot SITL waits for its first TCP client before it boots: boot time
-                    # and the position-estimate delay count from that connection
-                    link.on_first_client = (lambda v=v: v.boot(self._now))
+                v = SimVehicle(
+                    fleet=self,
+                    row=i,
+                    index=k,
+                    sysid=k + 1,
+                    vehicle_id=st.ids[i],
+                    dyn=self.dyn,
+                    ekf_origin=st.ekf_origins[i],
+                    home_geodetic=st.homes_geodetic[i],
+                    home_ned=st.home_ned_m[i],
+                    firmware_cls=fw_cls,
+                    ekf_delay_s=delay_s,
+                    params=overrides,
+                    signing_key=signing_key,
+                    now=self._now,
+                )
+                link = fw_cls.open_link(host, k, v.new_parser, functools.partial(self._boot, v))
                 link.attach(self._sel)
                 link.owner = v
                 v.has_peer = link.has_peer
@@ -258,22 +182,15 @@ class SimFleet:
             raise InputError(f"cannot open the simulator's port for vehicle {len(self.vehicles)}: {e}") from None
         self._booting = False
         self._by_id = {v.vehicle_id: v for v in self.vehicles}
-        self.silences = [self._resolve_silence(Silence.parse(s) if isinstance(s, str) else s) for s in silence]
+        self.faults.silences = [self._resolve_silence(Silence.parse(s) if isinstance(s, str) else s) for s in silence]
 
     # ------------------------------------------------------------------ public API
     def endpoints(self) -> list[SimEndpoint]:
         """Connection strings for each vehicle, in vehicle order."""
         out = []
         for v in self.vehicles:
-            k = v.index
-            if self.autopilot == "px4":
-                port = PX4_GCS_PORT + k
-                bind = "0.0.0.0" if self.host == "127.0.0.1" else self.host  # DESIGN.md's MAVSDK URL
-                out.append(SimEndpoint(v.vehicle_id, v.sysid, f"udpin:{self.host}:{port}", f"udpin://{bind}:{port}"))
-            else:
-                port = ARDUPILOT_TCP_PORT + 10 * k
-                out.append(SimEndpoint(v.vehicle_id, v.sysid, f"tcp:{self.host}:{port}",
-                                       f"tcpout://{self.host}:{port}"))
+            url, mavsdk_url = self.fw_cls.endpoint_urls(self.host, v.index)
+            out.append(SimEndpoint(v.vehicle_id, v.sysid, url, mavsdk_url))
         return out
 
     def vehicle(self, key: str | int) -> SimVehicle:
@@ -290,18 +207,27 @@ class SimFleet:
         with self._lock:
             p_ned = self.dyn.p.copy()
             v_ned = self.dyn.v.copy()
-            states = [(v.vehicle_id, v.sysid, v.fw.mode_name, v.armed, v.landed_state, v.behaviour.value,
-                       v.battery.remaining, v.link_down) for v in self.vehicles]
-        if self._same_origin:
-            p_enu = geo.ned_to_enu(p_ned)
-        else:  # through WGS-84, all vehicles in one call
-            lat, lon, alt = geo.ned_to_geodetic(p_ned, self._origins)
-            p_enu = geo.geodetic_to_enu(lat, lon, alt, self.origin).reshape(-1, 3)
+            states = [
+                (
+                    v.vehicle_id,
+                    v.sysid,
+                    v.fw.mode_name,
+                    v.armed,
+                    v.landed_state,
+                    v.behaviour.value,
+                    v.battery.remaining,
+                    v.link_down,
+                )
+                for v in self.vehicles
+            ]
+        p_enu = self._geodesy.enu(p_ned)
         v_enu = geo.ned_to_enu(v_ned)  # tangent planes a few km apart differ by < 1e-3 rad
-        return [VehicleState(s[0], s[1], s[2], s[3], s[4], s[5], p_enu[i], v_enu[i], p_ned[i], s[6], s[7])
-                for i, s in enumerate(states)]
+        return [
+            VehicleState(vid, sysid, mode, armed, landed, behaviour, p_enu[i], v_enu[i], p_ned[i], battery, down)
+            for i, (vid, sysid, mode, armed, landed, behaviour, battery, down) in enumerate(states)
+        ]
 
-    def start(self) -> "SimFleet":
+    def start(self) -> SimFleet:
         """Run the fleet in a background (daemon) thread; returns self."""
         if self._started:
             return self
@@ -334,10 +260,10 @@ class SimFleet:
                 link.close(self._sel)
             self._sel.close()
 
-    def __enter__(self) -> "SimFleet":
+    def __enter__(self) -> SimFleet:
         return self.start()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
     # ------------------------------------------------------------------ services for vehicles
@@ -350,59 +276,37 @@ class SimFleet:
 
     def geodetic(self, row: int) -> tuple[float, float, float]:
         """WGS-84 (lat, lon, alt) of vehicle ``row`` this tick (one vectorised conversion per tick)."""
-        if self._geo_tick != self.stats.ticks or self._geo is None:
-            origin = self.origin if self._same_origin else self._origins
-            lat, lon, alt = geo.ned_to_geodetic(self.dyn.p, origin)
-            self._geo = (np.atleast_1d(lat), np.atleast_1d(lon), np.atleast_1d(alt))
-            self._geo_tick = self.stats.ticks
-        lat, lon, alt = self._geo
-        return float(lat[row]), float(lon[row]), float(alt[row])
+        return self._geodesy.geodetic(self.dyn.p, row, self.stats.ticks)
 
-    def geodetic_to_local_later(self, vehicle: SimVehicle, lat: float, lon: float, alt: float,
-                                done: Callable[[np.ndarray], None]) -> None:
+    def geodetic_to_local_later(
+        self, vehicle: SimVehicle, lat: float, lon: float, alt: float, done: Callable[[np.ndarray], None]
+    ) -> None:
         """Convert to ``vehicle``'s local NED at the end of this receive pass (batched), then ``done(ned)``."""
-        self._pending_global.append((vehicle.row, lat, lon, alt, done))
+        self._geodesy.to_local_later(vehicle.row, lat, lon, alt, done)
 
     def reschedule(self, vehicle: SimVehicle, msgid: int) -> None:
-        interval = vehicle.intervals.get(msgid)
-        if interval is None:
-            return
-        interval = max(interval, _MIN_INTERVAL_S)
-        # at boot, spread every stream's phase over its period (no fleet-wide burst); later
-        # (SET_MESSAGE_INTERVAL, reboot) the first message follows promptly
-        spread = min(interval, 0.25) if self._booting else min(interval, 0.05)
-        due = self._now + self._rng.random() * spread
-        self._heap_seq += 1
-        heapq.heappush(self._heap, (due, self._heap_seq, vehicle.row, msgid, vehicle.stream_gen[msgid]))
+        """``vehicle``'s stream ``msgid`` changed (``streams.StreamScheduler.reschedule``)."""
+        self._streams.reschedule(vehicle, msgid, self._now, self._booting)
 
     def outbound(self, vehicle: SimVehicle, buf: bytes) -> None:
         """One encoded MAVLink frame leaving ``vehicle`` (faults applied here)."""
-        if self.loss and self._rng.random() < self.loss:
-            self.stats.packets_dropped_out += 1
-            return
-        self.stats.packets_out += 1
-        if self.latency_s:
-            self._out_q.append((self._now + self.latency_s, vehicle.link, buf))
-        else:
-            vehicle.link.queue(buf)
+        self.faults.outbound(vehicle, buf, self._now)
 
     # ------------------------------------------------------------------ the loop
+    def _boot(self, vehicle: SimVehicle) -> None:
+        """Boot ``vehicle`` now (a dialect that boots on its first connection calls this)."""
+        vehicle.boot(self._now)
+
     def _resolve_silence(self, s: Silence) -> tuple[SimVehicle, Silence]:
         try:
             return self.vehicle(s.vehicle), s
         except KeyError:
-            raise InputError(f"--silence {s.vehicle}@...: no vehicle {s.vehicle!r} "
-                             f"(vehicles: {', '.join(self._by_id)})") from None
+            raise InputError(
+                f"--silence {s.vehicle}@...: no vehicle {s.vehicle!r} (vehicles: {', '.join(self._by_id)})"
+            ) from None
 
-    def _inbound(self, vehicle: SimVehicle, parser, data: bytes) -> None:
-        if vehicle.link_down:
-            return
-        if self.latency_s:
-            self._in_q.append((self._now + self.latency_s, vehicle, parser, data))
-        else:
-            self._deliver(vehicle, parser, data)
-
-    def _deliver(self, vehicle: SimVehicle, parser, data: bytes) -> None:
+    def _deliver(self, vehicle: SimVehicle, parser: Any, data: bytes) -> None:
+        """Parse received bytes and hand each message that survives the loss to the vehicle."""
         try:
             msgs = parser.parse_buffer(data) or ()
         except Exception:  # a parser must never take the fleet down
@@ -412,33 +316,10 @@ class SimFleet:
             if m.get_type() == "BAD_DATA":
                 self.stats.bad_messages_in += 1
                 continue
-            if self.loss and self._rng.random() < self.loss:
-                self.stats.messages_dropped_in += 1
+            if self.faults.lose_inbound():
                 continue
             self.stats.messages_in += 1
-            vehicle.handle(m, self._now)
-
-    def _resolve_pending_global(self) -> None:
-        pending, self._pending_global = self._pending_global, []
-        if not pending:
-            return
-        rows = np.array([p[0] for p in pending])
-        origin = self.origin if self._same_origin else self._origins.take(rows)
-        ned = geo.geodetic_to_ned(np.array([p[1] for p in pending]), np.array([p[2] for p in pending]),
-                                  np.array([p[3] for p in pending]), origin).reshape(-1, 3)
-        for k, p in enumerate(pending):
-            p[4](ned[k])
-
-    def _apply_silences(self) -> None:
-        for v, s in self.silences:
-            if v.link_down:
-                continue
-            t0 = self.start_time if s.since == "start" else v.first_armed_at
-            if t0 is not None and self._now >= t0 + s.after_s:
-                v.link_down = True
-                if self._log is not None:
-                    self._log(f"{v.vehicle_id} (sysid {v.sysid}): silenced (--silence {s.vehicle}@"
-                              f"{'start+' if s.since == 'start' else ''}{s.after_s:g})")
+            handlers.handle(vehicle, m, self._now)
 
     def _tick(self) -> None:
         dt = self.dt
@@ -447,40 +328,8 @@ class SimFleet:
         now = self._now
         for v in self.vehicles:
             v.update(now, dt)
-        if self.silences:
-            self._apply_silences()
-
-    def _send_due_telemetry(self) -> None:
-        heap, now, vehicles = self._heap, self._now, self.vehicles
-        while heap and heap[0][0] <= now:
-            due, _, row, msgid, gen = heapq.heappop(heap)
-            v = vehicles[row]
-            if v.stream_gen.get(msgid) != gen:
-                continue
-            interval = v.intervals.get(msgid)
-            if interval is None:
-                continue
-            interval = max(interval, _MIN_INTERVAL_S)
-            if v.emit(msgid, now):
-                nxt = due + interval
-                if nxt <= now:
-                    nxt = now + interval
-            else:  # nobody connected yet, or not available yet (HOME_POSITION before the estimate)
-                nxt = now + min(interval, 0.5)
-            self._heap_seq += 1
-            heapq.heappush(heap, (nxt, self._heap_seq, row, msgid, gen))
-
-    def _release_delayed(self) -> None:
-        now = self._now
-        q = self._in_q
-        while q and q[0][0] <= now:
-            _, vehicle, parser, data = q.popleft()
-            if not vehicle.link_down:
-                self._deliver(vehicle, parser, data)
-        q = self._out_q
-        while q and q[0][0] <= now:
-            _, link, buf = q.popleft()
-            link.queue(buf)
+        if self.faults.silences:
+            self.faults.apply_silences(now, self.start_time)
 
     def _run_loop(self, duration_s: float | None = None) -> None:
         cpu0 = time.thread_time()
@@ -489,6 +338,7 @@ class SimFleet:
         next_tick = wall0 + dt
         end = wall0 + duration_s if duration_s is not None else math.inf
         sel = self._sel
+        faults = self.faults
         try:
             while not self._stop.is_set():
                 timeout = next_tick - time.monotonic()
@@ -501,11 +351,11 @@ class SimFleet:
                         link, sock = key.data
                         vehicle = link.owner
                         for parser, data in link.on_readable(sock, sel):
-                            self._inbound(vehicle, parser, data)
-                    if self._in_q or self._out_q:
-                        self._release_delayed()
-                    if self._pending_global:
-                        self._resolve_pending_global()
+                            faults.inbound(vehicle, parser, data, now, self._deliver)
+                    if faults.holding:
+                        faults.release_due(now, self._deliver)
+                    if self._geodesy.pending:
+                        self._geodesy.resolve_pending()
                     steps = 0
                     while now >= next_tick:
                         self._tick()
@@ -517,7 +367,7 @@ class SimFleet:
                             self.stats.resyncs += 1
                             next_tick = now + dt
                             break
-                    self._send_due_telemetry()
+                    self._streams.send_due(now, self.vehicles)
                     for link in self.links:
                         if link.dirty:
                             link.flush()
@@ -531,42 +381,10 @@ class SimFleet:
             self.stats.wall_s = time.monotonic() - wall0
 
 
-def _enu_axes_to_ned(value) -> np.ndarray:
-    """A per-axis limit given for (x east, y north, z up) reordered to (north, east, down)."""
-    a = np.asarray(value, dtype=float)
-    if a.ndim == 0:
-        return np.full(3, float(a))
-    return a.reshape(3)[[1, 0, 2]]
-
-
-def _vehicle_layout(mission: Mission | Show | None, count: int | None) -> tuple[list[str], np.ndarray]:
-    ids: list[str] = []
-    starts: list[np.ndarray] = []
-    if mission is not None:
-        for v in mission.vehicles:
-            ids.append(v.id)
-            starts.append(np.asarray(v.start_m, dtype=float).reshape(3))
-    if count is not None:
-        if count < 1:
-            raise InputError(f"vehicles: expected at least 1, got {count}")
-        ids, starts = ids[:count], starts[:count]
-        taken = set(ids)
-        k = 1
-        while len(ids) < count:
-            name = f"uav{k}"
-            k += 1
-            if name in taken:
-                continue
-            ids.append(name)
-            starts.append(np.array([2.0 * (len(starts)), 0.0, 0.0]))
-    if not ids:
-        raise InputError("gs sim: give --mission or --vehicles")
-    return ids, np.array(starts, dtype=float).reshape(-1, 3)
-
-
 # ---------------------------------------------------------------------------------------------
 # gs sim
 # ---------------------------------------------------------------------------------------------
+
 
 def parse_params(items: Iterable[str]) -> dict[str, float]:
     """``["COM_OF_LOSS_T=0.5", ...]`` -> ``{"COM_OF_LOSS_T": 0.5}``."""
@@ -582,12 +400,25 @@ def parse_params(items: Iterable[str]) -> dict[str, float]:
     return out
 
 
-def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: int | None = None,
-                loss: float = 0.0, latency_ms: float = 0.0, silence: Sequence[str] = (),
-                signing_key_file: str | None = None, ekf_delay_s: float | None = None,
-                gcs_failsafe_s: float | None = None, ekf_origin: str = "mission", params: Sequence[str] = (),
-                instance_base: int = 0, seed: int = 0, duration_s: float | None = None,
-                as_json: bool = False, host: str = "127.0.0.1") -> int:
+def sim_command(
+    mission_file: str | None,
+    *,
+    autopilot: str = "px4",
+    vehicles: int | None = None,
+    loss: float = 0.0,
+    latency_ms: float = 0.0,
+    silence: Sequence[str] = (),
+    signing_key_file: str | None = None,
+    ekf_delay_s: float | None = None,
+    gcs_failsafe_s: float | None = None,
+    ekf_origin: str = "mission",
+    params: Sequence[str] = (),
+    instance_base: int = 0,
+    seed: int = 0,
+    duration_s: float | None = None,
+    as_json: bool = False,
+    host: str = "127.0.0.1",
+) -> int:
     """``gs sim``: run a fleet until Ctrl-C / SIGTERM / ``duration_s``; endpoints go to stdout."""
     import signal
 
@@ -603,34 +434,50 @@ def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: i
         key = load_signing_key(signing_key_file)
     overrides = parse_params(params)
     if gcs_failsafe_s is not None:
-        if autopilot != "ardupilot":
-            raise InputError("--gcs-failsafe: only the ardupilot dialect has a GCS failsafe (PX4: --param NAV_DLL_ACT=...)")
-        if gcs_failsafe_s == 0:
-            overrides["FS_GCS_ENABLE"] = 0
-        else:
-            overrides["FS_GCS_TIMEOUT"] = gcs_failsafe_s
+        overrides.update(firmware_for(autopilot).gcs_failsafe_params(gcs_failsafe_s))
 
     def log(text: str) -> None:
         print(f"sim: {text}", file=sys.stderr, flush=True)
 
-    fleet = SimFleet(mission, autopilot=autopilot, vehicles=vehicles, loss=loss, latency_ms=latency_ms,
-                     silence=silence, signing_key=key, seed=seed, ekf_delay_s=ekf_delay_s, ekf_origin=ekf_origin,
-                     params=overrides, instance_base=instance_base, host=host, log=log)
+    fleet = SimFleet(
+        mission,
+        autopilot=autopilot,
+        vehicles=vehicles,
+        loss=loss,
+        latency_ms=latency_ms,
+        silence=silence,
+        signing_key=key,
+        seed=seed,
+        ekf_delay_s=ekf_delay_s,
+        ekf_origin=ekf_origin,
+        params=overrides,
+        instance_base=instance_base,
+        host=host,
+        log=log,
+    )
     eps = fleet.endpoints()
     if as_json:
-        print(json.dumps({"autopilot": autopilot, "vehicles": [
-            {"id": e.vehicle_id, "sysid": e.sysid, "url": e.url, "mavsdk_url": e.mavsdk_url} for e in eps]}),
-            flush=True)
+        print(
+            json.dumps(
+                {
+                    "autopilot": autopilot,
+                    "vehicles": [
+                        {"id": e.vehicle_id, "sysid": e.sysid, "url": e.url, "mavsdk_url": e.mavsdk_url} for e in eps
+                    ],
+                }
+            ),
+            flush=True,
+        )
     else:
         for e in eps:
             print(f"{e.vehicle_id}\tsysid={e.sysid}\t{e.url}", flush=True)
-    log(f"{len(eps)} {autopilot} vehicle(s) landed and ready"
-        f"{' (signed)' if key else ''}; Ctrl-C stops")
+    log(f"{len(eps)} {autopilot} vehicle(s) landed and ready{' (signed)' if key else ''}; Ctrl-C stops")
 
-    def on_term(signum, frame):
+    def on_term(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
-    old = signal.signal(signal.SIGTERM, on_term) if threading.current_thread() is threading.main_thread() else None
+    main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, on_term) if main_thread else None
     try:
         fleet.run(duration_s)
     except KeyboardInterrupt:
@@ -640,6 +487,8 @@ def sim_command(mission_file: str | None, *, autopilot: str = "px4", vehicles: i
             signal.signal(signal.SIGTERM, old)
         fleet.close()
     s = fleet.stats
-    log(f"stopped after {s.wall_s:.1f} s: {s.ticks} physics steps, {s.packets_out} packets out, "
-        f"{s.messages_in} messages in, cpu {s.loop_cpu_s:.1f} s")
+    log(
+        f"stopped after {s.wall_s:.1f} s: {s.ticks} physics steps, {s.packets_out} packets out, "
+        f"{s.messages_in} messages in, cpu {s.loop_cpu_s:.1f} s"
+    )
     return 0

@@ -12,21 +12,41 @@
   stalling the fleet.
 
 Sockets are non-blocking and registered with the fleet's selector; ``on_readable`` returns the
-received chunks with the MAVLink parser of the connection they belong to.
+received chunks with the MAVLink parser of the connection they belong to. Which link a vehicle
+gets (and on which port) is its dialect's choice (``px4.Px4.open_link``,
+``ardupilot.ArduCopter.open_link``).
 """
 
 from __future__ import annotations
 
 import selectors
 import socket
-from typing import Callable
+from collections.abc import Callable
+from typing import Any, Protocol
 
 MAX_DATAGRAM = 1400
 TCP_TX_LIMIT = 256 * 1024
 
+#: a new MAVLink parser (pymavlink ``MAVLink``) for each connection
+ParserFactory = Callable[[], Any]
+
+
+class Link(Protocol):
+    """What the fleet does with a vehicle's sockets."""
+
+    owner: Any  # the vehicle it belongs to (set by the fleet)
+    dirty: bool  # bytes queued since the last flush
+
+    def attach(self, sel: selectors.BaseSelector) -> None: ...
+    def has_peer(self) -> bool: ...
+    def queue(self, buf: bytes) -> None: ...
+    def flush(self) -> None: ...
+    def on_readable(self, sock: socket.socket, sel: selectors.BaseSelector) -> list[tuple[Any, bytes]]: ...
+    def close(self, sel: selectors.BaseSelector | None = None) -> None: ...
+
 
 class UdpLink:
-    def __init__(self, host: str, local_port: int, remote_port: int, parser_factory: Callable):
+    def __init__(self, host: str, local_port: int, remote_port: int, parser_factory: ParserFactory):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         try:
@@ -37,6 +57,7 @@ class UdpLink:
         self.parser = parser_factory()
         self._out = bytearray()
         self.dirty = False
+        self.owner: Any = None
 
     def attach(self, sel: selectors.BaseSelector) -> None:
         sel.register(self.sock, selectors.EVENT_READ, (self, self.sock))
@@ -59,8 +80,8 @@ class UdpLink:
             self._out = bytearray()
         self.dirty = False
 
-    def on_readable(self, sock, sel) -> list[tuple[object, bytes]]:
-        chunks = []
+    def on_readable(self, sock: socket.socket, sel: selectors.BaseSelector) -> list[tuple[Any, bytes]]:
+        chunks: list[tuple[Any, bytes]] = []
         for _ in range(256):
             try:
                 data, _addr = self.sock.recvfrom(65536)
@@ -83,14 +104,14 @@ class UdpLink:
 class _TcpClient:
     __slots__ = ("sock", "parser", "out")
 
-    def __init__(self, sock, parser):
+    def __init__(self, sock: socket.socket, parser: Any):
         self.sock = sock
         self.parser = parser
         self.out = bytearray()
 
 
 class TcpServerLink:
-    def __init__(self, host: str, port: int, parser_factory: Callable):
+    def __init__(self, host: str, port: int, parser_factory: ParserFactory):
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.listener.bind((host, port))
@@ -101,6 +122,7 @@ class TcpServerLink:
         self._sel: selectors.BaseSelector | None = None
         self.clients: dict[socket.socket, _TcpClient] = {}
         self.dirty = False
+        self.owner: Any = None
         self.on_first_client: Callable[[], None] | None = None  # called once, at the first accept
 
     def attach(self, sel: selectors.BaseSelector) -> None:
@@ -129,7 +151,7 @@ class TcpServerLink:
                 del c.out[:n]
         self.dirty = False
 
-    def on_readable(self, sock, sel) -> list[tuple[object, bytes]]:
+    def on_readable(self, sock: socket.socket, sel: selectors.BaseSelector) -> list[tuple[Any, bytes]]:
         if sock is self.listener:
             while True:
                 try:
