@@ -16,6 +16,7 @@ from groundstation.errors import InputError
 #: A host name, an IPv4 address or an IPv6 address (written in brackets in the URL).
 _HOST = re.compile(r"[A-Za-z0-9][A-Za-z0-9.-]*|[0-9A-Fa-f:.]*:[0-9A-Fa-f:.]*")
 
+
 @dataclass(frozen=True)
 class Endpoint:
     """A parsed connection URL: ``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``.
@@ -44,16 +45,21 @@ class Endpoint:
 def parse_url(url: str) -> Endpoint:
     """Parse a connection URL (see ``Endpoint``); raises ``InputError`` naming the URL."""
     text = url.strip()
-    scheme, sep, rest = text.partition(":")
+    given, sep, rest = text.partition(":")
     if not sep:
         raise InputError(f"connection {url!r}: expected SCHEME:HOST:PORT, e.g. udpin:127.0.0.1:14540")
     rest = rest[2:] if rest.startswith("//") else rest
-    scheme = {"udp": "udpin", "udpin": "udpin", "udpout": "udpout", "udpbcast": "udpout",
-              "tcp": "tcp", "tcpout": "tcp"}.get(scheme.lower())
+    scheme = {
+        "udp": "udpin",
+        "udpin": "udpin",
+        "udpout": "udpout",
+        "udpbcast": "udpout",
+        "tcp": "tcp",
+        "tcpout": "tcp",
+    }.get(given.lower())
     host, sep, port = rest.rpartition(":")
     if scheme is None or not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise InputError(f"connection {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or "
-                         "tcp:HOST:PORT")
+        raise InputError(f"connection {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT")
     host = host.strip("[]") or ("0.0.0.0" if scheme == "udpin" else "127.0.0.1")
     if not _HOST.fullmatch(host):
         raise InputError(f"connection {url!r}: {host!r} is not a host name or IP address")

@@ -36,9 +36,15 @@ class InputError(GroundstationError):
 
 
 class InfeasibleError(GroundstationError):
-    """No safe plan exists or none was found (exit 3); the message says which constraint and who."""
+    """No safe plan exists or none was found (exit 3); the message says which constraint and who.
+
+    Raised by the SCP loop (``planning/scp.py``), it carries ``worst``: the worst violation of its
+    last iterate as ``(kind, i, j, t_s, distance_m)``, for callers that repair (``decoupled.py``);
+    others do not set it (read it with ``getattr(error, "worst", ())``).
+    """
 
     exit_code = 3
+    worst: tuple[str, int, int, float, float] | tuple[()]
 
 
 class LimitsInfeasibleError(InfeasibleError):

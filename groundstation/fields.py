@@ -15,26 +15,28 @@ import numbers
 import re
 import unicodedata
 from pathlib import Path
+from typing import NoReturn
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike
 
+from groundstation.arrays import FloatArray
 from groundstation.errors import MissionError
 
 #: Vehicle ids become MCAP topic names (``/mavlink/<id>/rx``) and table columns, so they are
 #: kept to ASCII letters, digits, ``_``, ``-`` and ``.``, starting with a letter or digit
 #: (docs/missions.md).
 ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
-ID_RULE = ("1 to 64 characters: ASCII letters, digits, '_', '-' and '.', starting with a letter or "
-           "digit")
+ID_RULE = "1 to 64 characters: ASCII letters, digits, '_', '-' and '.', starting with a letter or digit"
 
 
-def join(path: str, key) -> str:
+def join(path: str, key: object) -> str:
     """``join("limits", "velocity_max_mps")`` is ``limits.velocity_max_mps``."""
     return f"{path}.{key}" if path else str(key)
 
 
-def read_yaml(path, what: str = "mission") -> tuple[dict, dict[str, int]]:
+def read_yaml(path: str | Path, what: str = "mission") -> tuple[dict[str, object], dict[str, int]]:
     """Read a YAML mapping from ``path``: ``(data, lines)`` with ``lines[field_path]`` the line of
     each key (or of each list item). Every problem is a ``MissionError`` naming the file: missing,
     unreadable, not UTF-8, bad YAML (with its line), empty, not a mapping, duplicate keys,
@@ -55,21 +57,27 @@ def read_yaml(path, what: str = "mission") -> tuple[dict, dict[str, int]]:
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         problem = e.problem or e.context or "syntax error"
-        raise MissionError(where, f"not valid YAML: {problem}",
-                           mark.line + 1 if mark is not None else None) from None
+        raise MissionError(where, f"not valid YAML: {problem}", mark.line + 1 if mark is not None else None) from None
     except yaml.YAMLError as e:
         raise MissionError(where, f"not valid YAML: {e}") from None
     if root is None:
         raise MissionError(where, f"empty file, expected a {what} mapping (name, ...)")
     if not isinstance(root, yaml.MappingNode):
-        raise MissionError(where, f"expected a mapping of {what} keys (name, ...) at the top level",
-                           root.start_mark.line + 1)
+        raise MissionError(
+            where, f"expected a mapping of {what} keys (name, ...) at the top level", root.start_mark.line + 1
+        )
     lines: dict[str, int] = {"": root.start_mark.line + 1}
-    data = _plain(root, "", lines, yaml.constructor.SafeConstructor(), set())
+    data = _plain_mapping(root, "", lines, yaml.constructor.SafeConstructor(), {id(root)})
     return data, lines
 
 
-def _plain(node, path: str, lines: dict[str, int], constructor, ancestors: set[int]):
+def _plain(
+    node: yaml.Node,
+    path: str,
+    lines: dict[str, int],
+    constructor: yaml.constructor.SafeConstructor,
+    ancestors: set[int],
+) -> object:
     """A composed YAML node as plain dicts/lists/scalars, recording ``lines[field_path]``.
 
     A mapping entry's line is the line of its key; a list item's line is where the item starts.
@@ -85,22 +93,32 @@ def _plain(node, path: str, lines: dict[str, int], constructor, ancestors: set[i
             raise MissionError(path or "mission", f"unsupported YAML value ({e.problem})", line) from None
     ancestors = ancestors | {id(node)}
     if isinstance(node, yaml.SequenceNode):
-        out = []
+        items = []
         for i, item in enumerate(node.value):
             child = f"{path}[{i}]"
             lines[child] = item.start_mark.line + 1
-            out.append(_plain(item, child, lines, constructor, ancestors))
-        return out
-    # MappingNode
+            items.append(_plain(item, child, lines, constructor, ancestors))
+        return items
+    return _plain_mapping(node, path, lines, constructor, ancestors)
+
+
+def _plain_mapping(
+    node: yaml.MappingNode,
+    path: str,
+    lines: dict[str, int],
+    constructor: yaml.constructor.SafeConstructor,
+    ancestors: set[int],
+) -> dict[str, object]:
+    """``_plain`` of a mapping node (``ancestors`` includes it): a dict keyed by the plain names."""
+    line = node.start_mark.line + 1
     try:
         constructor.flatten_mapping(node)  # YAML merge keys (<<: *anchor)
     except yaml.YAMLError as e:
         raise MissionError(path or "mission", f"bad YAML merge ({e.problem})", line) from None
-    out = {}
+    out: dict[str, object] = {}
     for key_node, value_node in node.value:
         if not isinstance(key_node, yaml.ScalarNode):
-            raise MissionError(path or "mission", "keys must be plain names",
-                               key_node.start_mark.line + 1)
+            raise MissionError(path or "mission", "keys must be plain names", key_node.start_mark.line + 1)
         key = key_node.value
         child = join(path, key)
         key_line = key_node.start_mark.line + 1
@@ -111,7 +129,7 @@ def _plain(node, path: str, lines: dict[str, int], constructor, ancestors: set[i
     return out
 
 
-def kind_of(value) -> str:
+def kind_of(value: object) -> str:
     """How a value reads in an error message: 'a string', 'a boolean', ..."""
     if value is None:
         return "null"
@@ -132,7 +150,7 @@ def fmt(x: float) -> str:
     return f"{float(x):.6g}"
 
 
-def fmt_vec(a) -> str:
+def fmt_vec(a: ArrayLike) -> str:
     return "[" + ", ".join(fmt(x) for x in np.asarray(a).ravel()) + "]"
 
 
@@ -148,22 +166,30 @@ class Reader:
     """Typed reads from a plain mapping; each failure is a ``MissionError`` with the field path
     and, when the data came from YAML (``read_yaml``), its line."""
 
-    def __init__(self, lines: dict[str, int] | None):
+    def __init__(self, lines: dict[str, int] | None) -> None:
         self.lines = lines or {}
 
-    def fail(self, path: str, message: str, line_of: str | None = None):
+    def fail(self, path: str, message: str, line_of: str | None = None) -> NoReturn:
         raise MissionError(path, message, self.lines.get(path if line_of is None else line_of))
 
-    def mapping(self, value, path: str, keys: tuple[tuple[str, ...], tuple[str, ...]],
-                foreign: dict[str, str] | None = None) -> dict:
+    def mapping(
+        self,
+        value: object,
+        path: str,
+        keys: tuple[tuple[str, ...], tuple[str, ...]],
+        foreign: dict[str, str] | None = None,
+    ) -> dict[str, object]:
         """A mapping with exactly the allowed keys: all of ``keys[0]`` (required), any of
         ``keys[1]``. ``foreign`` maps keys that belong to another kind of file to the reason
         they are refused here (a mission's ``goal_m`` in a show)."""
         required, optional = keys
         allowed = required + optional
         if not isinstance(value, dict):
-            self.fail(path or "mission", f"expected a mapping with keys {', '.join(allowed)}; "
-                      f"got {kind_of(value)}", line_of=path)
+            self.fail(
+                path or "mission",
+                f"expected a mapping with keys {', '.join(allowed)}; got {kind_of(value)}",
+                line_of=path,
+            )
         for key in value:
             if foreign and key in foreign:
                 self.fail(join(path, key), foreign[key])
@@ -178,7 +204,7 @@ class Reader:
                 self.fail(join(path, key), "required key is missing", line_of=path)
         return value
 
-    def number(self, value, path: str) -> float:
+    def number(self, value: object, path: str) -> float:
         """A finite real number (booleans are not numbers)."""
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
             hint = ""
@@ -194,13 +220,13 @@ class Reader:
             self.fail(path, f"must be finite, got {x}")
         return x
 
-    def positive(self, value, path: str) -> float:
+    def positive(self, value: object, path: str) -> float:
         x = self.number(value, path)
         if x <= 0:
             self.fail(path, f"must be > 0, got {fmt(x)}")
         return x
 
-    def vector(self, value, path: str, n: int) -> np.ndarray:
+    def vector(self, value: object, path: str, n: int) -> FloatArray:
         """Exactly ``n`` finite numbers."""
         if isinstance(value, np.ndarray):
             value = value.tolist()
@@ -210,7 +236,7 @@ class Reader:
             self.fail(path, f"expected {n} numbers, got {len(value)}")
         return np.array([self.number(x, f"{path}[{i}]") for i, x in enumerate(value)], dtype=float)
 
-    def per_axis_positive(self, value, path: str) -> np.ndarray:
+    def per_axis_positive(self, value: object, path: str) -> FloatArray:
         """A positive scalar (same for x, y, z) or three positive numbers ``[x, y, z]``."""
         if isinstance(value, (list, tuple, np.ndarray)):
             out = self.vector(value, path, 3)
@@ -222,7 +248,7 @@ class Reader:
             self.fail(path, f"expected a number or [x, y, z], got {kind_of(value)}")
         return np.full(3, self.positive(value, path))
 
-    def string(self, value, path: str) -> str:
+    def string(self, value: object, path: str) -> str:
         """A non-empty string without control characters (newlines, tabs, escapes: they would
         break the printed tables and the logs)."""
         if not isinstance(value, str):
@@ -234,14 +260,14 @@ class Reader:
             self.fail(path, f"must not contain control characters, got '{bad}' in {value!r}")
         return value
 
-    def identifier(self, value, path: str) -> str:
+    def identifier(self, value: object, path: str) -> str:
         """A vehicle id: ``ID_PATTERN`` (it becomes part of MCAP topic names)."""
         text = self.string(value, path)
         if not ID_PATTERN.fullmatch(text):
             self.fail(path, f"{text!r} is not a valid id: use {ID_RULE}")
         return text
 
-    def boolean(self, value, path: str) -> bool:
+    def boolean(self, value: object, path: str) -> bool:
         if not isinstance(value, (bool, np.bool_)):
             self.fail(path, f"expected true or false, got {kind_of(value)}")
         return bool(value)

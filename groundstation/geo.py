@@ -37,11 +37,17 @@ __all__ = [
 
 
 class GeoOrigin(Protocol):
-    """What an origin must provide (``groundstation.mission.Origin`` does)."""
+    """What an origin must provide (``groundstation.mission.Origin`` does): read-only, so that
+    frozen dataclasses provide it."""
 
-    lat_deg: float
-    lon_deg: float
-    alt_m: float
+    @property
+    def lat_deg(self) -> float: ...
+
+    @property
+    def lon_deg(self) -> float: ...
+
+    @property
+    def alt_m(self) -> float: ...
 
 
 def _xyz(a) -> np.ndarray:
@@ -69,18 +75,23 @@ def enu_to_geodetic(enu, origin: GeoOrigin) -> tuple[np.ndarray, np.ndarray, np.
     Each result has the leading shape of ``enu`` (a 0-d array for a single point).
     """
     p = _xyz(enu)
-    lat, lon, alt = pymap3d.enu2geodetic(p[..., 0], p[..., 1], p[..., 2],
-                                         origin.lat_deg, origin.lon_deg, origin.alt_m)
+    lat, lon, alt = pymap3d.enu2geodetic(p[..., 0], p[..., 1], p[..., 2], origin.lat_deg, origin.lon_deg, origin.alt_m)
     return np.asarray(lat, dtype=float), np.asarray(lon, dtype=float), np.asarray(alt, dtype=float)
 
 
 def geodetic_to_enu(lat_deg, lon_deg, alt_m, origin: GeoOrigin) -> np.ndarray:
     """WGS-84 ``(lat_deg, lon_deg, alt_m)`` -> local ENU metres about ``origin``, shape ``(..., 3)``."""
-    e, n, u = pymap3d.geodetic2enu(np.asarray(lat_deg, dtype=float), np.asarray(lon_deg, dtype=float),
-                                   np.asarray(alt_m, dtype=float),
-                                   origin.lat_deg, origin.lon_deg, origin.alt_m)
-    return np.stack(np.broadcast_arrays(np.asarray(e, dtype=float), np.asarray(n, dtype=float),
-                                        np.asarray(u, dtype=float)), axis=-1)
+    e, n, u = pymap3d.geodetic2enu(
+        np.asarray(lat_deg, dtype=float),
+        np.asarray(lon_deg, dtype=float),
+        np.asarray(alt_m, dtype=float),
+        origin.lat_deg,
+        origin.lon_deg,
+        origin.alt_m,
+    )
+    return np.stack(
+        np.broadcast_arrays(np.asarray(e, dtype=float), np.asarray(n, dtype=float), np.asarray(u, dtype=float)), axis=-1
+    )
 
 
 def ned_to_geodetic(ned, origin: GeoOrigin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -120,5 +131,8 @@ def vehicle_ned_to_mission_enu(ned, vehicle_origin: GeoOrigin, mission_origin: G
 
 
 def _same_origin(a: GeoOrigin, b: GeoOrigin) -> bool:
-    return (float(a.lat_deg) == float(b.lat_deg) and float(a.lon_deg) == float(b.lon_deg)
-            and float(a.alt_m) == float(b.alt_m))
+    return (
+        float(a.lat_deg) == float(b.lat_deg)
+        and float(a.lon_deg) == float(b.lon_deg)
+        and float(a.alt_m) == float(b.alt_m)
+    )

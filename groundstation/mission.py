@@ -7,15 +7,25 @@ static obstacles. All coordinates are local ENU metres.
 
 The types here are plain frozen dataclasses; loading (``load_mission``) and validation live below
 them and report every problem as a ``MissionError`` naming the field and the YAML line.
+
+Why this module is long: it is the schema, its serialisation and every rule of docs/missions.md
+with its message, in the order the rules are listed there; the pieces a show shares (avoidance,
+limits, obstacles, origin, vehicles, spacing) are read by the same functions, so a rule is
+written once. Reading YAML field by field, which nothing here needs to know, is in fields.py.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
+from groundstation.arrays import FloatArray
 from groundstation.endpoints import parse_url
 from groundstation.errors import InputError
 from groundstation.fields import Reader, fmt, fmt_vec, kind_of, read_yaml
@@ -38,12 +48,11 @@ class Limits:
     An unbounded workspace has ``-inf`` / ``+inf`` position bounds.
     """
 
-    position_min_m: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
-    position_max_m: np.ndarray = field(default_factory=lambda: np.full(3, np.inf))
-    velocity_max_mps: np.ndarray = field(default_factory=lambda: np.full(3, DEFAULT_VELOCITY_MAX_MPS))
-    acceleration_max_mps2: np.ndarray = field(
-        default_factory=lambda: np.full(3, DEFAULT_ACCELERATION_MAX_MPS2))
-    jerk_max_mps3: np.ndarray = field(default_factory=lambda: np.full(3, DEFAULT_JERK_MAX_MPS3))
+    position_min_m: FloatArray = field(default_factory=lambda: np.full(3, -np.inf))
+    position_max_m: FloatArray = field(default_factory=lambda: np.full(3, np.inf))
+    velocity_max_mps: FloatArray = field(default_factory=lambda: np.full(3, DEFAULT_VELOCITY_MAX_MPS))
+    acceleration_max_mps2: FloatArray = field(default_factory=lambda: np.full(3, DEFAULT_ACCELERATION_MAX_MPS2))
+    jerk_max_mps3: FloatArray = field(default_factory=lambda: np.full(3, DEFAULT_JERK_MAX_MPS3))
 
     @property
     def has_workspace(self) -> bool:
@@ -54,7 +63,7 @@ class Limits:
 class Sphere:
     """Keep-out ball: ``||p - center_m|| >= radius_m``."""
 
-    center_m: np.ndarray
+    center_m: FloatArray  # (3,)
     radius_m: float
 
 
@@ -62,7 +71,7 @@ class Sphere:
 class Cylinder:
     """Vertical keep-out cylinder: ``||p_xy - center_m|| >= radius_m`` while ``z_min_m <= z <= z_max_m``."""
 
-    center_m: np.ndarray  # (x, y)
+    center_m: FloatArray  # (x, y)
     radius_m: float
     z_min_m: float = -math.inf
     z_max_m: float = math.inf
@@ -83,8 +92,8 @@ class Origin:
 @dataclass(frozen=True)
 class Vehicle:
     id: str
-    start_m: np.ndarray  # (3,) ENU, at rest at t = 0
-    goal_m: np.ndarray  # (3,) ENU, at rest at t = T
+    start_m: FloatArray  # (3,) ENU, at rest at t = 0
+    goal_m: FloatArray  # (3,) ENU, at rest at t = T
     connection: str | None = None
 
 
@@ -107,11 +116,11 @@ class Mission:
         return int(round(self.duration_s / self.step_s))
 
     @property
-    def starts_m(self) -> np.ndarray:
+    def starts_m(self) -> FloatArray:
         return np.array([v.start_m for v in self.vehicles], dtype=float).reshape(-1, 3)
 
     @property
-    def goals_m(self) -> np.ndarray:
+    def goals_m(self) -> FloatArray:
         return np.array([v.goal_m for v in self.vehicles], dtype=float).reshape(-1, 3)
 
     @property
@@ -119,19 +128,23 @@ class Mission:
         return [v.id for v in self.vehicles]
 
 
-def _vec(a) -> list[float] | float:
-    a = np.asarray(a, dtype=float)
-    out = [float(x) if math.isfinite(x) else (None if math.isnan(x) else (math.inf if x > 0 else -math.inf)) for x in a.ravel()]
+def _vec(a: ArrayLike) -> list[float | None]:
+    """A vector as a JSON list: NaN as null, infinities kept."""
+    values = np.asarray(a, dtype=float)
+    out = [
+        float(x) if math.isfinite(x) else (None if math.isnan(x) else (math.inf if x > 0 else -math.inf))
+        for x in values.ravel()
+    ]
     return out
 
 
-def mission_to_dict(m: Mission) -> dict:
+def mission_to_dict(m: Mission) -> dict[str, Any]:
     """The mission as a plain mapping in the ``groundstation.mission.v1`` schema (JSON/YAML-safe).
 
     Unbounded position limits are left out, so ``mission_from_dict(mission_to_dict(m))`` equals ``m``.
     """
     lim = m.limits
-    limits: dict = {
+    limits: dict[str, Any] = {
         "velocity_max_mps": _vec(lim.velocity_max_mps),
         "acceleration_max_mps2": _vec(lim.acceleration_max_mps2),
         "jerk_max_mps3": _vec(lim.jerk_max_mps3),
@@ -140,18 +153,18 @@ def mission_to_dict(m: Mission) -> dict:
         limits["position_min_m"] = _vec(lim.position_min_m)
     if np.all(np.isfinite(lim.position_max_m)):
         limits["position_max_m"] = _vec(lim.position_max_m)
-    obstacles = []
+    obstacles: list[dict[str, Any]] = []
     for ob in m.obstacles:
         if isinstance(ob, Sphere):
             obstacles.append({"sphere": {"center_m": _vec(ob.center_m), "radius_m": float(ob.radius_m)}})
         else:
-            cyl = {"center_m": _vec(ob.center_m), "radius_m": float(ob.radius_m)}
+            cyl: dict[str, Any] = {"center_m": _vec(ob.center_m), "radius_m": float(ob.radius_m)}
             if math.isfinite(ob.z_min_m):
                 cyl["z_min_m"] = float(ob.z_min_m)
             if math.isfinite(ob.z_max_m):
                 cyl["z_max_m"] = float(ob.z_max_m)
             obstacles.append({"cylinder": cyl})
-    out: dict = {
+    out: dict[str, Any] = {
         "name": m.name,
         "duration_s": float(m.duration_s),
         "step_s": float(m.step_s),
@@ -166,7 +179,7 @@ def mission_to_dict(m: Mission) -> dict:
         out["assign_goals"] = True
     vehicles = []
     for v in m.vehicles:
-        d = {"id": v.id, "start_m": _vec(v.start_m), "goal_m": _vec(v.goal_m)}
+        d: dict[str, Any] = {"id": v.id, "start_m": _vec(v.start_m), "goal_m": _vec(v.goal_m)}
         if v.connection:
             d["connection"] = v.connection
         vehicles.append(d)
@@ -181,8 +194,7 @@ def mission_to_dict(m: Mission) -> dict:
 _TOP_REQUIRED = ("name", "duration_s", "avoidance", "vehicles")
 _TOP_OPTIONAL = ("step_s", "limits", "obstacles", "origin", "assign_goals")
 _AVOIDANCE_KEYS = (("radius_m",), ("vertical_scale",))
-_LIMITS_KEYS = ((), ("position_min_m", "position_max_m", "velocity_max_mps",
-                     "acceleration_max_mps2", "jerk_max_mps3"))
+_LIMITS_KEYS = ((), ("position_min_m", "position_max_m", "velocity_max_mps", "acceleration_max_mps2", "jerk_max_mps3"))
 _SPHERE_KEYS = (("center_m", "radius_m"), ())
 _CYLINDER_KEYS = (("center_m", "radius_m"), ("z_min_m", "z_max_m"))
 _ORIGIN_KEYS = (("lat_deg", "lon_deg", "alt_m"), ())
@@ -204,7 +216,7 @@ MAX_VEHICLES = 5_000
 MAX_PLAN_SAMPLES = 5_000_000
 
 
-def load_mission(path) -> Mission:
+def load_mission(path: str | Path) -> Mission:
     """Read and validate a ``groundstation.mission.v1`` YAML file.
 
     Every problem raises ``MissionError(field_path, message, line)``: an unreadable or missing
@@ -216,7 +228,7 @@ def load_mission(path) -> Mission:
     return mission_from_dict(data, lines)
 
 
-def mission_from_dict(data, lines: dict[str, int] | None = None) -> Mission:
+def mission_from_dict(data: object, lines: dict[str, int] | None = None) -> Mission:
     """Validate a plain mission mapping (parsed YAML, or JSON from a plan file) into a ``Mission``.
 
     ``lines`` maps field paths (``vehicles[1].goal_m``) to YAML line numbers for the messages;
@@ -245,9 +257,15 @@ def mission_from_dict(data, lines: dict[str, int] | None = None) -> Mission:
     ``mission_from_dict(mission_to_dict(m))`` rebuilds ``m``.
     """
     r = Reader(lines)
-    top = r.mapping(data, "", (_TOP_REQUIRED, _TOP_OPTIONAL), foreign={
-        "formations": "'formations' makes a file a show (groundstation.show.v1), which has no "
-                      "duration_s or goal_m: remove them, or remove formations (docs/missions.md)"})
+    top = r.mapping(
+        data,
+        "",
+        (_TOP_REQUIRED, _TOP_OPTIONAL),
+        foreign={
+            "formations": "'formations' makes a file a show (groundstation.show.v1), which has no "
+            "duration_s or goal_m: remove them, or remove formations (docs/missions.md)"
+        },
+    )
 
     name = r.string(top["name"], "name")
     duration_s = r.positive(top["duration_s"], "duration_s")
@@ -258,8 +276,8 @@ def mission_from_dict(data, lines: dict[str, int] | None = None) -> Mission:
     origin = read_origin(r, top["origin"]) if "origin" in top else None
     assign_goals = r.boolean(top["assign_goals"], "assign_goals") if "assign_goals" in top else False
     vehicles = read_vehicles(r, top["vehicles"], _VEHICLE_KEYS)
-    starts = np.array([v["start_m"] for v in vehicles]).reshape(-1, 3)
-    goals = np.array([r.vector(v["goal_m"], f"vehicles[{i}].goal_m", 3) for i, v in enumerate(vehicles)])
+    starts = np.array([v.start_m for v in vehicles]).reshape(-1, 3)
+    goals = np.array([r.vector(v.fields["goal_m"], f"vehicles[{i}].goal_m", 3) for i, v in enumerate(vehicles)])
     goals = goals.reshape(-1, 3)
     k = whole_steps(r, "duration_s", duration_s, step_s)
     check_size(r, "duration_s", len(vehicles), k, step_s)
@@ -267,22 +285,30 @@ def mission_from_dict(data, lines: dict[str, int] | None = None) -> Mission:
     for i in range(len(vehicles)):
         for what, p in (("start_m", starts[i]), ("goal_m", goals[i])):
             check_point(r, f"vehicles[{i}].{what}", p, limits, obstacles)
-    labels = [f"{v['id']} (vehicles[{i}])" for i, v in enumerate(vehicles)]
+    labels = [f"{v.id} (vehicles[{i}])" for i, v in enumerate(vehicles)]
     check_spacing(r, starts, labels, radius_m, vertical_scale, "vehicles[{}].start_m", "starts of")
     check_spacing(r, goals, labels, radius_m, vertical_scale, "vehicles[{}].goal_m", "goals of")
 
-    return Mission(name=name, duration_s=duration_s, radius_m=radius_m,
-                   vehicles=tuple(Vehicle(v["id"], starts[i], goals[i], v["connection"])
-                                  for i, v in enumerate(vehicles)),
-                   step_s=step_s, vertical_scale=vertical_scale, limits=limits,
-                   obstacles=tuple(obstacles), origin=origin, assign_goals=assign_goals)
+    return Mission(
+        name=name,
+        duration_s=duration_s,
+        radius_m=radius_m,
+        vehicles=tuple(Vehicle(v.id, starts[i], goals[i], v.connection) for i, v in enumerate(vehicles)),
+        step_s=step_s,
+        vertical_scale=vertical_scale,
+        limits=limits,
+        obstacles=tuple(obstacles),
+        origin=origin,
+        assign_goals=assign_goals,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # Pieces a show (show.py) shares with a mission
 # ---------------------------------------------------------------------------------------------
 
-def read_avoidance(r: Reader, value) -> tuple[float, float]:
+
+def read_avoidance(r: Reader, value: object) -> tuple[float, float]:
     """``avoidance``: ``(radius_m > 0, vertical_scale >= 1)``."""
     avoidance = r.mapping(value, "avoidance", _AVOIDANCE_KEYS)
     radius_m = r.positive(avoidance["radius_m"], "avoidance.radius_m")
@@ -299,11 +325,17 @@ def whole_steps(r: Reader, path: str, duration_s: float, step_s: float) -> int:
     k_real = duration_s / step_s
     k = round(k_real)
     if abs(k_real - k) > _REL_TOL * max(1.0, k_real):
-        r.fail(path, f"{fmt(duration_s)} s is not a whole multiple of step_s "
-               f"{fmt(step_s)} s: K = {path.rsplit('.', 1)[-1]} / step_s = {k_real:.6g} would not be whole")
+        r.fail(
+            path,
+            f"{fmt(duration_s)} s is not a whole multiple of step_s "
+            f"{fmt(step_s)} s: K = {path.rsplit('.', 1)[-1]} / step_s = {k_real:.6g} would not be whole",
+        )
     if k < 3:
-        r.fail(path, f"K = {path.rsplit('.', 1)[-1]} / step_s = {k} steps; at least 3 are needed "
-               f"(make step_s smaller or {path.rsplit('.', 1)[-1]} longer)")
+        r.fail(
+            path,
+            f"K = {path.rsplit('.', 1)[-1]} / step_s = {k} steps; at least 3 are needed "
+            f"(make step_s smaller or {path.rsplit('.', 1)[-1]} longer)",
+        )
     return int(k)
 
 
@@ -313,17 +345,20 @@ def check_size(r: Reader, path: str, num_vehicles: int, num_steps: int, step_s: 
     size = num_vehicles * num_steps
     if size > MAX_VEHICLE_STEPS:
         gb = size * 25e3 / 1e9
-        r.fail(path, f"too large to plan: {num_vehicles} vehicle(s) x K = {num_steps} steps of "
-               f"{fmt(step_s)} s = {size:,} vehicle-steps, about {gb:,.0f} GB of memory; the limit is "
-               f"{MAX_VEHICLE_STEPS:,} vehicle-steps per transition (make step_s larger or the "
-               f"duration shorter)")
+        r.fail(
+            path,
+            f"too large to plan: {num_vehicles} vehicle(s) x K = {num_steps} steps of "
+            f"{fmt(step_s)} s = {size:,} vehicle-steps, about {gb:,.0f} GB of memory; the limit is "
+            f"{MAX_VEHICLE_STEPS:,} vehicle-steps per transition (make step_s larger or the "
+            f"duration shorter)",
+        )
 
 
-def read_limits(r: Reader, value, given: bool) -> Limits:
+def read_limits(r: Reader, value: object, given: bool) -> Limits:
     if not given:
         return Limits()
     d = r.mapping(value, "limits", _LIMITS_KEYS)
-    kw = {}
+    kw: dict[str, FloatArray] = {}
     for key in ("velocity_max_mps", "acceleration_max_mps2", "jerk_max_mps3"):
         if key in d:
             kw[key] = r.per_axis_positive(d[key], f"limits.{key}")
@@ -334,12 +369,13 @@ def read_limits(r: Reader, value, given: bool) -> Limits:
     for axis, (lo, hi) in enumerate(zip(lim.position_min_m, lim.position_max_m)):
         if not lo < hi:
             path = "limits.position_max_m" if "position_max_m" in d else "limits.position_min_m"
-            r.fail(path, f"position_min_m must be < position_max_m on every axis; on {'xyz'[axis]} "
-                   f"{fmt(lo)} >= {fmt(hi)}")
+            r.fail(
+                path, f"position_min_m must be < position_max_m on every axis; on {'xyz'[axis]} {fmt(lo)} >= {fmt(hi)}"
+            )
     return lim
 
 
-def read_obstacles(r: Reader, value) -> list[Obstacle]:
+def read_obstacles(r: Reader, value: object) -> list[Obstacle]:
     if not isinstance(value, (list, tuple)):
         r.fail("obstacles", f"expected a list of obstacles, got {kind_of(value)}")
     out: list[Obstacle] = []
@@ -356,8 +392,12 @@ def read_obstacles(r: Reader, value) -> list[Obstacle]:
         p = f"{path}.{kind}"
         if kind == "sphere":
             d = r.mapping(spec, p, _SPHERE_KEYS)
-            out.append(Sphere(center_m=r.vector(d["center_m"], f"{p}.center_m", 3),
-                              radius_m=r.positive(d["radius_m"], f"{p}.radius_m")))
+            out.append(
+                Sphere(
+                    center_m=r.vector(d["center_m"], f"{p}.center_m", 3),
+                    radius_m=r.positive(d["radius_m"], f"{p}.radius_m"),
+                )
+            )
         else:
             d = r.mapping(spec, p, _CYLINDER_KEYS)
             center = r.vector(d["center_m"], f"{p}.center_m", 2)
@@ -365,13 +405,15 @@ def read_obstacles(r: Reader, value) -> list[Obstacle]:
             z_min = r.number(d["z_min_m"], f"{p}.z_min_m") if "z_min_m" in d else -math.inf
             z_max = r.number(d["z_max_m"], f"{p}.z_max_m") if "z_max_m" in d else math.inf
             if not z_min < z_max:
-                r.fail(f"{p}.z_max_m" if "z_max_m" in d else f"{p}.z_min_m",
-                       f"z_min_m must be < z_max_m, got {fmt(z_min)} >= {fmt(z_max)}")
+                r.fail(
+                    f"{p}.z_max_m" if "z_max_m" in d else f"{p}.z_min_m",
+                    f"z_min_m must be < z_max_m, got {fmt(z_min)} >= {fmt(z_max)}",
+                )
             out.append(Cylinder(center_m=center, radius_m=radius, z_min_m=z_min, z_max_m=z_max))
     return out
 
 
-def read_origin(r: Reader, value) -> Origin:
+def read_origin(r: Reader, value: object) -> Origin:
     d = r.mapping(value, "origin", _ORIGIN_KEYS)
     lat = r.number(d["lat_deg"], "origin.lat_deg")
     lon = r.number(d["lon_deg"], "origin.lon_deg")
@@ -383,18 +425,30 @@ def read_origin(r: Reader, value) -> Origin:
     return Origin(lat_deg=lat, lon_deg=lon, alt_m=alt)
 
 
-def read_vehicles(r: Reader, value, keys: tuple[tuple[str, ...], tuple[str, ...]],
-                  foreign: dict[str, str] | None = None) -> list[dict]:
+@dataclass(frozen=True)
+class VehicleEntry:
+    """One item of a file's ``vehicles`` as ``read_vehicles`` reads it: the keys every file
+    shares, read, and the whole mapping (``fields``) for the caller's own keys (``goal_m``)."""
+
+    id: str
+    start_m: FloatArray  # (3,)
+    connection: str | None
+    fields: dict[str, object]
+
+
+def read_vehicles(
+    r: Reader, value: object, keys: tuple[tuple[str, ...], tuple[str, ...]], foreign: dict[str, str] | None = None
+) -> list[VehicleEntry]:
     """The ``vehicles`` list: per vehicle a mapping with ``keys``, its ``id`` (unique,
     ``fields.ID_PATTERN``), ``start_m`` (3 numbers, as an array) and ``connection`` (a MAVLink
-    URL, or None). Other keys are returned unread for the caller."""
+    URL, or None). Other keys are returned unread for the caller (``VehicleEntry.fields``)."""
     if not isinstance(value, (list, tuple)):
         r.fail("vehicles", f"expected a list of vehicles, got {kind_of(value)}")
     if not value:
         r.fail("vehicles", "must list at least one vehicle")
     if len(value) > MAX_VEHICLES:
         r.fail("vehicles", f"too many vehicles: {len(value):,}; the limit is {MAX_VEHICLES:,}")
-    out: list[dict] = []
+    out: list[VehicleEntry] = []
     first_index: dict[str, int] = {}
     for i, item in enumerate(value):
         path = f"vehicles[{i}]"
@@ -402,8 +456,7 @@ def read_vehicles(r: Reader, value, keys: tuple[tuple[str, ...], tuple[str, ...]
         vid = r.identifier(d["id"], f"{path}.id")
         if vid in first_index:
             j = first_index[vid]
-            r.fail(f"{path}.id", f"duplicate vehicle id {vid!r}: vehicles[{j}] and vehicles[{i}] "
-                   f"both use it")
+            r.fail(f"{path}.id", f"duplicate vehicle id {vid!r}: vehicles[{j}] and vehicles[{i}] both use it")
         first_index[vid] = i
         connection = None
         if "connection" in d:
@@ -411,43 +464,48 @@ def read_vehicles(r: Reader, value, keys: tuple[tuple[str, ...], tuple[str, ...]
             try:
                 parse_url(connection)
             except InputError as e:
-                r.fail(f"{path}.connection", f"{connection!r} is not a MAVLink URL: "
-                       f"{str(e).split(': ', 1)[-1]}")
-        d.update(id=vid, start_m=r.vector(d["start_m"], f"{path}.start_m", 3), connection=connection)
-        out.append(d)
+                r.fail(f"{path}.connection", f"{connection!r} is not a MAVLink URL: {str(e).split(': ', 1)[-1]}")
+        out.append(VehicleEntry(vid, r.vector(d["start_m"], f"{path}.start_m", 3), connection, d))
     return out
 
 
-def check_point(r: Reader, path: str, p: np.ndarray, limits: Limits, obstacles) -> None:
+def check_point(r: Reader, path: str, p: FloatArray, limits: Limits, obstacles: Sequence[Obstacle]) -> None:
     """``p`` lies inside the position box (bounds inclusive) and not strictly inside any obstacle
     (on its surface is allowed, to a relative tolerance of 1e-9)."""
     for axis in range(3):
         if p[axis] < limits.position_min_m[axis]:
-            r.fail(path, f"{fmt_vec(p)} is outside the position box: {'xyz'[axis]} {fmt(p[axis])} "
-                   f"< limits.position_min_m {fmt(limits.position_min_m[axis])}")
+            r.fail(
+                path,
+                f"{fmt_vec(p)} is outside the position box: {'xyz'[axis]} {fmt(p[axis])} "
+                f"< limits.position_min_m {fmt(limits.position_min_m[axis])}",
+            )
         if p[axis] > limits.position_max_m[axis]:
-            r.fail(path, f"{fmt_vec(p)} is outside the position box: {'xyz'[axis]} {fmt(p[axis])} "
-                   f"> limits.position_max_m {fmt(limits.position_max_m[axis])}")
+            r.fail(
+                path,
+                f"{fmt_vec(p)} is outside the position box: {'xyz'[axis]} {fmt(p[axis])} "
+                f"> limits.position_max_m {fmt(limits.position_max_m[axis])}",
+            )
     for j, ob in enumerate(obstacles):
         if isinstance(ob, Sphere):
             inside = np.linalg.norm(p - ob.center_m) < ob.radius_m * (1 - _REL_TOL)
             what = f"sphere at {fmt_vec(ob.center_m)}, radius {fmt(ob.radius_m)} m"
         else:
-            inside = (np.linalg.norm(p[:2] - ob.center_m) < ob.radius_m * (1 - _REL_TOL)
-                      and ob.z_min_m <= p[2] <= ob.z_max_m)
+            inside = (
+                np.linalg.norm(p[:2] - ob.center_m) < ob.radius_m * (1 - _REL_TOL) and ob.z_min_m <= p[2] <= ob.z_max_m
+            )
             what = f"cylinder at {fmt_vec(ob.center_m)}, radius {fmt(ob.radius_m)} m"
         if inside:
             r.fail(path, f"{fmt_vec(p)} is inside obstacles[{j}] ({what})")
 
 
-def closest_pair(points_m: np.ndarray, vertical_scale: float) -> tuple[float, int, int]:
+def closest_pair(points_m: ArrayLike, vertical_scale: float) -> tuple[float, int, int]:
     """The two closest of ``points_m`` (n, 3) in ``||(dx, dy, dz / s)||``: ``(d, i, j)``, ``i < j``
     (``(inf, -1, -1)`` for fewer than two). Compared in row blocks, so memory stays small."""
     pts = np.asarray(points_m, float) * np.array([1.0, 1.0, 1.0 / vertical_scale])
     best, bi, bj = math.inf, -1, -1
     block = 256
     for lo in range(0, len(pts) - 1, block):
-        rows = pts[lo:lo + block]
+        rows = pts[lo : lo + block]
         diff = rows[:, None, :] - pts[None, :, :]
         dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
         dist[np.arange(len(rows))[:, None] + lo >= np.arange(len(pts))[None, :]] = np.inf  # j > i only
@@ -458,13 +516,17 @@ def closest_pair(points_m: np.ndarray, vertical_scale: float) -> tuple[float, in
     return best, bi, bj
 
 
-def check_spacing(r: Reader, points_m: np.ndarray, labels: list[str], radius_m: float,
-                  vertical_scale: float, path_of: str, noun: str) -> None:
+def check_spacing(
+    r: Reader, points_m: FloatArray, labels: list[str], radius_m: float, vertical_scale: float, path_of: str, noun: str
+) -> None:
     """No two of ``points_m`` closer than R in ``||(dx, dy, dz / s)||``; exactly R is allowed.
     ``path_of.format(j)`` is the field of point ``j``, ``labels[j]`` how the message names it,
     after ``noun`` ("starts of")."""
     d, i, j = closest_pair(points_m, vertical_scale)
     if d < radius_m * (1 - _REL_TOL):
         metric = "" if vertical_scale == 1 else f", measured as ||(dx, dy, dz/{fmt(vertical_scale)})||"
-        r.fail(path_of.format(j), f"{noun} {labels[i]} and {labels[j]} are {fmt(d)} m apart, less than "
-               f"avoidance.radius_m {fmt(radius_m)}{metric}")
+        r.fail(
+            path_of.format(j),
+            f"{noun} {labels[i]} and {labels[j]} are {fmt(d)} m apart, less than "
+            f"avoidance.radius_m {fmt(radius_m)}{metric}",
+        )

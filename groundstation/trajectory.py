@@ -14,24 +14,36 @@ the vehicle hovers at its goal from ``t_K`` on.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from groundstation.arrays import FloatArray, IntArray
+from groundstation.mission import Mission
+from groundstation.show import Show
 
 PLAN_FORMAT = "groundstation.plan.v1"
 
 
-def integrate(start_m: np.ndarray, velocity0_mps: np.ndarray, acceleration_mps2: np.ndarray,
-              step_s: float) -> tuple[np.ndarray, np.ndarray]:
+def integrate(
+    start_m: ArrayLike, velocity0_mps: ArrayLike, acceleration_mps2: ArrayLike, step_s: float
+) -> tuple[FloatArray, FloatArray]:
     """Exact double-integrator rollout (eqs. 1-2) of one vehicle: ``integrate_fleet`` for a fleet
     of one. ``acceleration_mps2`` is (K, 3): one acceleration per interval. Returns positions and
     velocities, each (K + 1, 3)."""
-    p, v = integrate_fleet(np.asarray(start_m, float)[None], np.asarray(acceleration_mps2, float)[None],
-                           step_s, np.asarray(velocity0_mps, float)[None])
+    p, v = integrate_fleet(
+        np.asarray(start_m, float)[None],
+        np.asarray(acceleration_mps2, float)[None],
+        step_s,
+        np.asarray(velocity0_mps, float)[None],
+    )
     return p[0], v[0]
 
 
-def integrate_fleet(starts_m: np.ndarray, acceleration_mps2: np.ndarray, step_s: float,
-                    velocities0_mps: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def integrate_fleet(
+    starts_m: ArrayLike, acceleration_mps2: ArrayLike, step_s: float, velocities0_mps: ArrayLike | None = None
+) -> tuple[FloatArray, FloatArray]:
     """Exact double-integrator rollout (eqs. 1-2) of every vehicle at once: ``acceleration_mps2``
     (N, K, 3), ``starts_m`` (N, 3), initial velocities (N, 3) or at rest. Returns positions and
     velocities, each (N, K + 1, 3). Uses cumulative sums along each vehicle, so it is exact up to
@@ -56,32 +68,38 @@ class Trajectory:
 
     vehicle_id: str
     step_s: float
-    position_m: np.ndarray  # (K+1, 3) ENU
-    velocity_mps: np.ndarray  # (K+1, 3)
-    acceleration_mps2: np.ndarray  # (K+1, 3); row k held on [t_k, t_k+1), last row zero
+    position_m: FloatArray  # (K+1, 3) ENU
+    velocity_mps: FloatArray  # (K+1, 3)
+    acceleration_mps2: FloatArray  # (K+1, 3); row k held on [t_k, t_k+1), last row zero
 
     @property
     def num_steps(self) -> int:
-        return self.position_m.shape[0] - 1
+        return int(self.position_m.shape[0]) - 1
 
     @property
     def duration_s(self) -> float:
         return self.num_steps * self.step_s
 
     @property
-    def t_s(self) -> np.ndarray:
-        return np.arange(self.num_steps + 1) * self.step_s
+    def t_s(self) -> FloatArray:
+        return np.arange(self.num_steps + 1, dtype=np.float64) * self.step_s
 
     @classmethod
-    def from_accelerations(cls, vehicle_id: str, start_m, acceleration_mps2, step_s: float,
-                           velocity0_mps=(0.0, 0.0, 0.0)) -> "Trajectory":
+    def from_accelerations(
+        cls,
+        vehicle_id: str,
+        start_m: ArrayLike,
+        acceleration_mps2: ArrayLike,
+        step_s: float,
+        velocity0_mps: ArrayLike = (0.0, 0.0, 0.0),
+    ) -> Trajectory:
         """Build a trajectory from K interval accelerations by exact integration."""
         a = np.asarray(acceleration_mps2, dtype=float).reshape(-1, 3)
         p, v = integrate(np.asarray(start_m, float), np.asarray(velocity0_mps, float), a, step_s)
         acc = np.vstack([a, np.zeros((1, 3))])
         return cls(vehicle_id, float(step_s), p, v, acc)
 
-    def sample(self, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def sample(self, t_s: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Exact position, velocity and acceleration at time(s) ``t_s``.
 
         Within ``[t_k, t_k+1)``: ``p = p_k + v_k tau + a_k tau^2 / 2``, ``v = v_k + a_k tau``,
@@ -93,7 +111,7 @@ class Trajectory:
         t = np.atleast_1d(t)
         h = self.step_s
         K = self.num_steps
-        k = np.clip(np.floor(t / h + 1e-12).astype(int), 0, K)
+        k: IntArray = np.clip(np.floor(t / h + 1e-12).astype(int), 0, K)
         tau = np.clip(t - k * h, 0.0, h)[:, None]
         tau[t < 0] = 0.0
         tau[k == K] = 0.0
@@ -118,30 +136,34 @@ class FormationSpan:
     leave_s: float
     assignment: tuple[int, ...]
 
-    def to_json(self) -> dict:
-        return {"name": self.name, "arrive_s": self.arrive_s, "leave_s": self.leave_s,
-                "assignment": [int(i) for i in self.assignment]}
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "arrive_s": self.arrive_s,
+            "leave_s": self.leave_s,
+            "assignment": [int(i) for i in self.assignment],
+        }
 
 
 @dataclass
 class Plan:
     """A fleet plan: one trajectory per mission vehicle, in mission order, plus how it was found.
 
-    ``mission`` is a ``groundstation.mission.Mission``. ``stats`` holds solver statistics
-    (``iterations`` is a list of per-SCP-iteration dicts with ``iteration``, ``objective``,
-    ``max_violation_m``, ``trust_region_m``, ``time_s``). ``assignment[i]`` is the index of the
-    mission goal vehicle ``i`` flies to (identity unless the mission has ``assign_goals``).
+    ``stats`` holds solver statistics (``iterations`` is a list of per-SCP-iteration dicts with
+    ``iteration``, ``objective``, ``max_violation_m``, ``trust_region_m``, ``time_s``).
+    ``assignment[i]`` is the index of the mission goal vehicle ``i`` flies to (identity unless the
+    mission has ``assign_goals``).
 
     A show's plan (planning/show.py) is one plan over the whole show: ``show`` is the
     ``groundstation.show.Show``, ``formations`` when each formation is held, and ``mission`` the
     show as one mission (its starts, the last formation's points as goals, its whole duration).
     """
 
-    mission: object
+    mission: Mission
     trajectories: list[Trajectory]
-    stats: dict = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)  # JSON-like: it goes into the plan file
     assignment: list[int] | None = None
-    show: object | None = None
+    show: Show | None = None
     formations: list[FormationSpan] | None = None
 
     @property
@@ -156,14 +178,14 @@ class Plan:
     def ids(self) -> list[str]:
         return [tr.vehicle_id for tr in self.trajectories]
 
-    def positions_m(self) -> np.ndarray:
+    def positions_m(self) -> FloatArray:
         """All sample positions, (N, K+1, 3)."""
         return np.stack([tr.position_m for tr in self.trajectories])
 
-    def velocities_mps(self) -> np.ndarray:
+    def velocities_mps(self) -> FloatArray:
         return np.stack([tr.velocity_mps for tr in self.trajectories])
 
-    def accelerations_mps2(self) -> np.ndarray:
+    def accelerations_mps2(self) -> FloatArray:
         return np.stack([tr.acceleration_mps2 for tr in self.trajectories])
 
     def effort(self) -> float:
@@ -171,12 +193,12 @@ class Plan:
         a = self.accelerations_mps2()[:, :-1]
         return float(np.sum(a * a) * self.step_s)
 
-    def to_json(self) -> dict:
+    def to_json(self) -> dict[str, Any]:
         """The ``groundstation.plan.v1`` export (DESIGN.md), with ``formations`` for a show."""
         t = [round(x, 9) for x in self.trajectories[0].t_s.tolist()]
-        doc = {
+        doc: dict[str, Any] = {
             "format": PLAN_FORMAT,
-            "mission": getattr(self.mission, "name", ""),
+            "mission": self.mission.name,
             "frame": "ENU",
             "step_s": self.step_s,
             "duration_s": self.duration_s,
@@ -196,7 +218,7 @@ class Plan:
         return doc
 
 
-def trajectories_from_json(data: dict) -> list[Trajectory]:
+def trajectories_from_json(data: dict[str, Any]) -> list[Trajectory]:
     """Trajectories from a ``groundstation.plan.v1`` mapping (inverse of ``Plan.to_json``)."""
     step = float(data["step_s"])
     return [

@@ -16,14 +16,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from groundstation.arrays import FloatArray, IntArray
 
-def assign_goals(starts_m: np.ndarray, goals_m: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
+
+def assign_goals(starts_m: FloatArray, goals_m: FloatArray, scale: FloatArray | None = None) -> IntArray:
     """``assignment[i]``: index of the goal vehicle ``i`` flies to (minimum sum of squared distances,
     measured in the metric ``diag(scale)`` when given)."""
     e = np.ones(3) if scale is None else np.asarray(scale, float)
     s = np.asarray(starts_m, float) * e
     g = np.asarray(goals_m, float) * e
-    cost = (np.sum(s * s, axis=1)[:, None] + np.sum(g * g, axis=1)[None, :] - 2.0 * s @ g.T)
+    cost = np.sum(s * s, axis=1)[:, None] + np.sum(g * g, axis=1)[None, :] - 2.0 * s @ g.T
     rows, cols = linear_sum_assignment(cost)
     out = np.empty(len(s), dtype=int)
     out[rows] = cols

@@ -11,12 +11,15 @@ executor runs it, and however many processes it may use itself (``Job.workers``,
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import Any, Protocol, TypeAlias
 
 from groundstation.errors import GroundstationError, InfeasibleError, InputError, LimitsInfeasibleError
 from groundstation.mission import Mission
+from groundstation.planning.duration import OnProbe, shortest_duration
 from groundstation.planning.planner import plan_mission
+from groundstation.planning.problem import OnIteration
 from groundstation.planning.show import Leg, show_legs, stitch_show
 from groundstation.show import AUTO_RESOLUTION_S, Show
 from groundstation.trajectory import Plan
@@ -60,8 +63,8 @@ class Progress:
     """Callbacks for a job planned in this process: ``iteration(entry)`` after every SCP
     iteration, ``probe(duration_s, ok, message)`` after every duration tried (auto duration)."""
 
-    iteration: Callable[[dict], None] | None = None
-    probe: Callable[[float, bool, str], None] | None = None
+    iteration: OnIteration | None = None
+    probe: OnProbe | None = None
 
 
 def run_job(job: Job, progress: Progress | None = None) -> JobResult:
@@ -72,20 +75,25 @@ def run_job(job: Job, progress: Progress | None = None) -> JobResult:
     progress = progress or Progress()
 
     def plan_fn(mission: Mission) -> Plan:
-        return plan_mission(mission, solver=opt.solver, method=opt.method, workers=job.workers,
-                            progress=None if job.auto_duration else progress.iteration)
+        return plan_mission(
+            mission,
+            solver=opt.solver,
+            method=opt.method,
+            workers=job.workers,
+            progress=None if job.auto_duration else progress.iteration,
+        )
 
     try:
         if job.auto_duration:
-            from groundstation.planning.duration import shortest_duration
-
-            _, plan = shortest_duration(job.mission, plan_fn, resolution_s=AUTO_RESOLUTION_S,
-                                        keep_step=job.keep_step, progress=progress.probe)
+            _, plan = shortest_duration(
+                job.mission, plan_fn, resolution_s=AUTO_RESOLUTION_S, keep_step=job.keep_step, progress=progress.probe
+            )
         else:
             plan = plan_fn(job.mission)
     except GroundstationError as e:
-        return JobResult(job.key, None, str(e), e.exit_code, isinstance(e, LimitsInfeasibleError),
-                         time.perf_counter() - t0)
+        return JobResult(
+            job.key, None, str(e), e.exit_code, isinstance(e, LimitsInfeasibleError), time.perf_counter() - t0
+        )
     return JobResult(job.key, plan, seconds=time.perf_counter() - t0)
 
 
@@ -101,17 +109,44 @@ class Outcome:
     legs: list[JobResult] = field(default_factory=list)
 
 
+def _planned(result: JobResult) -> Plan:
+    """The plan of a job that succeeded (``run_job`` leaves ``plan`` None only with an ``error``)."""
+    assert result.plan is not None, f"job {result.key} has neither a plan nor an error"
+    return result.plan
+
+
+class Executor(Protocol):
+    """Where the jobs run (``groundstation.executors``: this process, local worker processes or
+    Ray tasks): ``run`` yields ``fn(job, progress)`` of every job, in any order, as each ends."""
+
+    def run(
+        self, fn: Callable[[Job, Progress | None], JobResult], jobs: list[Job], progress: Progress | None = None
+    ) -> Iterable[JobResult]: ...
+
+
+#: Called as each job ends: ``(outcome_index, job_result)``.
+OnResult: TypeAlias = Callable[[int, JobResult], None]
+
+
 def jobs_for(index: int, item: Mission | Show, options: PlanOptions) -> tuple[list[Job], list[Leg]]:
     """The jobs of one input: the mission itself, or each leg of the show."""
     if isinstance(item, Show):
         legs = show_legs(item)
-        return [Job((index, leg.index), leg.mission, options, leg.auto_duration or options.auto_duration, True)
-                for leg in legs], legs
+        return [
+            Job((index, leg.index), leg.mission, options, leg.auto_duration or options.auto_duration, True)
+            for leg in legs
+        ], legs
     return [Job((index, -1), item, options, options.auto_duration, False)], []
 
 
-def plan_all(sources: list[str], items: list[Mission | Show], options: PlanOptions, executor,
-             on_result=None, progress: Progress | None = None) -> list[Outcome]:
+def plan_all(
+    sources: list[str],
+    items: list[Mission | Show],
+    options: PlanOptions,
+    executor: Executor,
+    on_result: OnResult | None = None,
+    progress: Progress | None = None,
+) -> list[Outcome]:
     """Plan every input on ``executor`` (``executors.py``); ``on_result(outcome_index, job_result)``
     is called as each job ends. Shows are stitched and verified once all their legs are in.
     ``progress`` is used only where a job runs in this process."""
@@ -128,7 +163,7 @@ def plan_all(sources: list[str], items: list[Mission | Show], options: PlanOptio
         results[result.key] = result
         if on_result is not None:
             on_result(result.key[0], result)
-    outcomes = []
+    outcomes: list[Outcome] = []
     for index, (source, item) in enumerate(zip(sources, items)):
         mine = [results[j.key] for j in jobs if j.key[0] == index]
         outcome = Outcome(source, item, seconds=sum(r.seconds for r in mine), legs=mine)
@@ -136,29 +171,29 @@ def plan_all(sources: list[str], items: list[Mission | Show], options: PlanOptio
         if failed:
             outcome.error = _error(item, failed[0], legs[index])
         elif isinstance(item, Show):
-            plan = stitch_show(item, legs[index], [r.plan for r in mine], _show_stats(options, legs[index], mine))
+            plan = stitch_show(item, legs[index], [_planned(r) for r in mine], _show_stats(options, legs[index], mine))
             report = verify_plan(plan)
             if report.ok:
                 plan.stats["min_separation_m"] = report.min_separation_m
                 outcome.plan = plan
             else:
-                outcome.error = InfeasibleError("the stitched show failed verification: "
-                                                + "; ".join(report.violations[:3]))
+                outcome.error = InfeasibleError(
+                    "the stitched show failed verification: " + "; ".join(report.violations[:3])
+                )
         else:
             outcome.plan = mine[0].plan
         outcomes.append(outcome)
     return outcomes
 
 
-def _error(item, result: JobResult, legs: list[Leg]) -> GroundstationError:
+def _error(item: Mission | Show, result: JobResult, legs: list[Leg]) -> GroundstationError:
     """The error of a failed job, as the exception its exit code means; for a show's leg it
     names the formation, the leg and where it comes from."""
     message = result.error
     if isinstance(item, Show):
         leg = legs[result.key[1]]
         before = "the starts" if leg.index == 0 else f"formation {item.formations[leg.index - 1].name!r}"
-        message = (f"formation {leg.formation!r} (leg {leg.index + 1} of {len(legs)}, from {before}): "
-                   f"{message}")
+        message = f"formation {leg.formation!r} (leg {leg.index + 1} of {len(legs)}, from {before}): {message}"
     if result.exit_code == 3:
         return (LimitsInfeasibleError if result.limits else InfeasibleError)(message)
     if result.exit_code == 2:
@@ -168,24 +203,41 @@ def _error(item, result: JobResult, legs: list[Leg]) -> GroundstationError:
     return error
 
 
-def _show_stats(options: PlanOptions, legs: list[Leg], results: list[JobResult]) -> dict:
+def _show_stats(options: PlanOptions, legs: list[Leg], results: list[JobResult]) -> dict[str, Any]:
     """A show plan's ``stats``: per leg the method, duration, time, iterations and effort."""
     per_leg = []
     for leg, r in zip(legs, results):
-        s = r.plan.stats
-        per_leg.append({"formation": leg.formation, "method": s.get("method"), "solver": s.get("solver"),
-                        "duration_s": r.plan.duration_s, "auto_duration": leg.auto_duration or options.auto_duration,
-                        "solve_time_s": r.seconds, "iterations": s.get("iterations", []),
-                        "converged": s.get("converged"), "effort": r.plan.effort(),
-                        "min_separation_m": s.get("min_separation_m"), "fallbacks": s.get("fallbacks", [])})
-    return {"solver": options.solver, "method": "show", "legs": per_leg, "iterations": [],
-            "solve_time_s": sum(r.seconds for r in results)}
+        plan = _planned(r)
+        s = plan.stats
+        per_leg.append(
+            {
+                "formation": leg.formation,
+                "method": s.get("method"),
+                "solver": s.get("solver"),
+                "duration_s": plan.duration_s,
+                "auto_duration": leg.auto_duration or options.auto_duration,
+                "solve_time_s": r.seconds,
+                "iterations": s.get("iterations", []),
+                "converged": s.get("converged"),
+                "effort": plan.effort(),
+                "min_separation_m": s.get("min_separation_m"),
+                "fallbacks": s.get("fallbacks", []),
+            }
+        )
+    return {
+        "solver": options.solver,
+        "method": "show",
+        "legs": per_leg,
+        "iterations": [],
+        "solve_time_s": sum(r.seconds for r in results),
+    }
 
 
-def plan_one(item: Mission | Show, options: PlanOptions, executor) -> Plan:
+def plan_one(item: Mission | Show, options: PlanOptions, executor: Executor) -> Plan:
     """The verified plan of one mission or show (a show's legs on ``executor``); raises the
     error that stopped it (exit 2 or 3)."""
     outcome = plan_all([item.name], [item], options, executor)[0]
     if outcome.error is not None:
         raise outcome.error
+    assert outcome.plan is not None  # an outcome without an error has its plan
     return outcome.plan

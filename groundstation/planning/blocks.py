@@ -36,13 +36,20 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components, laplacian
 
+from groundstation.arrays import FloatArray, IntArray
 from groundstation.errors import InfeasibleError
 from groundstation.planning import dynamics as dyn
-from groundstation.planning.decoupled import (_subproblem, _subproblem_settings, cross_collisions,
-                                              own_trajectories, solve_decoupled)
+from groundstation.planning.decoupled import (
+    _subproblem,
+    _subproblem_settings,
+    cross_collisions,
+    own_trajectories,
+    solve_decoupled,
+)
+from groundstation.planning.iterate import make_iterate, pair_segments
 from groundstation.planning.parallel import Pair
-from groundstation.planning.scp import (PlanningProblem, SCPResult, SCPSettings, _pair_segments,
-                                        make_iterate, solve_scp)
+from groundstation.planning.problem import FleetTrajectories, OnIteration, PlanningProblem, SCPResult, SCPSettings
+from groundstation.planning.scp import solve_scp
 
 #: The decoupled plan is only the collision-free start, so its subproblems stop at 1 % (the
 #: SCP's ``epsilon``): 200 vehicles, seeds 0-2, took 6.6, 7.0, 8.5 s instead of 6.4, 9.1, 8.6 s,
@@ -67,13 +74,14 @@ ROUND_TOLERANCE = 0.005
 MAX_ROUNDS = 8
 
 
-def vehicle_efforts(accelerations_mps2: np.ndarray, step_s: float) -> np.ndarray:
+def vehicle_efforts(accelerations_mps2: FloatArray, step_s: float) -> FloatArray:
     """Each vehicle's control effort ``h sum_k ||a_k||^2`` (``dynamics.effort`` per vehicle)."""
     a = np.asarray(accelerations_mps2)
-    return np.sum(a * a, axis=(1, 2)) * step_s
+    efforts: FloatArray = np.sum(a * a, axis=(1, 2)) * step_s
+    return efforts
 
 
-def _fiedler_halves(nodes: np.ndarray, weights: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray]:
+def _fiedler_halves(nodes: IntArray, weights: sp.csr_matrix) -> tuple[IntArray, IntArray]:
     """Split the connected ``nodes`` in two equal halves along the Fiedler vector (the
     eigenvector of the second-smallest eigenvalue of the normalised graph Laplacian), which
     approximately minimises the weight of the cut edges relative to the halves' sizes
@@ -85,8 +93,14 @@ def _fiedler_halves(nodes: np.ndarray, weights: sp.csr_matrix) -> tuple[np.ndarr
     return nodes[np.sort(order[:half])], nodes[np.sort(order[half:])]
 
 
-def coupling_blocks(num_vehicles: int, i: np.ndarray, j: np.ndarray, block_size: int = BLOCK_SIZE,
-                    extra: np.ndarray | None = None, weight: np.ndarray | None = None) -> list[np.ndarray]:
+def coupling_blocks(
+    num_vehicles: int,
+    i: IntArray,
+    j: IntArray,
+    block_size: int = BLOCK_SIZE,
+    extra: IntArray | None = None,
+    weight: FloatArray | None = None,
+) -> list[IntArray]:
     """Blocks of at most ``block_size`` vehicles that cut few of the coupling pairs ``(i, j)``
     (one entry per close pair-step: the edge weights).
 
@@ -111,7 +125,7 @@ def coupling_blocks(num_vehicles: int, i: np.ndarray, j: np.ndarray, block_size:
             pieces.append(nodes)
         else:
             pending.extend(_fiedler_halves(nodes, w))
-    blocks: list[list[np.ndarray]] = []
+    blocks: list[list[IntArray]] = []
     sizes: list[int] = []
     for piece in sorted(pieces, key=lambda x: (-len(x), int(x[0]))):
         for b, size in enumerate(sizes):
@@ -125,8 +139,9 @@ def coupling_blocks(num_vehicles: int, i: np.ndarray, j: np.ndarray, block_size:
     return [np.sort(np.concatenate(b)) for b in blocks]
 
 
-def _block_result(pb: PlanningProblem, block: np.ndarray, a: np.ndarray, p: np.ndarray, v: np.ndarray,
-                  sub_settings: SCPSettings) -> SCPResult | None:
+def _block_result(
+    pb: PlanningProblem, block: IntArray, a: FloatArray, p: FloatArray, v: FloatArray, sub_settings: SCPSettings
+) -> SCPResult | None:
     """The joint SCP of ``block`` against everyone else's current plan; None if it finds no safe
     plan (from a collision-free start it always does; from a colliding one it may not)."""
     others = np.setdiff1d(np.arange(pb.num_vehicles), block)
@@ -137,7 +152,7 @@ def _block_result(pb: PlanningProblem, block: np.ndarray, a: np.ndarray, p: np.n
         return None
 
 
-def _apply(res: SCPResult | None, block: np.ndarray, a, p, v) -> int:
+def _apply(res: SCPResult | None, block: IntArray, a: FloatArray, p: FloatArray, v: FloatArray) -> int:
     """Write ``block``'s new plan into the fleet's arrays (None: keep the old); the QPs solved."""
     if res is None:
         return 0
@@ -145,7 +160,7 @@ def _apply(res: SCPResult | None, block: np.ndarray, a, p, v) -> int:
     return res.qp_solves
 
 
-def block_labels(blocks: list[np.ndarray], num_vehicles: int) -> np.ndarray:
+def block_labels(blocks: list[IntArray], num_vehicles: int) -> IntArray:
     """Each vehicle's block index (-1: in none)."""
     label = np.full(num_vehicles, -1)
     for b, block in enumerate(blocks):
@@ -153,8 +168,9 @@ def block_labels(blocks: list[np.ndarray], num_vehicles: int) -> np.ndarray:
     return label
 
 
-def block_pairs(blocks: list[np.ndarray], i: np.ndarray, j: np.ndarray,
-                num_vehicles: int) -> list[tuple[np.ndarray, np.ndarray | None]]:
+def block_pairs(
+    blocks: list[IntArray], i: IntArray, j: IntArray, num_vehicles: int
+) -> list[tuple[IntArray, IntArray | None]]:
     """The blocks in twos, to plan at once: each with the not yet paired block it shares the
     fewest close pair-steps ``(i, j)`` with (taken in list order), the last alone when their
     number is odd."""
@@ -174,8 +190,16 @@ def block_pairs(blocks: list[np.ndarray], i: np.ndarray, j: np.ndarray,
     return pairs
 
 
-def _plan_pair(pb: PlanningProblem, first: np.ndarray, second: np.ndarray | None, a, p, v,
-               sub_settings: SCPSettings, pair: Pair) -> int:
+def _plan_pair(
+    pb: PlanningProblem,
+    first: IntArray,
+    second: IntArray | None,
+    a: FloatArray,
+    p: FloatArray,
+    v: FloatArray,
+    sub_settings: SCPSettings,
+    pair: Pair,
+) -> int:
     """Re-plan the blocks ``first`` and ``second``, in place; returns the QPs solved.
 
     Both are planned against the plans from before (``pair.run``: at once on two cores). Where
@@ -185,12 +209,12 @@ def _plan_pair(pb: PlanningProblem, first: np.ndarray, second: np.ndarray | None
     collision-free."""
     if second is None:
         return _apply(_block_result(pb, first, a, p, v, sub_settings), first, a, p, v)
-    res_first, res_second = pair.run(_block_result, (pb, first, a, p, v, sub_settings),
-                                     (pb, second, a, p, v, sub_settings))
+    res_first, res_second = pair.run(
+        _block_result, (pb, first, a, p, v, sub_settings), (pb, second, a, p, v, sub_settings)
+    )
     old = a[second].copy(), p[second].copy(), v[second].copy()
     solves = _apply(res_first, first, a, p, v) + _apply(res_second, second, a, p, v)
-    colliding = second[cross_collisions(pb, (p[first], v[first], a[first]),
-                                        (p[second], v[second], a[second]))]
+    colliding = second[cross_collisions(pb, (p[first], v[first], a[first]), (p[second], v[second], a[second]))]
     if colliding.size == 0:
         return solves
     repair = _block_result(pb, colliding, a, p, v, replace(sub_settings, max_iterations=REPAIR_ITERATIONS))
@@ -200,10 +224,17 @@ def _plan_pair(pb: PlanningProblem, first: np.ndarray, second: np.ndarray | None
     return solves + _apply(_block_result(pb, second, a, p, v, sub_settings), second, a, p, v)
 
 
-def refine_blocks(pb: PlanningProblem, start: SCPResult, own_effort: np.ndarray,
-                  settings: SCPSettings = SCPSettings(), progress=None, max_rounds: int = MAX_ROUNDS,
-                  tolerance: float = ROUND_TOLERANCE, block_size: int = BLOCK_SIZE,
-                  workers: int | None = None) -> SCPResult:
+def refine_blocks(
+    pb: PlanningProblem,
+    start: SCPResult,
+    own_effort: FloatArray,
+    settings: SCPSettings = SCPSettings(),
+    progress: OnIteration | None = None,
+    max_rounds: int = MAX_ROUNDS,
+    tolerance: float = ROUND_TOLERANCE,
+    block_size: int = BLOCK_SIZE,
+    workers: int | None = None,
+) -> SCPResult:
     """Refine the collision-free plan ``start`` block by block (module docstring).
     ``own_effort``: each vehicle's effort on its own optimum (a vehicle that flies it and is
     close to no one is left out). ``workers``: processes for the pairs of blocks (``parallel.Pair``:
@@ -212,18 +243,27 @@ def refine_blocks(pb: PlanningProblem, start: SCPResult, own_effort: np.ndarray,
         return _rounds(pb, start, own_effort, settings, progress, max_rounds, tolerance, block_size, pair)
 
 
-def _rounds(pb: PlanningProblem, start: SCPResult, own_effort: np.ndarray, settings: SCPSettings, progress,
-            max_rounds: int, tolerance: float, block_size: int, pair: Pair) -> SCPResult:
+def _rounds(
+    pb: PlanningProblem,
+    start: SCPResult,
+    own_effort: FloatArray,
+    settings: SCPSettings,
+    progress: OnIteration | None,
+    max_rounds: int,
+    tolerance: float,
+    block_size: int,
+    pair: Pair,
+) -> SCPResult:
     """``refine_blocks``'s rounds, the blocks in twos (``block_pairs``, ``_plan_pair``)."""
     t0 = time.perf_counter()
     p, v, a = (x.copy() for x in (start.positions_m, start.velocities_mps, start.accelerations_mps2))
     sub_settings = _subproblem_settings(settings, BLOCK_ITERATIONS)
     history, qp_solves = list(start.iterations), start.qp_solves
     effort = dyn.effort(a, pb.step_s)
-    last_label = None
+    last_label: IntArray | None = None
     for rnd in range(1, max_rounds + 1):
         before = effort
-        i, j = _pair_segments(pb, p, v, a, COUPLING_FACTOR * pb.radius_m)[:2]
+        i, j = pair_segments(pb, p, v, a, COUPLING_FACTOR * pb.radius_m)[:2]
         off_optimum = np.flatnonzero(vehicle_efforts(a, pb.step_s) > own_effort * (1 + 1e-6) + 1e-9)
         weight = np.ones(len(i))
         if last_label is not None:
@@ -235,9 +275,19 @@ def _rounds(pb: PlanningProblem, start: SCPResult, own_effort: np.ndarray, setti
         for first, second in block_pairs(blocks, i, j, pb.num_vehicles):
             qp_solves += _plan_pair(pb, first, second, a, p, v, sub_settings, pair)
         effort = dyn.effort(a, pb.step_s)
-        entry = dict(iteration=len(history), objective=effort, max_violation_m=0.0, trust_region_m=None,
-                     time_s=time.perf_counter() - t0, accepted=True, rows=0, qp_iterations=0, eps=None,
-                     stage="blocks", blocks=len(blocks))
+        entry = dict(
+            iteration=len(history),
+            objective=effort,
+            max_violation_m=0.0,
+            trust_region_m=None,
+            time_s=time.perf_counter() - t0,
+            accepted=True,
+            rows=0,
+            qp_iterations=0,
+            eps=None,
+            stage="blocks",
+            blocks=len(blocks),
+        )
         history.append(entry)
         if progress is not None:
             progress(entry)
@@ -246,16 +296,42 @@ def _rounds(pb: PlanningProblem, start: SCPResult, own_effort: np.ndarray, setti
     it = make_iterate(pb, p, v, a)
     if it.max_violation_m > 0.0:  # never expected: every block stays clear of everyone
         raise InfeasibleError(f"block refinement left a collision ({it.worst})")
-    return SCPResult(a, p, v, history, converged=True,
-                     solve_time_s=start.solve_time_s + time.perf_counter() - t0, qp_solves=qp_solves)
+    return SCPResult(
+        a,
+        p,
+        v,
+        history,
+        converged=True,
+        solve_time_s=start.solve_time_s + time.perf_counter() - t0,
+        qp_solves=qp_solves,
+    )
 
 
-def solve_blocks(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
-                 optima: tuple | None = None, workers: int | None = None, **kwargs) -> SCPResult:
-    """The decoupled plan (``solve_decoupled``), refined block by block (``refine_blocks``);
-    ``workers``: processes for both (``parallel.Pair``)."""
+def solve_blocks(
+    pb: PlanningProblem,
+    settings: SCPSettings = SCPSettings(),
+    progress: OnIteration | None = None,
+    optima: FleetTrajectories | None = None,
+    workers: int | None = None,
+    max_rounds: int = MAX_ROUNDS,
+    tolerance: float = ROUND_TOLERANCE,
+    block_size: int = BLOCK_SIZE,
+) -> SCPResult:
+    """The decoupled plan (``solve_decoupled``), refined block by block (``refine_blocks``, with
+    ``max_rounds``, ``tolerance`` and ``block_size``); ``workers``: processes for both
+    (``parallel.Pair``)."""
     optima = own_trajectories(pb, settings) if optima is None else optima
-    start = solve_decoupled(pb, replace(settings, epsilon=START_EPSILON), progress=progress, optima=optima,
-                            workers=workers)
-    return refine_blocks(pb, start, vehicle_efforts(optima[2], pb.step_s), settings, progress,
-                         workers=workers, **kwargs)
+    start = solve_decoupled(
+        pb, replace(settings, epsilon=START_EPSILON), progress=progress, optima=optima, workers=workers
+    )
+    return refine_blocks(
+        pb,
+        start,
+        vehicle_efforts(optima[2], pb.step_s),
+        settings,
+        progress,
+        max_rounds=max_rounds,
+        tolerance=tolerance,
+        block_size=block_size,
+        workers=workers,
+    )

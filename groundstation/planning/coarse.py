@@ -10,6 +10,10 @@ polishes with a small trust region (docs/planner.md, "Coarse start").
 
 The coarse problem keeps the duration ``T``: ``K_c = round(fraction K)`` steps of ``h_c = T / K_c``.
 Its jerk limit is scaled by ``h / h_c``, so that the resampled plan keeps the fine one (below).
+
+Here are the coarse grid (``coarse_problem``), the resampling onto the fine grid
+(``resample_accelerations``) and when to use them (``worth_a_coarse_start``); the SCP loop
+plans on the coarse grid itself (``scp._coarse_start``, the loop on the coarse problem).
 """
 
 from __future__ import annotations
@@ -18,11 +22,16 @@ from dataclasses import replace
 
 import numpy as np
 
+from groundstation.arrays import FloatArray
+from groundstation.planning.iterate import Iterate
+from groundstation.planning.problem import PlanningProblem, SCPSettings
+from groundstation.planning.warmstart import meets_in_a_crowd
+
 #: fewest steps a coarse grid may have (fewer cannot bend a path around another)
 MIN_COARSE_STEPS = 6
 
 
-def coarse_problem(pb, fraction: float):
+def coarse_problem(pb: PlanningProblem, fraction: float) -> PlanningProblem | None:
     """``pb`` on ``round(fraction K)`` steps of equal length over the same duration, or None if that
     grid would have fewer than ``MIN_COARSE_STEPS`` steps or no fewer steps than ``pb``.
 
@@ -34,12 +43,14 @@ def coarse_problem(pb, fraction: float):
     if K_c < MIN_COARSE_STEPS or K_c >= K:
         return None
     step_c_s = K * pb.step_s / K_c
-    return replace(pb, num_steps=K_c, step_s=step_c_s,
-                   jerk_max_mps3=np.asarray(pb.jerk_max_mps3, float) * (pb.step_s / step_c_s))
+    return replace(
+        pb, num_steps=K_c, step_s=step_c_s, jerk_max_mps3=np.asarray(pb.jerk_max_mps3, float) * (pb.step_s / step_c_s)
+    )
 
 
-def resample_accelerations(a_coarse_mps2: np.ndarray, step_coarse_s: float, num_steps: int,
-                           step_s: float) -> np.ndarray:
+def resample_accelerations(
+    a_coarse_mps2: FloatArray, step_coarse_s: float, num_steps: int, step_s: float
+) -> FloatArray:
     """Piecewise-constant accelerations ``(N, K_c, 3)`` on steps of ``h_c`` onto ``num_steps``
     steps of ``h`` (same duration): each fine step gets the coarse acceleration's mean over it,
 
@@ -57,12 +68,13 @@ def resample_accelerations(a_coarse_mps2: np.ndarray, step_coarse_s: float, num_
     t0 = np.arange(num_steps) * step_s
     overlap = np.minimum(edges_c[None, 1:], t0[:, None] + step_s) - np.maximum(edges_c[None, :-1], t0[:, None])
     weights = np.clip(overlap, 0.0, None) / step_s  # (K, K_c), each row sums to 1
-    return np.einsum("kc,ncd->nkd", weights, a_coarse_mps2)
+    a: FloatArray = np.einsum("kc,ncd->nkd", weights, a_coarse_mps2)
+    return a
 
 
-def worth_a_coarse_start(pb, settings, own_optima) -> bool:
+def worth_a_coarse_start(pb: PlanningProblem, settings: SCPSettings, own_optima: Iterate) -> bool:
     """Whether the SCP should start from a coarse plan rather than from the own optima
-    ``own_optima`` (an ``scp.Iterate``): with ``settings.coarse_fraction`` set, joint coupling
+    ``own_optima`` (an ``iterate.Iterate``): with ``settings.coarse_fraction`` set, joint coupling
     and no fixed vehicles, for a fleet of at least ``settings.coarse_min_vehicles`` whose own
     optima conflict (closer than R) in at least ``settings.coarse_min_conflicts`` pairs per
     vehicle, unless the vehicles meet in a crowd (``warmstart.meets_in_a_crowd``).
@@ -72,11 +84,14 @@ def worth_a_coarse_start(pb, settings, own_optima) -> bool:
     0.07 -> 0.10 s). Where a crowd meets at one point (antipodal swaps) the coarse plan is far
     from the fine optimum and the fine SCP creeps towards it: the 16-swap ended 12 % lower but in
     2.9x the time (0.82 s against 0.28 s)."""
-    from groundstation.planning.warmstart import meets_in_a_crowd
-
-    if (settings.coarse_fraction is None or settings.coupling != "joint" or pb.others
-            or own_optima.max_violation_m == 0.0 or pb.num_vehicles < settings.coarse_min_vehicles
-            or not own_optima.pair_segments):
+    if (
+        settings.coarse_fraction is None
+        or settings.coupling != "joint"
+        or pb.others
+        or own_optima.max_violation_m == 0.0
+        or pb.num_vehicles < settings.coarse_min_vehicles
+        or not own_optima.pair_segments
+    ):
         return False
     i, j, _, distance_m = own_optima.pair_segments[:4]
     close = distance_m < pb.radius_m
@@ -84,23 +99,3 @@ def worth_a_coarse_start(pb, settings, own_optima) -> bool:
     if pairs < settings.coarse_min_conflicts * pb.num_vehicles:
         return False
     return not meets_in_a_crowd(pb, (own_optima.p, own_optima.v, own_optima.a))
-
-
-def coarse_start(pb, settings) -> tuple[np.ndarray, dict] | None:
-    """Plan ``pb`` with the joint SCP on the coarse grid (``settings.coarse_fraction``) and resample
-    the result: ``(accelerations (N, K, 3), facts about the coarse plan)``, or None when there is
-    no coarse grid or no coarse plan (then the fine SCP starts from the own optima as before)."""
-    from groundstation.errors import InfeasibleError
-    from groundstation.planning.scp import solve_scp
-
-    pb_c = coarse_problem(pb, settings.coarse_fraction)
-    if pb_c is None:
-        return None
-    try:
-        res = solve_scp(pb_c, replace(settings, coarse_fraction=None))
-    except InfeasibleError:
-        return None
-    a = resample_accelerations(res.accelerations_mps2, pb_c.step_s, pb.num_steps, pb.step_s)
-    facts = dict(coarse_steps=pb_c.num_steps, coarse_iterations=len(res.iterations) - 1,
-                 coarse_qp_solves=res.qp_solves, coarse_time_s=res.solve_time_s)
-    return a, facts

@@ -18,13 +18,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from groundstation.arrays import FloatArray, IntArray
 
-def metric_scale(vertical_scale: float) -> np.ndarray:
+
+def metric_scale(vertical_scale: float) -> FloatArray:
     """Diagonal of ``E``: distances are measured as ``||(dx, dy, dz / s)||``."""
     return np.array([1.0, 1.0, 1.0 / float(vertical_scale)])
 
 
-def bezier_points(p: np.ndarray, v: np.ndarray, step_s: float) -> np.ndarray:
+def bezier_points(p: FloatArray, v: FloatArray, step_s: float) -> FloatArray:
     """Control points of every segment: (N, K, 3 points, 3 axes) from p, v of shape (N, K+1, 3)."""
     b0 = p[:, :-1]
     b1 = p[:, :-1] + 0.5 * step_s * v[:, :-1]
@@ -32,7 +34,7 @@ def bezier_points(p: np.ndarray, v: np.ndarray, step_s: float) -> np.ndarray:
     return np.stack([b0, b1, b2], axis=2)
 
 
-def _cubic_roots(b2, b1, b0):
+def _cubic_roots(b2: FloatArray, b1: FloatArray, b0: FloatArray) -> FloatArray:
     """The roots of the monic cubics ``s^3 + b2 s^2 + b1 s + b0`` in closed form, (M, 3).
 
     With ``s = t - b2 / 3`` the depressed cubic ``t^3 + p t + q = 0`` has discriminant
@@ -43,7 +45,7 @@ def _cubic_roots(b2, b1, b0):
     """
     shift = b2 / 3.0
     p = b1 - b2 * shift
-    q = (2.0 / 27.0) * b2 ** 3 - shift * b1 + b0
+    q = (2.0 / 27.0) * b2**3 - shift * b1 + b0
     disc = (0.5 * q) ** 2 + (p / 3.0) ** 3
     one = disc > 0
     u = np.cbrt(-0.5 * q - np.copysign(np.sqrt(np.where(one, disc, 0.0)), q))
@@ -59,7 +61,7 @@ def _cubic_roots(b2, b1, b0):
     return out
 
 
-def _critical_points_unit(c3, c2, c1, c0):
+def _critical_points_unit(c3: FloatArray, c2: FloatArray, c1: FloatArray, c0: FloatArray) -> FloatArray:
     """Candidate minimisers in [0, 1] of a quartic whose derivative is ``c3 s^3 + c2 s^2 + c1 s + c0``,
     for many at once: (M, 3), every entry in [0, 1].
 
@@ -84,8 +86,11 @@ def _critical_points_unit(c3, c2, c1, c0):
             sq = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
             a_ = np.where(quad, a, 1.0)
             line = np.where(np.abs(b) > 0, -c / np.where(np.abs(b) > 0, b, 1.0), 0.0)
-            s[li] = np.where(quad[:, None], np.stack([(-b + sq) / (2 * a_), (-b - sq) / (2 * a_),
-                                                      -b / (2 * a_)], axis=1), line[:, None])
+            s[li] = np.where(
+                quad[:, None],
+                np.stack([(-b + sq) / (2 * a_), (-b - sq) / (2 * a_), -b / (2 * a_)], axis=1),
+                line[:, None],
+            )
         s = np.clip(np.where(np.isfinite(s), s, 0.0), -0.5, 1.5)
         c3, c2, c1, c0, tiny = c3[:, None], c2[:, None], c1[:, None], c0[:, None], 1e-12 * scale[:, None]
         for _ in range(2):
@@ -96,8 +101,9 @@ def _critical_points_unit(c3, c2, c1, c0):
     return np.clip(s, 0.0, 1.0)
 
 
-def segment_min_distance(d0: np.ndarray, dv: np.ndarray, da: np.ndarray, step_s: float,
-                         scale: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def segment_min_distance(
+    d0: FloatArray, dv: FloatArray, da: FloatArray, step_s: float, scale: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
     """Exact ``min_{0 <= tau <= h} ||E (d0 + dv tau + da tau^2 / 2)||`` for M relative segments.
 
     ``d0, dv, da`` are (M, 3): relative position, velocity and (constant) acceleration at the
@@ -114,8 +120,9 @@ def segment_min_distance(d0: np.ndarray, dv: np.ndarray, da: np.ndarray, step_s:
     c2 = 3.0 * np.einsum("md,md->m", B, C)
     c1 = np.einsum("md,md->m", B, B) + 2.0 * np.einsum("md,md->m", A, C)
     c0 = np.einsum("md,md->m", A, B)
-    s = np.concatenate([np.zeros((A.shape[0], 1)), np.ones((A.shape[0], 1)),
-                        _critical_points_unit(c3, c2, c1, c0)], axis=1)
+    s = np.concatenate(
+        [np.zeros((A.shape[0], 1)), np.ones((A.shape[0], 1)), _critical_points_unit(c3, c2, c1, c0)], axis=1
+    )
     pts = A[:, None, :] + B[:, None, :] * s[..., None] + C[:, None, :] * (s * s)[..., None]
     dist2 = np.einsum("mcd,mcd->mc", pts, pts)
     best = np.argmin(dist2, axis=1)
@@ -123,15 +130,17 @@ def segment_min_distance(d0: np.ndarray, dv: np.ndarray, da: np.ndarray, step_s:
     return np.sqrt(dist2[rows, best]), s[rows, best] * step_s
 
 
-def segment_motion_bound(p: np.ndarray, v: np.ndarray, step_s: float, scale: np.ndarray) -> np.ndarray:
+def segment_motion_bound(p: FloatArray, v: FloatArray, step_s: float, scale: FloatArray) -> FloatArray:
     """Per vehicle and segment, a radius around ``p_k`` (in the metric ``E``) containing the segment.
 
     The segment lies in the hull of its control points, so ``max(||E(b1 - b0)||, ||E(b2 - b0)||)``
     bounds its distance from ``b0``. Shape (N, K).
     """
     b = bezier_points(p, v, step_s) * scale
-    return np.maximum(np.linalg.norm(b[:, :, 1] - b[:, :, 0], axis=-1),
-                      np.linalg.norm(b[:, :, 2] - b[:, :, 0], axis=-1))
+    bound: FloatArray = np.maximum(
+        np.linalg.norm(b[:, :, 1] - b[:, :, 0], axis=-1), np.linalg.norm(b[:, :, 2] - b[:, :, 0], axis=-1)
+    )
+    return bound
 
 
 #: Up to this many vehicles ``candidate_pair_segments`` computes all N^2 K pair distances at
@@ -139,9 +148,9 @@ def segment_motion_bound(p: np.ndarray, v: np.ndarray, step_s: float, scale: np.
 DENSE_PAIR_SEARCH_MAX_N = 48
 
 
-def candidate_pair_segments(p: np.ndarray, v: np.ndarray, step_s: float, radius_m: float,
-                            scale: np.ndarray, motion: np.ndarray | None = None
-                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def candidate_pair_segments(
+    p: FloatArray, v: FloatArray, step_s: float, radius_m: float, scale: FloatArray, motion: FloatArray | None = None
+) -> tuple[IntArray, IntArray, IntArray]:
     """All (i, j, k), ``i < j``, whose segments ``k`` may come within ``radius_m`` (metric ``E``).
 
     Complete: if two segments come within ``radius_m`` anywhere, their starts are within
@@ -182,15 +191,15 @@ def candidate_pair_segments(p: np.ndarray, v: np.ndarray, step_s: float, radius_
         return empty, empty, empty
     i = np.concatenate(out_i)
     j = np.concatenate(out_j)
-    k = np.concatenate(out_k)
+    kk = np.concatenate(out_k)
     swap = i > j
     i[swap], j[swap] = j[swap], i[swap]
-    return i, j, k
+    return i, j, kk
 
 
-def pair_segment_distances(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float,
-                           i: np.ndarray, j: np.ndarray, k: np.ndarray,
-                           scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pair_segment_distances(
+    p: FloatArray, v: FloatArray, a: FloatArray, step_s: float, i: IntArray, j: IntArray, k: IntArray, scale: FloatArray
+) -> tuple[FloatArray, FloatArray]:
     """Exact continuous-time minimum distance (metric ``E``) of each listed pair segment, and its tau."""
     if i.size == 0:
         return np.zeros(0), np.zeros(0)
@@ -200,8 +209,15 @@ def pair_segment_distances(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: 
     return segment_min_distance(d0, dv, da, step_s, scale)
 
 
-def closest_approach(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float, radius_m: float,
-                     scale: np.ndarray, search_radius_m: float | None = None):
+def closest_approach(
+    p: FloatArray,
+    v: FloatArray,
+    a: FloatArray,
+    step_s: float,
+    radius_m: float,
+    scale: FloatArray,
+    search_radius_m: float | None = None,
+) -> tuple[float, int, int, float, tuple[IntArray, IntArray, IntArray, FloatArray, FloatArray]]:
     """Continuous-time closest approach over the whole fleet.
 
     Returns ``(distance_m, i, j, t_s, violations)`` where ``violations`` lists every pair segment
@@ -232,15 +248,21 @@ def closest_approach(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float,
             best = int(np.argmin(dist))
             if dist[best] <= r or r >= r_max:
                 bad = dist < radius_m
-                return (float(dist[best]), int(i[best]), int(j[best]), float(k[best] * step_s + tau[best]),
-                        (i[bad], j[bad], k[bad], dist[bad], tau[bad]))
+                return (
+                    float(dist[best]),
+                    int(i[best]),
+                    int(j[best]),
+                    float(k[best] * step_s + tau[best]),
+                    (i[bad], j[bad], k[bad], dist[bad], tau[bad]),
+                )
         if r >= r_max:
             return np.inf, -1, -1, 0.0, (empty, empty, empty, np.zeros(0), np.zeros(0))
         r = min(2.0 * r, r_max)
 
 
-def closest_approach_per_vehicle(p: np.ndarray, v: np.ndarray, a: np.ndarray, step_s: float,
-                                 scale: np.ndarray, search_radius_m: float):
+def closest_approach_per_vehicle(
+    p: FloatArray, v: FloatArray, a: FloatArray, step_s: float, scale: FloatArray, search_radius_m: float
+) -> tuple[FloatArray, IntArray, FloatArray]:
     """For each vehicle, the closest approach to any other (distance, other index, time).
 
     Only pairs within ``search_radius_m`` are examined; vehicles with no neighbour that close
@@ -279,7 +301,10 @@ def closest_approach_per_vehicle(p: np.ndarray, v: np.ndarray, a: np.ndarray, st
 # Static obstacles
 # ----------------------------------------------------------------------------------------------
 
-def sphere_segment_distance(p, v, a, step_s, center_m, radius_m):
+
+def sphere_segment_distance(
+    p: FloatArray, v: FloatArray, a: FloatArray, step_s: float, center_m: FloatArray, radius_m: float
+) -> tuple[FloatArray, FloatArray]:
     """Exact minimum over each segment of ``||p(t) - c|| - r`` for one sphere; (N, K) and tau."""
     N, K1, _ = p.shape
     K = K1 - 1
@@ -288,7 +313,16 @@ def sphere_segment_distance(p, v, a, step_s, center_m, radius_m):
     return (dist - radius_m).reshape(N, K), tau.reshape(N, K)
 
 
-def cylinder_segment_distance(p, v, a, step_s, center_xy_m, radius_m, z_min_m, z_max_m):
+def cylinder_segment_distance(
+    p: FloatArray,
+    v: FloatArray,
+    a: FloatArray,
+    step_s: float,
+    center_xy_m: FloatArray,
+    radius_m: float,
+    z_min_m: float,
+    z_max_m: float,
+) -> tuple[FloatArray, FloatArray]:
     """Horizontal clearance ``min ||p_xy(t) - c|| - r`` of each segment that reaches the cylinder's
     height band ``[z_min, z_max]``; ``+inf`` for segments entirely above or below it. (N, K), tau.
     """
@@ -302,11 +336,11 @@ def cylinder_segment_distance(p, v, a, step_s, center_xy_m, radius_m, z_min_m, z
     dist, tau = segment_min_distance(d0, vv, aa, step_s, scale)
     # Height range of each segment (exact extremes of the quadratic z(tau)).
     z0, vz, az = d0[:, 2], vv[:, 2], aa[:, 2]
-    zs = [z0, z0 + vz * step_s + 0.5 * az * step_s ** 2]
+    zs = [z0, z0 + vz * step_s + 0.5 * az * step_s**2]
     with np.errstate(divide="ignore", invalid="ignore"):
         t_star = np.where(np.abs(az) > 0, -vz / az, -1.0)
     inside = (t_star > 0) & (t_star < step_s)
-    zs.append(np.where(inside, z0 + vz * t_star + 0.5 * az * t_star ** 2, z0))
+    zs.append(np.where(inside, z0 + vz * t_star + 0.5 * az * t_star**2, z0))
     zlo = np.minimum.reduce(zs)
     zhi = np.maximum.reduce(zs)
     overlaps = (zhi >= z_min_m) & (zlo <= z_max_m)

@@ -26,23 +26,39 @@ verifies it independently all the same.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable, Sequence
 from dataclasses import replace
+from typing import TypeAlias
 
 import numpy as np
 
+from groundstation.arrays import FloatArray, IntArray
 from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning import collisions as col
-from groundstation.planning.parallel import Pair
-from groundstation.planning.scp import (FleetQP, Iterate, PlanningProblem, SCPResult, SCPSettings,
-                                        SegmentRows, _no_safe_plan, _other_segments, _pair_segments,
-                                        _reintegrate, diagnose_limits, make_iterate, solve_scp)
 from groundstation.planning.dynamics import Layout
+from groundstation.planning.fleet_qp import FleetQP
+from groundstation.planning.iterate import Iterate, make_iterate, other_segments, pair_segments, reintegrate
+from groundstation.planning.parallel import Pair
+from groundstation.planning.problem import (
+    FleetTrajectories,
+    IterationEntry,
+    OnIteration,
+    PlanningProblem,
+    SCPResult,
+    SCPSettings,
+)
 from groundstation.planning.qp import exact_solver, solve_qp
+from groundstation.planning.rows import SegmentRows
+from groundstation.planning.scp import diagnose_limits, no_safe_plan, solve_scp
+from groundstation.planning.warmstart import roundabout_targets, track
+
+#: A group's plan: the vehicles planned together (the one asked for first) and their result.
+GroupPlan: TypeAlias = tuple[list[int], SCPResult]
 
 
-def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> FleetTrajectories:
     """Each vehicle's minimum-effort trajectory ignoring the others, as ``(p, v, a)`` (exact
-    integrals, ``_reintegrate``): what the priority pass and the sweeps start from.
+    integrals, ``iterate.reintegrate``): what the priority pass and the sweeps start from.
 
     One small QP per vehicle, solved by ``qp.exact_solver``, rather than one block-diagonal QP
     for the fleet: the same optima, but with OSQP at 1e-6 the fleet QP's ADMM and polish cost grew
@@ -52,20 +68,22 @@ def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> tuple[np.nda
     a = np.zeros((N, K, 3))
     zero = Iterate(np.zeros((1, K + 1, 3)), np.zeros((1, K + 1, 3)), np.zeros((1, K, 3)), 0.0, 0.0, 0.0, ())
     for n in range(N):
-        fq = FleetQP(replace(pb, starts_m=pb.starts_m[n:n + 1], goals_m=pb.goals_m[n:n + 1],
-                             ids=(), others=(), other_ids=()))
+        fq = FleetQP(
+            replace(pb, starts_m=pb.starts_m[n : n + 1], goals_m=pb.goals_m[n : n + 1], ids=(), others=(), other_ids=())
+        )
         qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
         res = solve_qp(qp, exact_solver(settings.solver), eps=1e-6, polish=True)
         if not res.ok:
             raise LimitsInfeasibleError(diagnose_limits(pb, settings))
-        a[n] = Layout(1, K, pb.step_s).unpack(res.x)[2][0]
-    return _reintegrate(pb, a)
+        a[n] = Layout(1, K, pb.step_s).unpack(res.solution)[2][0]
+    return reintegrate(pb, a)
 
 
-def priority_order(pb: PlanningProblem) -> np.ndarray:
+def priority_order(pb: PlanningProblem) -> IntArray:
     """Longest moves first (deviating them costs most); ties by mission order."""
     dist = np.linalg.norm(pb.goals_m - pb.starts_m, axis=1)
-    return np.lexsort((np.arange(pb.num_vehicles), -np.round(dist, 9)))
+    order: IntArray = np.lexsort((np.arange(pb.num_vehicles), -np.round(dist, 9)))
+    return order
 
 
 #: Largest group re-planned jointly when a vehicle alone finds no safe plan.
@@ -84,23 +102,43 @@ STALL_ITERATIONS = 5
 def _subproblem_settings(settings: SCPSettings, iterations: int) -> SCPSettings:
     """The fleet's settings for its small subproblems: at most ``iterations`` SCP iterations,
     the stall rule, and ``qp.exact_solver`` (PIQP for the default OSQP)."""
-    return replace(settings, max_iterations=min(settings.max_iterations, iterations),
-                   stall_iterations=STALL_ITERATIONS, solver=exact_solver(settings.solver))
+    return replace(
+        settings,
+        max_iterations=min(settings.max_iterations, iterations),
+        stall_iterations=STALL_ITERATIONS,
+        solver=exact_solver(settings.solver),
+    )
 
 
-def _subproblem(pb: PlanningProblem, group: list[int], others: list[int], a: np.ndarray, p, v) -> PlanningProblem:
+def _subproblem(
+    pb: PlanningProblem, group: Sequence[int], others: Sequence[int], a: FloatArray, p: FloatArray, v: FloatArray
+) -> PlanningProblem:
     """The vehicles ``group`` to plan, with ``others`` as fixed moving obstacles."""
     g, idx = np.asarray(group, dtype=int), np.asarray(others, dtype=int)
-    fixed = (p[idx], v[idx], a[idx]) if idx.size else ()
+    fixed: tuple[FloatArray, ...] = (p[idx], v[idx], a[idx]) if idx.size else ()
     motion = col.segment_motion_bound(p[idx], v[idx], pb.step_s, pb.scale) if idx.size else None
-    return replace(pb, starts_m=pb.starts_m[g], goals_m=pb.goals_m[g],
-                   ids=tuple(pb.ids[n] for n in g) if pb.ids else (), others=fixed,
-                   other_ids=tuple(pb.ids[j] for j in idx) if pb.ids else (), others_motion=motion)
+    return replace(
+        pb,
+        starts_m=pb.starts_m[g],
+        goals_m=pb.goals_m[g],
+        ids=tuple(pb.ids[n] for n in g) if pb.ids else (),
+        others=fixed,
+        other_ids=tuple(pb.ids[j] for j in idx) if pb.ids else (),
+        others_motion=motion,
+    )
 
 
-def plan_with_repair(pb: PlanningProblem, n: int, planned: list[int], a: np.ndarray, p, v,
-                     settings: SCPSettings, max_group: int = MAX_GROUP,
-                     near: list[int] | None = None) -> tuple[list[int], SCPResult]:
+def plan_with_repair(
+    pb: PlanningProblem,
+    n: int,
+    planned: list[int],
+    a: FloatArray,
+    p: FloatArray,
+    v: FloatArray,
+    settings: SCPSettings,
+    max_group: int = MAX_GROUP,
+    near: list[int] | None = None,
+) -> GroupPlan:
     """Plan vehicle ``n`` (on its own optimum) against the ``planned`` ones; if it finds no safe
     plan, re-plan it jointly with the planned vehicle it conflicts with, growing the group one
     conflict at a time up to ``max_group``. Returns the group (``n`` first) and its result;
@@ -126,8 +164,17 @@ def plan_with_repair(pb: PlanningProblem, n: int, planned: list[int], a: np.ndar
             sub = _subproblem(pb, group, others, a, p, v)
 
 
-def _plan_or_error(n: int, pb: PlanningProblem, planned: list[int], a, p, v, settings: SCPSettings,
-                   max_group: int, near: list[int] | None = None):
+def _plan_or_error(
+    n: int,
+    pb: PlanningProblem,
+    planned: list[int],
+    a: FloatArray,
+    p: FloatArray,
+    v: FloatArray,
+    settings: SCPSettings,
+    max_group: int,
+    near: list[int] | None = None,
+) -> GroupPlan | InfeasibleError:
     """``plan_with_repair``'s (group, result), or the ``InfeasibleError`` it raised."""
     try:
         return plan_with_repair(pb, n, planned, a, p, v, settings, max_group, near)
@@ -135,31 +182,44 @@ def _plan_or_error(n: int, pb: PlanningProblem, planned: list[int], a, p, v, set
         return e
 
 
-def cross_collisions(pb: PlanningProblem, first: tuple, second: tuple) -> np.ndarray:
+def cross_collisions(pb: PlanningProblem, first: FleetTrajectories, second: FleetTrajectories) -> IntArray:
     """Which vehicles of the plans ``second = (p, v, a)`` come within R of one of ``first``
-    (indices into ``second``), in continuous time: ``scp._other_segments`` with ``first`` as
+    (indices into ``second``), in continuous time: ``iterate.other_segments`` with ``first`` as
     the fixed vehicles (pairs within either set are not searched)."""
-    i, _, _, dist, _ = _other_segments(replace(pb, others=first, others_motion=None), *second, pb.radius_m)
-    return np.unique(i[dist < pb.radius_m])
+    p, v, a = second
+    i, _, _, dist, _ = other_segments(replace(pb, others=first, others_motion=None), p, v, a, pb.radius_m)
+    colliding: IntArray = np.unique(i[dist < pb.radius_m])
+    return colliding
 
 
-def _plan_of(res: SCPResult) -> tuple:
+def _plan_of(res: SCPResult) -> FleetTrajectories:
     return res.positions_m, res.velocities_mps, res.accelerations_mps2
 
 
-def _second_stands(pb: PlanningProblem, outcome, outcome_m) -> bool:
-    """Whether the second vehicle's outcome of a pair, planned without the first's new plan, can be
-    kept: it found a plan, its group shares no vehicle with the first's, and the two groups' new
-    plans keep R apart."""
+def _standing(
+    pb: PlanningProblem, outcome: GroupPlan, outcome_m: GroupPlan | InfeasibleError | None
+) -> list[GroupPlan]:
+    """The outcomes of a pair that stand: the first's always; the second's, planned without the
+    first's new plan, only if it found a plan, its group shares no vehicle with the first's, and
+    the two groups' new plans keep R apart."""
     if outcome_m is None or isinstance(outcome_m, InfeasibleError) or set(outcome_m[0]) & set(outcome[0]):
-        return False
-    return cross_collisions(pb, _plan_of(outcome[1]), _plan_of(outcome_m[1])).size == 0
+        return [outcome]
+    if cross_collisions(pb, _plan_of(outcome[1]), _plan_of(outcome_m[1])).size == 0:
+        return [outcome, outcome_m]
+    return [outcome]
 
 
-def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
-                    sweeps: int = 0, order: np.ndarray | None = None, max_group: int = MAX_GROUP,
-                    max_restarts: int = MAX_RESTARTS, optima: tuple | None = None,
-                    workers: int | None = None) -> SCPResult:
+def solve_decoupled(
+    pb: PlanningProblem,
+    settings: SCPSettings = SCPSettings(),
+    progress: OnIteration | None = None,
+    sweeps: int = 0,
+    order: Sequence[int] | IntArray | None = None,
+    max_group: int = MAX_GROUP,
+    max_restarts: int = MAX_RESTARTS,
+    optima: FleetTrajectories | None = None,
+    workers: int | None = None,
+) -> SCPResult:
     """Prioritised SCP with group repair (``max_group = 1``: none) and up to ``max_restarts``
     restarts, then ``sweeps`` Gauss-Seidel passes; raises InfeasibleError naming the vehicles
     whose (largest) group found no safe plan in the last pass. ``optima``:
@@ -173,17 +233,28 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
     t0 = time.perf_counter()
     optima = own_trajectories(pb, settings) if optima is None else optima
     p, v, a = (x.copy() for x in optima)
-    order = list(priority_order(pb) if order is None else order)
+    queue: list[int] = list(priority_order(pb) if order is None else order)
     sub_settings = _subproblem_settings(settings, SUB_ITERATIONS)
-    history = []
+    history: list[IterationEntry] = []
     qp_solves = 1
     planned: list[int] = []
     repairs = restarts = 0
 
-    def report(label):
-        entry = dict(iteration=len(history), objective=float(np.sum(a * a) * pb.step_s), max_violation_m=0.0,
-                     trust_region_m=None, time_s=time.perf_counter() - t0, accepted=True, rows=0,
-                     qp_iterations=0, eps=None, stage=label, repairs=repairs, restarts=restarts)
+    def report(label: str) -> None:
+        entry = dict(
+            iteration=len(history),
+            objective=float(np.sum(a * a) * pb.step_s),
+            max_violation_m=0.0,
+            trust_region_m=None,
+            time_s=time.perf_counter() - t0,
+            accepted=True,
+            rows=0,
+            qp_iterations=0,
+            eps=None,
+            stage=label,
+            repairs=repairs,
+            restarts=restarts,
+        )
         history.append(entry)
         if progress is not None:
             progress(entry)
@@ -191,8 +262,8 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
     # the pairs whose own optima conflict, and who flies off their own optimum: a vehicle's own
     # optimum need only be checked against these (a 1000-vehicle formation: 11 s checking each
     # against all those planned before it)
-    ci, cj = _pair_segments(pb, *optima, pb.radius_m)[:2]
-    partners = [set() for _ in range(pb.num_vehicles)]
+    ci, cj = pair_segments(pb, *optima, pb.radius_m)[:2]
+    partners: list[set[int]] = [set() for _ in range(pb.num_vehicles)]
     for x, y in zip(ci.tolist(), cj.tolist()):
         partners[x].add(y)
         partners[y].add(x)
@@ -203,9 +274,9 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
 
     position = 0
     with Pair(workers) as pair:
-        while position < len(order):
-            n = int(order[position])
-            m = int(order[position + 1]) if position + 1 < len(order) else None
+        while position < len(queue):
+            n = int(queue[position])
+            m = int(queue[position + 1]) if position + 1 < len(queue) else None
             args = (pb, planned, a, p, v, sub_settings, max_group)
             near_n = near(n)
             if m is None:
@@ -222,13 +293,12 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
                     raise outcome
                 # even its largest group found no way through: plan it first and start again
                 restarts += 1
-                order = [n] + [k for k in order if k != n]
+                queue = [n] + [k for k in queue if k != n]
                 p, v, a = (x.copy() for x in optima)
                 planned, position = [], 0
                 off_optimum[:] = False
                 continue
-            stands = _second_stands(pb, outcome, outcome_m)
-            for group, res in (outcome, outcome_m) if stands else (outcome,):
+            for group, res in _standing(pb, outcome, outcome_m):
                 qp_solves += res.qp_solves
                 repairs += len(group) > 1
                 a[group], p[group], v[group] = res.accelerations_mps2, res.positions_m, res.velocities_mps
@@ -237,25 +307,25 @@ def solve_decoupled(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), 
                 position += 1
     report("priority")
     for _ in range(sweeps):  # starts from a safe plan, stays safe
-        qp_solves += gauss_seidel_sweep(pb, order, a, p, v, sub_settings)[0]
+        qp_solves += gauss_seidel_sweep(pb, queue, a, p, v, sub_settings)[0]
         report("sweep")
-    return SCPResult(a, p, v, history, converged=True, solve_time_s=time.perf_counter() - t0,
-                     qp_solves=qp_solves)
+    return SCPResult(a, p, v, history, converged=True, solve_time_s=time.perf_counter() - t0, qp_solves=qp_solves)
 
 
-def gauss_seidel_sweep(pb: PlanningProblem, order, a: np.ndarray, p: np.ndarray, v: np.ndarray,
-                       sub_settings: SCPSettings) -> tuple[int, list[int]]:
+def gauss_seidel_sweep(
+    pb: PlanningProblem, order: Iterable[int], a: FloatArray, p: FloatArray, v: FloatArray, sub_settings: SCPSettings
+) -> tuple[int, list[int]]:
     """Re-plan each vehicle in ``order`` against the current plans of all the others, in place.
 
     Safe after one sweep whatever the start, if every subproblem succeeds: of any two vehicles
     the one re-planned later avoided the other's final plan. A vehicle whose subproblem finds
     no safe plan keeps its old one. Returns (QPs solved, vehicles that kept their old plan)."""
     qp_solves, failed = 0, []
-    for n in order:
-        n = int(n)
+    for vehicle in order:
+        n = int(vehicle)
         others = [j for j in range(pb.num_vehicles) if j != n]
         try:
-            res = solve_scp(_subproblem(pb, [n], others, a, p, v), sub_settings, initial_a=a[n:n + 1])
+            res = solve_scp(_subproblem(pb, [n], others, a, p, v), sub_settings, initial_a=a[n : n + 1])
         except InfeasibleError:
             failed.append(n)
             continue
@@ -285,9 +355,14 @@ def _remaining_gain(gain: float, last_gain: float) -> float:
     return max(gain, 0.0) * r / (1.0 - r)
 
 
-def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), progress=None,
-                 optima: tuple | None = None, max_sweeps: int = MAX_SWEEPS,
-                 tolerance: float = SWEEP_TOLERANCE) -> SCPResult:
+def solve_sweeps(
+    pb: PlanningProblem,
+    settings: SCPSettings = SCPSettings(),
+    progress: OnIteration | None = None,
+    optima: FleetTrajectories | None = None,
+    max_sweeps: int = MAX_SWEEPS,
+    tolerance: float = SWEEP_TOLERANCE,
+) -> SCPResult:
     """Gauss-Seidel from the roundabout start: for crowds that meet at one point (swaps, shows),
     where the priority pass fails because the first vehicles take the meeting point.
 
@@ -299,18 +374,17 @@ def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), pro
     effort still to be gained (``_remaining_gain``) is ``tolerance`` of the effort or more.
     Raises InfeasibleError naming the worst conflict if the fleet still collides after
     ``max_sweeps``."""
-    from groundstation.planning.warmstart import roundabout_targets, track
-
     t0 = time.perf_counter()
     optima = own_trajectories(pb, settings) if optima is None else optima
     p, v, a = (x.copy() for x in optima)
     target = roundabout_targets(pb, p, v, a)
     a_w = track(FleetQP(pb), target, settings.solver) if target is not None else None
     if a_w is not None:
-        p, v, a = (x.copy() for x in _reintegrate(pb, a_w))
+        p, v, a = (x.copy() for x in reintegrate(pb, a_w))
     order = priority_order(pb)
     sub_settings = _subproblem_settings(settings, SWEEP_ITERATIONS)
-    history, qp_solves = [], 2
+    history: list[IterationEntry] = []
+    qp_solves = 2
     it = make_iterate(pb, p, v, a)
     last_gain = np.inf
     for sweep in range(1, max_sweeps + 1):
@@ -318,9 +392,19 @@ def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), pro
         solves, failed = gauss_seidel_sweep(pb, order, a, p, v, sub_settings)
         qp_solves += solves
         it = make_iterate(pb, p, v, a)
-        entry = dict(iteration=sweep, objective=it.effort, max_violation_m=it.max_violation_m,
-                     trust_region_m=None, time_s=time.perf_counter() - t0, accepted=True, rows=0,
-                     qp_iterations=0, eps=None, stage="sweep", kept_old_plan=len(failed))
+        entry = dict(
+            iteration=sweep,
+            objective=it.effort,
+            max_violation_m=it.max_violation_m,
+            trust_region_m=None,
+            time_s=time.perf_counter() - t0,
+            accepted=True,
+            rows=0,
+            qp_iterations=0,
+            eps=None,
+            stage="sweep",
+            kept_old_plan=len(failed),
+        )
         history.append(entry)
         if progress is not None:
             progress(entry)
@@ -329,6 +413,7 @@ def solve_sweeps(pb: PlanningProblem, settings: SCPSettings = SCPSettings(), pro
             break
         last_gain = gain
     if it.max_violation_m > 0.0:
-        raise _no_safe_plan(pb, it, len(history))
-    return SCPResult(it.a, it.p, it.v, history, converged=True, solve_time_s=time.perf_counter() - t0,
-                     qp_solves=qp_solves)
+        raise no_safe_plan(pb, it, len(history))
+    return SCPResult(
+        it.a, it.p, it.v, history, converged=True, solve_time_s=time.perf_counter() - t0, qp_solves=qp_solves
+    )

@@ -15,12 +15,18 @@ continues below it). Every probe is a full plan-and-verify.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
+from typing import TypeAlias
 
 import numpy as np
 
 from groundstation.errors import InfeasibleError
 from groundstation.mission import MAX_VEHICLE_STEPS, Mission
+from groundstation.trajectory import Plan
+
+#: Called after every duration tried: ``(duration_s, ok, message)``.
+OnProbe: TypeAlias = Callable[[float, bool, str], None]
 
 
 def with_duration(mission: Mission, duration_s: float, keep_step: bool = False) -> Mission:
@@ -47,8 +53,14 @@ def reachability_lower_bound_s(mission: Mission) -> float:
     return worst + mission.step_s
 
 
-def shortest_duration(mission: Mission, plan_fn, resolution_s: float = 0.1, max_duration_s: float = 600.0,
-                      progress=None, keep_step: bool = False):
+def shortest_duration(
+    mission: Mission,
+    plan_fn: Callable[[Mission], Plan],
+    resolution_s: float = 0.1,
+    max_duration_s: float = 600.0,
+    progress: OnProbe | None = None,
+    keep_step: bool = False,
+) -> tuple[float, Plan]:
     """Return ``(T, plan)`` with ``T`` the shortest grid duration whose plan verifies.
 
     ``plan_fn(mission) -> Plan`` raises ``InfeasibleError`` when it finds no safe plan.
@@ -60,10 +72,13 @@ def shortest_duration(mission: Mission, plan_fn, resolution_s: float = 0.1, max_
         h = mission.step_s
         resolution_s = h * max(1, math.ceil(resolution_s / h - 1e-9))
         max_duration_s = min(max_duration_s, MAX_VEHICLE_STEPS // len(mission.vehicles) * h)
-    grid = lambda t: round(round(t / resolution_s) * resolution_s, 9)  # noqa: E731
-    tried: dict[float, object] = {}
 
-    def probe(t: float):
+    def grid(t: float) -> float:
+        return round(round(t / resolution_s) * resolution_s, 9)
+
+    tried: dict[float, Plan | None] = {}
+
+    def probe(t: float) -> Plan | None:
         t = grid(t)
         if keep_step and t < 3 * mission.step_s - 1e-9:
             return None  # fewer than the 3 steps a plan needs
@@ -99,7 +114,9 @@ def shortest_duration(mission: Mission, plan_fn, resolution_s: float = 0.1, max_
         below = [grid(hi - resolution_s), grid(hi - 2 * resolution_s)]
         better = [t for t in below if t > 0 and probe(t) is not None]
         if not better:
-            return hi, tried[hi]
+            plan = tried[hi]
+            assert plan is not None  # hi is always a duration whose plan verified
+            return hi, plan
         hi = min(better)
         lo = min(lo, grid(hi - resolution_s))
         if probe(lo) is not None:

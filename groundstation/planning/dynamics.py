@@ -37,9 +37,17 @@ h = 0``, so the two objectives differ by a constant and have the same minimiser.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
 import scipy.sparse as sp
+
+from groundstation.arrays import BoolArray, FloatArray, IntArray
+
+#: Vehicle, step or axis indices: one, or an array of them.
+Index: TypeAlias = IntArray | int
+#: A per-axis limit: the same for every axis, or one per axis (3,).
+PerAxis: TypeAlias = FloatArray | float
 
 
 #: Acceleration and jerk rows are multiplied by this (and their bounds with them): the same
@@ -66,27 +74,29 @@ class Layout:
         """Number of p and v variables (slack variables come after them)."""
         return 2 * self.n_p
 
-    def p(self, i, k, d=0):
-        return (np.asarray(i) * (self.num_steps + 1) + np.asarray(k)) * 3 + np.asarray(d)
+    def p(self, i: Index, k: Index, d: Index = 0) -> IntArray:
+        """Where position ``p[i, k, d]`` sits in the decision vector."""
+        index: IntArray = (np.asarray(i) * (self.num_steps + 1) + np.asarray(k)) * 3 + np.asarray(d)
+        return index
 
-    def v(self, i, k, d=0):
+    def v(self, i: Index, k: Index, d: Index = 0) -> IntArray:
+        """Where velocity ``v[i, k, d]`` sits in the decision vector."""
         return self.n_p + self.p(i, k, d)
 
-    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def unpack(self, x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Split ``x`` into p (N, K+1, 3), v (N, K+1, 3) and the accelerations a (N, K, 3)."""
         N, K = self.num_vehicles, self.num_steps
         p = x[: self.n_p].reshape(N, K + 1, 3)
-        v = x[self.n_p: 2 * self.n_p].reshape(N, K + 1, 3)
+        v = x[self.n_p : 2 * self.n_p].reshape(N, K + 1, 3)
         return p, v, np.diff(v, axis=1) / self.step_s
 
-    def pack(self, p: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def pack(self, p: FloatArray, v: FloatArray) -> FloatArray:
         return np.concatenate([p.ravel(), v.ravel()])
 
 
-def _steps(layout: Layout, first_k: int, last_k: int):
+def _steps(layout: Layout, first_k: int, last_k: int) -> tuple[IntArray, IntArray, IntArray]:
     """Flat (i, k, d) index arrays over vehicles, steps ``first_k..last_k`` and axes."""
-    i, k, d = np.meshgrid(np.arange(layout.num_vehicles), np.arange(first_k, last_k + 1), np.arange(3),
-                          indexing="ij")
+    i, k, d = np.meshgrid(np.arange(layout.num_vehicles), np.arange(first_k, last_k + 1), np.arange(3), indexing="ij")
     return i.ravel(), k.ravel(), d.ravel()
 
 
@@ -129,7 +139,7 @@ def jerk_rows(layout: Layout) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (rows, cols)), shape=(m, layout.n_state))
 
 
-def jerk_limit_can_bind(step_s: float, acceleration_max_mps2, jerk_max_mps3) -> bool:
+def jerk_limit_can_bind(step_s: float, acceleration_max_mps2: PerAxis, jerk_max_mps3: PerAxis) -> bool:
     """Whether the jerk rows can be active: ``|a_k - a_{k-1}| <= |a_k| + |a_{k-1}| <= 2 a_max``
     (acceleration box, eqs. 23-24), so where ``h j_max >= 2 a_max`` on every axis eq. 25 follows
     from the box and its rows are left out of the QP. They are a fifth of its rows, and their
@@ -140,8 +150,9 @@ def jerk_limit_can_bind(step_s: float, acceleration_max_mps2, jerk_max_mps3) -> 
     return bool(np.any(step_s * j < 2.0 * a))
 
 
-def velocity_limit_can_bind(num_steps: int, step_s: float, acceleration_max_mps2,
-                            velocity_max_mps) -> np.ndarray:
+def velocity_limit_can_bind(
+    num_steps: int, step_s: float, acceleration_max_mps2: PerAxis, velocity_max_mps: PerAxis
+) -> BoolArray:
     """Per axis, whether the velocity box (eqs. 21-22) can be active. From rest (``v_1 = 0``)
     and back to rest (``v_K = 0``) under the acceleration box, ``|v_k| <= h a_max min(k - 1, K - k)
     <= h a_max floor((K - 1) / 2)``; where ``v_max`` is at least that, the box follows from the
@@ -153,14 +164,20 @@ def velocity_limit_can_bind(num_steps: int, step_s: float, acceleration_max_mps2
     return v < step_s * a * ((num_steps - 1) // 2)
 
 
-def jerk_bounds(layout: Layout, jerk_max_mps3: np.ndarray) -> np.ndarray:
+def jerk_bounds(layout: Layout, jerk_max_mps3: FloatArray) -> FloatArray:
     """Upper bound ``h j_max`` (per axis, times ``ROW_SCALE``) of every jerk row, in ``jerk_rows`` order."""
     N, K = layout.num_vehicles, layout.num_steps
     return np.tile(layout.step_s * np.asarray(jerk_max_mps3, float), N * (K - 1)) * ROW_SCALE
 
 
-def state_bounds(layout: Layout, starts_m: np.ndarray, goals_m: np.ndarray, position_min_m,
-                 position_max_m, velocity_max_mps) -> tuple[np.ndarray, np.ndarray]:
+def state_bounds(
+    layout: Layout,
+    starts_m: FloatArray,
+    goals_m: FloatArray,
+    position_min_m: PerAxis,
+    position_max_m: PerAxis,
+    velocity_max_mps: PerAxis,
+) -> tuple[FloatArray, FloatArray]:
     """Lower and upper bounds for every p and v variable: boundary conditions and boxes.
 
     ``p_0 = p_1 = start`` (at rest with ``a_0 = 0``), ``p_K = goal``, ``v_0 = v_1 = v_K = 0``;
@@ -180,7 +197,7 @@ def state_bounds(layout: Layout, starts_m: np.ndarray, goals_m: np.ndarray, posi
     return np.concatenate([pmin.ravel(), vmin.ravel()]), np.concatenate([pmax.ravel(), vmax.ravel()])
 
 
-def acceleration_bounds(layout: Layout, acceleration_max_mps2, jerk_max_mps3) -> np.ndarray:
+def acceleration_bounds(layout: Layout, acceleration_max_mps2: PerAxis, jerk_max_mps3: PerAxis) -> FloatArray:
     """Upper bound of every acceleration row (the lower is its negative; times ``ROW_SCALE``), in
     ``acceleration_rows`` order: ``a_max``, except ``a_0 = 0`` (hover at the start) and ``|a_{K-1}| <= min(a_max,
     h j_max)`` (the final hover ``a_K = 0`` seen through the jerk limit)."""
@@ -198,14 +215,15 @@ def effort_hessian(layout: Layout) -> sp.csc_matrix:
     return sp.csc_matrix((2.0 / layout.step_s) * (G.T @ G))
 
 
-def effort(accelerations_mps2: np.ndarray, step_s: float) -> float:
+def effort(accelerations_mps2: FloatArray, step_s: float) -> float:
     """Control effort ``h * sum ||a||^2`` over interval accelerations (any leading shape, last axis 3)."""
     a = np.asarray(accelerations_mps2)
     return float(np.sum(a * a) * step_s)
 
 
-def project_end_conditions(accelerations_mps2: np.ndarray, starts_m: np.ndarray, goals_m: np.ndarray,
-                           step_s: float) -> np.ndarray:
+def project_end_conditions(
+    accelerations_mps2: FloatArray, starts_m: FloatArray, goals_m: FloatArray, step_s: float
+) -> FloatArray:
     """Smallest change to the interval accelerations that meets ``p_K = goal`` and ``v_K = 0`` exactly.
 
     Per vehicle and axis the end state is linear in ``a_1..a_{K-1}`` (``a_0 = 0`` stays fixed)::

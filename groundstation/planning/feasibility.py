@@ -22,8 +22,7 @@ from groundstation.mission import Mission
 _REL_TOL = 1e-9
 
 
-def max_rest_to_rest_distance_m(time_s: float, velocity_max_mps: float,
-                                acceleration_max_mps2: float) -> float:
+def max_rest_to_rest_distance_m(time_s: float, velocity_max_mps: float, acceleration_max_mps2: float) -> float:
     """``D(T')``: the largest rest-to-rest distance along one axis in ``time_s`` (module docstring)."""
     t, vmax, amax = float(time_s), float(velocity_max_mps), float(acceleration_max_mps2)
     if t <= 0:
@@ -51,7 +50,8 @@ def reachability_problems(mission: Mission) -> list[str]:
                 problems.append(
                     f"vehicle {v.id} must travel {_num(d)} m along {name} in {_num(mission.duration_s)} s "
                     f"but can cover at most {_num(bound)} m "
-                    f"(velocity_max_mps {_num(vmax)}, acceleration_max_mps2 {_num(amax)})")
+                    f"(velocity_max_mps {_num(vmax)}, acceleration_max_mps2 {_num(amax)})"
+                )
     return problems
 
 

@@ -17,7 +17,12 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor
+from typing import TypeVar
+
+#: What the two calls of ``Pair.run`` return.
+R = TypeVar("R")
 
 
 def default_workers() -> int:
@@ -30,7 +35,7 @@ class Pair:
     """``Pair(workers)``: ``run(fn, a, b)`` returns ``(fn(*a), fn(*b))``, the first in a worker
     process when ``workers >= 2``; use as a context manager (the worker exits at the end)."""
 
-    def __init__(self, workers: int | None = None):
+    def __init__(self, workers: int | None = None) -> None:
         workers = default_workers() if workers is None else workers
         self._pool: Executor | None = None
         # a daemonic process (a multiprocessing.Pool's worker) may not start processes of its own
@@ -38,7 +43,7 @@ class Pair:
             # forked: the worker starts with the modules (numpy, the solvers) already imported
             self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
 
-    def run(self, fn, first_args: tuple, second_args: tuple):
+    def run(self, fn: Callable[..., R], first_args: tuple[object, ...], second_args: tuple[object, ...]) -> tuple[R, R]:
         """Both calls' results; an exception in either is raised here, after both have ended."""
         if self._pool is None:
             return fn(*first_args), fn(*second_args)
@@ -49,9 +54,9 @@ class Pair:
             first = future.result()
         return first, second
 
-    def __enter__(self) -> "Pair":
+    def __enter__(self) -> Pair:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         if self._pool is not None:
             self._pool.shutdown()

@@ -6,11 +6,12 @@ import time
 
 import numpy as np
 
+from groundstation.arrays import IntArray
 from groundstation.errors import InfeasibleError, InputError, LimitsInfeasibleError
 from groundstation.mission import Cylinder, Mission, Sphere
-from groundstation.planning.scp import PlanningProblem, SCPSettings, solve_scp
+from groundstation.planning.problem import FleetTrajectories, OnIteration, PlanningProblem, SCPResult, SCPSettings
+from groundstation.planning.scp import solve_scp
 from groundstation.trajectory import Plan, Trajectory
-
 
 #: The QPs are solved to a tolerance, so the planner works with limits tightened by this
 #: fraction (and the position box by ``LIMIT_MARGIN_M``); the exported plan is then checked
@@ -29,19 +30,30 @@ def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> Plan
     pmin = np.minimum(np.asarray(lim.position_min_m, float) + LIMIT_MARGIN_M * (margin > 0), pts.min(axis=0))
     pmax = np.maximum(np.asarray(lim.position_max_m, float) - LIMIT_MARGIN_M * (margin > 0), pts.max(axis=0))
     shrink = 1.0 - margin
-    spheres = tuple((np.asarray(o.center_m, float), float(o.radius_m))
-                    for o in mission.obstacles if isinstance(o, Sphere))
-    cylinders = tuple((np.asarray(o.center_m, float), float(o.radius_m), float(o.z_min_m), float(o.z_max_m))
-                      for o in mission.obstacles if isinstance(o, Cylinder))
+    spheres = tuple(
+        (np.asarray(o.center_m, float), float(o.radius_m)) for o in mission.obstacles if isinstance(o, Sphere)
+    )
+    cylinders = tuple(
+        (np.asarray(o.center_m, float), float(o.radius_m), float(o.z_min_m), float(o.z_max_m))
+        for o in mission.obstacles
+        if isinstance(o, Cylinder)
+    )
     return PlanningProblem(
-        starts_m=mission.starts_m, goals_m=mission.goals_m, step_s=float(mission.step_s),
-        num_steps=mission.num_steps, radius_m=float(mission.radius_m),
+        starts_m=mission.starts_m,
+        goals_m=mission.goals_m,
+        step_s=float(mission.step_s),
+        num_steps=mission.num_steps,
+        radius_m=float(mission.radius_m),
         vertical_scale=float(mission.vertical_scale),
-        position_min_m=pmin, position_max_m=pmax,
+        position_min_m=pmin,
+        position_max_m=pmax,
         velocity_max_mps=np.asarray(lim.velocity_max_mps, float) * shrink,
         acceleration_max_mps2=np.asarray(lim.acceleration_max_mps2, float) * shrink,
         jerk_max_mps3=np.asarray(lim.jerk_max_mps3, float) * shrink,
-        spheres=spheres, cylinders=cylinders, ids=tuple(mission.ids))
+        spheres=spheres,
+        cylinders=cylinders,
+        ids=tuple(mission.ids),
+    )
 
 
 METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks", "sweep")
@@ -60,8 +72,14 @@ AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
 
 
-def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, optima=None,
-         workers: int | None = None):
+def _run(
+    method: str,
+    pb: PlanningProblem,
+    settings: SCPSettings,
+    progress: OnIteration | None,
+    optima: FleetTrajectories | None = None,
+    workers: int | None = None,
+) -> SCPResult:
     """Run one method; ``optima``: ``decoupled.own_trajectories(pb)`` when already computed;
     ``workers``: processes the decoupled pass and the blocks may use (``parallel.Pair``)."""
     from dataclasses import replace
@@ -86,10 +104,13 @@ def _run(method: str, pb: PlanningProblem, settings: SCPSettings, progress, opti
         return solve_sweeps(pb, settings, progress=progress, optima=optima)
     if method == "refine":  # the joint SCP started from the decoupled plan (collision-free)
         start = solve_decoupled(pb, settings, progress=progress, optima=optima, workers=workers)
-        res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress,
-                        initial_a=start.accelerations_mps2)
-        return replace(res, iterations=start.iterations + res.iterations, qp_solves=start.qp_solves + res.qp_solves,
-                       solve_time_s=start.solve_time_s + res.solve_time_s)
+        res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress, initial_a=start.accelerations_mps2)
+        return replace(
+            res,
+            iterations=start.iterations + res.iterations,
+            qp_solves=start.qp_solves + res.qp_solves,
+            solve_time_s=start.solve_time_s + res.solve_time_s,
+        )
     raise InputError(f"--method: expected one of {', '.join(METHODS)}, got {method!r}")
 
 
@@ -109,8 +130,14 @@ def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[st
     return ["blocks", "roundabout", "hybrid", "split"]
 
 
-def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
-                 settings: SCPSettings | None = None, method: str = "auto", workers: int | None = None) -> Plan:
+def plan_mission(
+    mission: Mission,
+    solver: str = "osqp",
+    progress: OnIteration | None = None,
+    settings: SCPSettings | None = None,
+    method: str = "auto",
+    workers: int | None = None,
+) -> Plan:
     """Plan ``mission``; returns a Plan verified collision-free in continuous time.
 
     ``method``: ``scp`` (joint SCP, the seed formulation), ``split`` (SCP with each pair row split
@@ -134,19 +161,21 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
     t0 = time.perf_counter()
     settings = replace(settings or SCPSettings(), solver=solver)
     pb = problem_from_mission(mission)
-    assignment = None
+    assignment: IntArray | None = None
     flown = mission
     if mission.assign_goals:
         from groundstation.planning.assignment import assign_goals
 
         assignment = assign_goals(pb.starts_m, pb.goals_m, pb.scale)
         pb = replace(pb, goals_m=pb.goals_m[assignment])
-        flown = replace(mission, vehicles=tuple(replace(v, goal_m=mission.vehicles[g].goal_m)
-                                                for v, g in zip(mission.vehicles, assignment)))
+        flown = replace(
+            mission,
+            vehicles=tuple(replace(v, goal_m=mission.vehicles[g].goal_m) for v, g in zip(mission.vehicles, assignment)),
+        )
     problems = reachability_problems(flown)
     if problems:
         raise InfeasibleError("; ".join(problems))
-    errors = []
+    errors: list[tuple[str, InfeasibleError]] = []
     crowd, optima = False, None
     if method == "auto" and len(mission.vehicles) > AUTO_JOINT_MAX_VEHICLES:
         from groundstation.planning.decoupled import own_trajectories
@@ -166,16 +195,25 @@ def plan_mission(mission: Mission, solver: str = "osqp", progress=None,
             Trajectory.from_accelerations(v.id, v.start_m, result.accelerations_mps2[n], mission.step_s)
             for n, v in enumerate(mission.vehicles)
         ]
-        plan = Plan(mission, trajectories, stats={
-            "solver": solver, "method": name, "iterations": result.iterations,
-            "converged": result.converged, "qp_solves": result.qp_solves,
-            "solve_time_s": time.perf_counter() - t0,
-            "fallbacks": [f"{n}: {e}" for n, e in errors],
-        }, assignment=None if assignment is None else [int(g) for g in assignment])
+        plan = Plan(
+            mission,
+            trajectories,
+            stats={
+                "solver": solver,
+                "method": name,
+                "iterations": result.iterations,
+                "converged": result.converged,
+                "qp_solves": result.qp_solves,
+                "solve_time_s": time.perf_counter() - t0,
+                "fallbacks": [f"{n}: {e}" for n, e in errors],
+            },
+            assignment=None if assignment is None else [int(g) for g in assignment],
+        )
         report = verify_plan(plan)
         if not report.ok:  # never hand out an unverified plan
-            errors.append((name, InfeasibleError("failed independent verification: "
-                                                 + "; ".join(report.violations[:3]))))
+            errors.append(
+                (name, InfeasibleError("failed independent verification: " + "; ".join(report.violations[:3])))
+            )
             continue
         plan.stats["min_separation_m"] = report.min_separation_m
         return plan

@@ -18,10 +18,12 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
 
+from groundstation.arrays import BoolArray, FloatArray
 from groundstation.errors import InputError
 
 
@@ -30,16 +32,16 @@ class QPProblem:
     """``min 1/2 x^T P x + q^T x  s.t.  l <= A x <= u`` (P upper-triangular part is used)."""
 
     P: sp.csc_matrix
-    q: np.ndarray
+    q: FloatArray
     A: sp.csc_matrix
-    l: np.ndarray
-    u: np.ndarray
+    l: FloatArray  # noqa: E741 (the formulation's l <= A x <= u)
+    u: FloatArray
 
 
 @dataclass
 class QPResult:
-    x: np.ndarray | None
-    y: np.ndarray | None  # duals of the rows of A (OSQP sign convention), None if unknown
+    x: FloatArray | None
+    y: FloatArray | None  # duals of the rows of A (OSQP sign convention), None if unknown
     status: str  # "solved", "inaccurate", "infeasible", "failed"
     iterations: int
     time_s: float
@@ -48,6 +50,13 @@ class QPResult:
     @property
     def ok(self) -> bool:
         return self.status in ("solved", "inaccurate") and self.x is not None
+
+    @property
+    def solution(self) -> FloatArray:
+        """``x`` of a result that is ``ok`` (or of any result with a primal point)."""
+        if self.x is None:
+            raise ValueError(f"the QP has no primal point (status {self.status})")
+        return self.x
 
 
 #: Where a QP must be solved accurately (each vehicle's own optimum, the decoupled method's small
@@ -74,9 +83,16 @@ def available_solvers() -> list[str]:
     return list(direct) + [f"qpsolvers:{s}" if s in direct else s for s in qpsolvers.available_solvers]
 
 
-def solve_qp(problem: QPProblem, solver: str = "osqp", x0: np.ndarray | None = None,
-             y0: np.ndarray | None = None, rho: float | None = None, eps: float = 1e-4,
-             polish: bool = False, max_iter: int = 20000) -> QPResult:
+def solve_qp(
+    problem: QPProblem,
+    solver: str = "osqp",
+    x0: FloatArray | None = None,
+    y0: FloatArray | None = None,
+    rho: float | None = None,
+    eps: float = 1e-4,
+    polish: bool = False,
+    max_iter: int = 20000,
+) -> QPResult:
     """Solve ``problem`` with ``solver``; ``x0``/``y0``/``rho`` warm-start it when the solver can
     (OSQP). ``piqp`` and ``clarabel`` (interior point) are called directly and solve to at least
     1e-6 whatever ``eps`` asks."""
@@ -91,19 +107,36 @@ def solve_qp(problem: QPProblem, solver: str = "osqp", x0: np.ndarray | None = N
 
 
 #: Extra OSQP settings (benchmarks and experiments).
-OSQP_OVERRIDES: dict = {}
+OSQP_OVERRIDES: dict[str, Any] = {}
 
 
-def _solve_osqp(pb: QPProblem, x0, y0, rho, eps, polish, max_iter) -> QPResult:
+def _solve_osqp(
+    pb: QPProblem,
+    x0: FloatArray | None,
+    y0: FloatArray | None,
+    rho: float | None,
+    eps: float,
+    polish: bool,
+    max_iter: int,
+) -> QPResult:
     import osqp
 
     t0 = time.perf_counter()
-    settings = dict(verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=polish,
-                    warm_starting=True, adaptive_rho=True, check_termination=25,
-                    eps_prim_inf=1e-6, eps_dual_inf=1e-6,
-                    # a fixed interval: OSQP's default (0) times the setup, so rho updates, and
-                    # with them the plan, would depend on the machine's load
-                    adaptive_rho_interval=25)
+    settings = dict(
+        verbose=False,
+        eps_abs=eps,
+        eps_rel=eps,
+        max_iter=max_iter,
+        polishing=polish,
+        warm_starting=True,
+        adaptive_rho=True,
+        check_termination=25,
+        eps_prim_inf=1e-6,
+        eps_dual_inf=1e-6,
+        # a fixed interval: OSQP's default (0) times the setup, so rho updates, and
+        # with them the plan, would depend on the machine's load
+        adaptive_rho_interval=25,
+    )
     settings.update(OSQP_OVERRIDES)
     if rho is not None and np.isfinite(rho) and 1e-6 < rho < 1e6:
         settings["rho"] = float(rho)
@@ -133,8 +166,9 @@ def _solve_osqp(pb: QPProblem, x0, y0, rho, eps, polish, max_iter) -> QPResult:
     if st == "failed" and x is not None and res.info.iter >= max_iter:
         st = "inaccurate"  # ran out of iterations; the caller checks the iterate itself
     rho_est = getattr(res.info, "rho_estimate", None)
-    return QPResult(x, y, st, int(res.info.iter), time.perf_counter() - t0,
-                    float(rho_est) if rho_est is not None else None)
+    return QPResult(
+        x, y, st, int(res.info.iter), time.perf_counter() - t0, float(rho_est) if rho_est is not None else None
+    )
 
 
 def _solve_clarabel(pb: QPProblem) -> QPResult:
@@ -156,8 +190,9 @@ def _solve_clarabel(pb: QPProblem) -> QPResult:
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     try:
-        sol = clarabel.DefaultSolver(sp.triu(pb.P, format="csc"), np.asarray(pb.q, float), A_cl, b, cones,
-                                     settings).solve()
+        sol = clarabel.DefaultSolver(
+            sp.triu(pb.P, format="csc"), np.asarray(pb.q, float), A_cl, b, cones, settings
+        ).solve()
     except Exception:  # noqa: BLE001 - a solver failure is a failed QP, not a crash
         return QPResult(None, None, "failed", 0, time.perf_counter() - t0)
     status = str(sol.status)
@@ -167,13 +202,18 @@ def _solve_clarabel(pb: QPProblem) -> QPResult:
         return QPResult(None, None, "failed", int(sol.iterations), time.perf_counter() - t0)
     z = np.asarray(sol.z, float)
     y = np.zeros(A.shape[0])
-    y[eqi] = z[:eqi.size]
-    y[up] += z[eqi.size:eqi.size + up.size]
-    y[lo] -= z[eqi.size + up.size:]
+    y[eqi] = z[: eqi.size]
+    y[up] += z[eqi.size : eqi.size + up.size]
+    y[lo] -= z[eqi.size + up.size :]
     return QPResult(x, y, st, int(sol.iterations), time.perf_counter() - t0)
 
 
-def _variable_bounds(A: sp.csr_matrix, l: np.ndarray, u: np.ndarray, single: np.ndarray):
+def _variable_bounds(
+    A: sp.csr_matrix,
+    l: FloatArray,  # noqa: E741 (the formulation's l <= A x <= u)
+    u: FloatArray,
+    single: BoolArray,
+) -> tuple[FloatArray, FloatArray]:
     """Bounds ``x_l <= x <= x_u`` implied by the rows ``single`` (one entry each) of
     ``l <= A x <= u`` (divided by their coefficient; the tightest where a variable has several)."""
     rows = np.nonzero(single)[0]
@@ -187,7 +227,9 @@ def _variable_bounds(A: sp.csr_matrix, l: np.ndarray, u: np.ndarray, single: np.
     return x_l, x_u
 
 
-def _bounds_equalities_inequalities(pb: QPProblem):
+def _bounds_equalities_inequalities(
+    pb: QPProblem,
+) -> tuple[sp.csr_matrix, FloatArray, sp.csr_matrix, FloatArray, FloatArray, FloatArray, FloatArray]:
     """``l <= A x <= u`` as PIQP takes it: ``A_eq x = b``, ``h_l <= G x <= h_u``,
     ``x_l <= x <= x_u`` (rows with one entry become variable bounds)."""
     A = sp.csr_matrix(pb.A)
@@ -212,8 +254,17 @@ def _solve_piqp(pb: QPProblem, eps: float = 1e-6) -> QPResult:
     solver.settings.eps_abs = eps
     solver.settings.eps_rel = 0.1 * eps
     try:
-        solver.setup(sp.triu(pb.P, format="csc"), np.asarray(pb.q, float), A=A_eq.tocsc(), b=b_eq,
-                     G=G.tocsc(), h_l=h_l, h_u=h_u, x_l=x_l, x_u=x_u)
+        solver.setup(
+            sp.triu(pb.P, format="csc"),
+            np.asarray(pb.q, float),
+            A=A_eq.tocsc(),
+            b=b_eq,
+            G=G.tocsc(),
+            h_l=h_l,
+            h_u=h_u,
+            x_l=x_l,
+            x_u=x_u,
+        )
         status = str(solver.solve())
     except Exception:  # noqa: BLE001 - a solver failure is a failed QP, not a crash
         return QPResult(None, None, "failed", 0, time.perf_counter() - t0)
@@ -226,7 +277,7 @@ def _solve_piqp(pb: QPProblem, eps: float = 1e-6) -> QPResult:
     return QPResult(x, None, "solved", iters, time.perf_counter() - t0)
 
 
-def split_rows(pb: QPProblem):
+def split_rows(pb: QPProblem) -> tuple[sp.csc_matrix, FloatArray, sp.csc_matrix, FloatArray, FloatArray, FloatArray]:
     """Split ``l <= A x <= u`` into ``G x <= h``, ``A_eq x = b``, ``lb <= x <= ub`` (qpsolvers form).
 
     Rows with one unit coefficient become variable bounds, rows with ``l == u`` equalities, the
@@ -245,18 +296,26 @@ def split_rows(pb: QPProblem):
     return G, h, A[eq].tocsc(), pb.l[eq], lb, ub
 
 
-def _solve_qpsolvers(pb: QPProblem, name: str, x0, eps) -> QPResult:
+def _solve_qpsolvers(pb: QPProblem, name: str, x0: FloatArray | None, eps: float) -> QPResult:
     import qpsolvers
 
     if name not in qpsolvers.available_solvers:
-        raise InputError(f"--solver: unknown or unavailable QP solver {name!r}; "
-                         f"available: {', '.join(available_solvers())}")
+        raise InputError(
+            f"--solver: unknown or unavailable QP solver {name!r}; available: {', '.join(available_solvers())}"
+        )
     G, h, Aeq, beq, lb, ub = split_rows(pb)
-    problem = qpsolvers.Problem(pb.P, pb.q, G if G.shape[0] else None, h if h.size else None,
-                                Aeq if Aeq.shape[0] else None, beq if beq.size else None,
-                                np.where(np.isfinite(lb), lb, -1e20), np.where(np.isfinite(ub), ub, 1e20))
+    problem = qpsolvers.Problem(
+        pb.P,
+        pb.q,
+        G if G.shape[0] else None,
+        h if h.size else None,
+        Aeq if Aeq.shape[0] else None,
+        beq if beq.size else None,
+        np.where(np.isfinite(lb), lb, -1e20),
+        np.where(np.isfinite(ub), ub, 1e20),
+    )
     t0 = time.perf_counter()
-    kwargs = {}
+    kwargs: dict[str, Any] = {}
     if name == "osqp":
         kwargs = dict(eps_abs=eps, eps_rel=eps)
     try:

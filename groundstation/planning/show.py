@@ -29,9 +29,11 @@ its legs are independent, so they can run in parallel (``planning/batch.py``):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from groundstation.mission import Mission
 from groundstation.planning.assignment import assign_goals
 from groundstation.planning.duration import reachability_lower_bound_s
 from groundstation.show import Show
@@ -44,7 +46,7 @@ class Leg:
 
     index: int
     formation: str
-    mission: object  # groundstation.mission.Mission; its duration is a first guess when auto
+    mission: Mission  # its duration is a first guess when auto
     auto_duration: bool
     assignment: tuple[int, ...]  # vehicle i ends at points_m[assignment[i]] of the formation
 
@@ -61,19 +63,26 @@ def show_legs(show: Show) -> list[Leg]:
             assignment = assign_goals(here, formation.points_m, scale)
         goals = formation.points_m[assignment]
         name = f"{show.name}/{formation.name}"
-        if formation.auto:
+        if formation.transition_s is None:  # auto: a first guess from the reachability bound
             probe = show.mission(name, here, goals, 3 * show.step_s)
             steps = max(3, int(np.ceil(reachability_lower_bound_s(probe) / show.step_s - 1e-9)))
             duration_s = steps * show.step_s
         else:
             duration_s = formation.transition_s
-        legs.append(Leg(f, formation.name, show.mission(name, here, goals, duration_s), formation.auto,
-                        tuple(int(g) for g in assignment)))
+        legs.append(
+            Leg(
+                f,
+                formation.name,
+                show.mission(name, here, goals, duration_s),
+                formation.auto,
+                tuple(int(g) for g in assignment),
+            )
+        )
         here = goals
     return legs
 
 
-def stitch_show(show: Show, legs: list[Leg], leg_plans: list[Plan], stats: dict | None = None) -> Plan:
+def stitch_show(show: Show, legs: list[Leg], leg_plans: list[Plan], stats: dict[str, Any] | None = None) -> Plan:
     """One plan over the whole show from the legs' plans (module docstring, step 3): formation
     ``f`` is reached at the end of leg ``f`` and held ``hold_s``; the plan ends when the last
     hold does. ``stats`` go into the plan as they are."""

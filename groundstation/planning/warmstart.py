@@ -33,7 +33,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from groundstation.arrays import FloatArray, IntArray
 from groundstation.planning import collisions as col
+from groundstation.planning.fleet_qp import FleetQP
+from groundstation.planning.iterate import Iterate
+from groundstation.planning.problem import FleetTrajectories, PlanningProblem
+from groundstation.planning.qp import QPProblem, solve_qp
+from groundstation.planning.rows import SegmentRows
 
 #: Smallest cluster that gets a roundabout: isolated pairs are left to the SCP's own
 #: pass-on-the-right linearisation, which handles them in one or two iterations.
@@ -44,17 +50,18 @@ SPACING = 1.15
 TRACKING_WEIGHT = 50.0
 
 
-def _components(n: int, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+def _components(n: int, i: IntArray, j: IntArray) -> IntArray:
     """Connected components (labels) of the graph with edges (i, j) on n nodes."""
     g = sp.coo_matrix((np.ones(i.size), (i, j)), shape=(n, n))
     from scipy.sparse.csgraph import connected_components
 
-    _, labels = connected_components(g, directed=False)
+    labels: IntArray = connected_components(g, directed=False)[1]
     return labels
 
 
-def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray,
-                       min_cluster: int = MIN_CLUSTER) -> np.ndarray | None:
+def roundabout_targets(
+    pb: PlanningProblem, p: FloatArray, v: FloatArray, a: FloatArray, min_cluster: int = MIN_CLUSTER
+) -> FloatArray | None:
     """Desired positions (N, K+1, 3) with roundabouts at the meeting points of the iterate
     ``p, v, a``; None when no cluster of at least ``min_cluster`` vehicles meets."""
     N, K1, _ = p.shape
@@ -111,7 +118,7 @@ def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray,
             continue
         total = sum(mv[4] for mv in moves)
         s = -1.0 if total < -1e-6 * R else 1.0
-        for m, u, nr, sigma, beta, sigma1 in moves:
+        for m, _u, nr, sigma, beta, sigma1 in moves:
             env = rho * np.sqrt(np.clip(1.0 - (sigma / sigma1) ** 2, 0.0, None))
             lam = beta + s * np.maximum(0.0, env - max(0.0, s * beta))
             q = p[m, :, :2] - c[:2]
@@ -128,20 +135,18 @@ def roundabout_targets(pb, p: np.ndarray, v: np.ndarray, a: np.ndarray,
 CROWD = 8
 
 
-def meets_in_a_crowd(pb, optima) -> bool:
+def meets_in_a_crowd(pb: PlanningProblem, optima: FleetTrajectories) -> bool:
     """Whether at least ``CROWD`` of the vehicles' own optima ``optima = (p, v, a)`` (straight
     rest-to-rest moves, ``decoupled.own_trajectories``) meet at one point and time, as
     ``roundabout_targets`` finds meetings."""
-    return roundabout_targets(pb, *optima, min_cluster=CROWD) is not None
+    p, v, a = optima
+    return roundabout_targets(pb, p, v, a, min_cluster=CROWD) is not None
 
 
-def track(fq, target: np.ndarray, solver: str = "osqp") -> np.ndarray | None:
+def track(fq: FleetQP, target: FloatArray, solver: str = "osqp") -> FloatArray | None:
     """Accelerations (N, K, 3) of the fleet tracking ``target`` positions within every limit:
     ``min h sum ||a||^2 + w sum_k ||p_k - target_k||^2`` subject to the dynamics and bounds of
-    ``fq`` (a ``scp.FleetQP``; block-diagonal over vehicles). None if the solver fails."""
-    from groundstation.planning.qp import QPProblem, solve_qp
-    from groundstation.planning.scp import Iterate, SegmentRows
-
+    ``fq`` (a ``fleet_qp.FleetQP``; block-diagonal over vehicles). None if the solver fails."""
     L = fq.layout
     N, K = L.num_vehicles, L.num_steps
     zero = Iterate(np.zeros((N, K + 1, 3)), np.zeros((N, K + 1, 3)), np.zeros((N, K, 3)), 0.0, 0.0, 0.0, ())
@@ -155,4 +160,5 @@ def track(fq, target: np.ndarray, solver: str = "osqp") -> np.ndarray | None:
     res = solve_qp(QPProblem(P, q, qp.A, qp.l, qp.u), solver, eps=1e-5)
     if not res.ok:
         return None
-    return L.unpack(res.x)[2].copy()
+    a: FloatArray = L.unpack(res.solution)[2].copy()
+    return a

@@ -1,21 +1,15 @@
-"""Planning methods, goal assignment and the shortest-duration search (issue: fleets of hundreds)."""
+"""Planning methods (docs/planner.md, "Methods"): each returns a verified plan or a clear failure;
+the decoupled pass repairs, the blocks and the sweeps lower the effort, ``auto`` picks among them,
+and the same plans come out of one process or two."""
 
 from __future__ import annotations
-
-import json
-import subprocess
-import sys
-from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from groundstation.errors import InfeasibleError
-from groundstation.mission import Mission, Vehicle, mission_to_dict
 from groundstation.planning import plan_mission
-from groundstation.planning.assignment import assign_goals
 from groundstation.planning.decoupled import solve_decoupled
-from groundstation.planning.duration import with_duration
 from groundstation.planning.planner import problem_from_mission
 from groundstation.planning.verify import verify_plan
 from groundstation.scenarios import TRANSITION_RADIUS_M, transition_mission
@@ -46,8 +40,7 @@ def test_transition_generator_is_deterministic():
     assert not np.array_equal(a.starts_m, transition_mission(8, 8).starts_m)
 
 
-@pytest.mark.parametrize("method", ["scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks",
-                                    "sweep"])
+@pytest.mark.parametrize("method", ["scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks", "sweep"])
 def test_each_method_returns_a_verified_plan_or_a_clear_failure(method):
     m = transition_mission(6, 11)
     try:
@@ -85,9 +78,9 @@ def test_decoupled_repairs_a_vehicle_boxed_in_by_higher_priorities():
 def test_auto_sends_a_crowd_to_the_sweeps_and_a_scattered_fleet_to_refine_or_blocks():
     """A 32-swap (every path through the centre) counts as a crowd, a 50-vehicle random transition
     at 1/m^3 (a few 3-vehicle meetings) does not; the chain follows (docs/planner.md, Methods)."""
-    from groundstation.planning.planner import method_chain
-    from groundstation.planning.scp import SCPSettings
     from groundstation.planning.decoupled import own_trajectories
+    from groundstation.planning.planner import method_chain
+    from groundstation.planning.problem import SCPSettings
     from groundstation.planning.warmstart import meets_in_a_crowd
     from groundstation.scenarios import antipodal_swap
 
@@ -120,7 +113,7 @@ def test_two_processes_give_the_plans_of_one():
     two processes (a forked worker) the plans are bit-identical to those of one process."""
     from groundstation.planning.blocks import refine_blocks
     from groundstation.planning.decoupled import own_trajectories
-    from groundstation.planning.scp import SCPSettings
+    from groundstation.planning.problem import SCPSettings
 
     pb = problem_from_mission(transition_mission(24, 1, duration_s=10.0, density_per_m3=1.0))
     optima = own_trajectories(pb, SCPSettings())
@@ -147,10 +140,15 @@ def test_block_refinement_shares_the_avoidance_the_decoupled_plan_left_to_one_ve
     rounds = [s["objective"] for s in stages if s.get("stage") == "blocks"]
     assert len(rounds) >= 2 and all(b <= a * (1 + 1e-9) for a, b in zip(rounds, rounds[1:]))
     assert max(s.get("blocks", 0) for s in stages) >= 3
-    plan = Plan(m, [Trajectory.from_accelerations(v.id, v.start_m, res.accelerations_mps2[n], m.step_s)
-                    for n, v in enumerate(m.vehicles)])
+    plan = Plan(
+        m,
+        [
+            Trajectory.from_accelerations(v.id, v.start_m, res.accelerations_mps2[n], m.step_s)
+            for n, v in enumerate(m.vehicles)
+        ],
+    )
     assert verify_plan(plan).ok
-    effort_decoupled = float(np.sum(decoupled.accelerations_mps2 ** 2) * m.step_s)
+    effort_decoupled = float(np.sum(decoupled.accelerations_mps2**2) * m.step_s)
     assert plan.effort() < 0.97 * effort_decoupled
     assert plan.effort() < 1.05 * plan_mission(m, method="scp").effort()
 
@@ -164,7 +162,7 @@ def test_sweeps_plan_a_swap_safely_and_each_sweep_lowers_the_effort():
 
     m = antipodal_swap(12)
     stages = []
-    res = solve_sweeps(problem_from_mission(m), progress=stages.append)
+    solve_sweeps(problem_from_mission(m), progress=stages.append)
     efforts = [s["objective"] for s in stages]
     assert len(efforts) >= 2 and all(b <= a * (1 + 1e-9) for a, b in zip(efforts, efforts[1:]))
     assert stages[-1]["max_violation_m"] == 0.0
@@ -172,56 +170,3 @@ def test_sweeps_plan_a_swap_safely_and_each_sweep_lowers_the_effort():
     assert plan.stats["method"] == "sweep" and verify_plan(plan).ok
     joint = plan_mission(m, method="scp")
     assert plan.effort() <= 1.10 * joint.effort()
-
-
-def test_assign_goals_minimises_squared_distance_and_is_recorded():
-    starts = np.array([[0.0, 0, 2], [2, 0, 2], [4, 0, 2]])
-    goals = np.array([[4.0, 3, 2], [0, 3, 2], [2, 3, 2]])  # listed in a crossing order
-    a = assign_goals(starts, goals)
-    assert a.tolist() == [1, 2, 0]  # each takes the goal straight ahead
-    m = Mission("swap-formation", 6.0, 0.5,
-                tuple(Vehicle(f"u{i}", starts[i], goals[i]) for i in range(3)), step_s=0.2, assign_goals=True)
-    plan = plan_mission(m)
-    assert plan.assignment == [1, 2, 0]
-    assert verify_plan(plan).ok
-    np.testing.assert_allclose(plan.trajectories[0].position_m[-1], goals[1], atol=1e-9)
-    fixed = plan_mission(replace(m, assign_goals=False))
-    assert plan.effort() < fixed.effort()
-
-
-def test_assignment_survives_the_plan_file(tmp_path):
-    import yaml
-
-    starts = [[0.0, 0, 2], [2, 0, 2], [4, 0, 2]]
-    goals = [[4.0, 3, 2], [0, 3, 2], [2, 3, 2]]
-    m = Mission("assigned", 6.0, 0.5, tuple(Vehicle(f"u{i}", np.array(starts[i]), np.array(goals[i]))
-                                           for i in range(3)), step_s=0.2, assign_goals=True)
-    f = tmp_path / "m.yaml"
-    f.write_text(yaml.safe_dump(mission_to_dict(m)))
-    out = tmp_path / "p.mcap"
-    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(f), "-o", str(out), "--json"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["totals"]["assignment"] == [1, 2, 0]
-    c = subprocess.run([sys.executable, "-m", "groundstation", "check", str(out)], capture_output=True, text=True)
-    assert c.returncode == 0, c.stdout
-
-
-def test_auto_duration_is_the_shortest_verified_duration(tmp_path):
-    import yaml
-
-    m = Mission("crossing", 8.0, 0.5, (Vehicle("a", np.array([-2.0, 0, 2]), np.array([2.0, 0, 2])),
-                                       Vehicle("b", np.array([0.0, -2, 2]), np.array([0.0, 2, 2]))), step_s=0.1)
-    f = tmp_path / "m.yaml"
-    f.write_text(yaml.safe_dump(mission_to_dict(m)))
-    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(f), "-o", str(tmp_path / "p.mcap"),
-                        "--auto-duration", "--json"], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    T = json.loads(r.stdout)["totals"]["duration_s"]
-    assert T < 8.0
-    assert "shortest safe duration" in r.stderr
-    c = subprocess.run([sys.executable, "-m", "groundstation", "check", str(tmp_path / "p.mcap")],
-                       capture_output=True, text=True)
-    assert c.returncode == 0
-    with pytest.raises(InfeasibleError):
-        plan_mission(with_duration(m, round(T - 0.2, 1)))

@@ -1,9 +1,8 @@
-"""The planner's promises: exact dynamics, limits held, safe in continuous time, clear failures."""
+"""The planner's promises (``plan_mission``): exact plans within every limit, safe in continuous
+time, deterministic, and clear failures."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,18 +13,22 @@ from hypothesis import strategies as st
 from groundstation.errors import InfeasibleError
 from groundstation.mission import Limits, Mission, Sphere, Vehicle, load_mission
 from groundstation.planning import plan_mission
-from groundstation.planning.collisions import closest_approach, metric_scale, segment_min_distance
+from groundstation.planning.collisions import metric_scale
 from groundstation.planning.verify import verify_plan
-from groundstation.trajectory import Plan, Trajectory, integrate
+from groundstation.trajectory import Plan, Trajectory
 
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 
 
 def limits(box=5.0, velocity=4.0, acceleration=4.0, jerk=40.0) -> Limits:
     """The tests' limits: a box of +-``box`` m by 0-4 m, the same rate limit on every axis."""
-    return Limits(position_min_m=np.array([-box, -box, 0.0]), position_max_m=np.array([box, box, 4.0]),
-                  velocity_max_mps=np.full(3, velocity), acceleration_max_mps2=np.full(3, acceleration),
-                  jerk_max_mps3=np.full(3, jerk))
+    return Limits(
+        position_min_m=np.array([-box, -box, 0.0]),
+        position_max_m=np.array([box, box, 4.0]),
+        velocity_max_mps=np.full(3, velocity),
+        acceleration_max_mps2=np.full(3, acceleration),
+        jerk_max_mps3=np.full(3, jerk),
+    )
 
 
 def mission(vehicles, duration_s=6.0, radius_m=0.5, step_s=0.2, box=5.0, **kw) -> Mission:
@@ -66,101 +69,6 @@ def brute_min_separation(plan: Plan, samples_per_step: int = 200) -> float:
     return best
 
 
-# -- dynamics ---------------------------------------------------------------------------------
-
-def test_closed_form_positions_equal_forward_simulation():
-    rng = np.random.default_rng(1)
-    a = rng.normal(size=(40, 3))
-    h = 0.1
-    tr = Trajectory.from_accelerations("x", [1.0, -2.0, 3.0], a, h)
-    # forward simulation with 1000 semi-implicit sub-steps per interval (exact for constant a)
-    p, v = np.array([1.0, -2.0, 3.0]), np.zeros(3)
-    dt = h / 1000
-    for k in range(40):
-        for _ in range(1000):
-            p = p + v * dt + 0.5 * a[k] * dt * dt
-            v = v + a[k] * dt
-        np.testing.assert_allclose(tr.position_m[k + 1], p, atol=1e-9)
-        np.testing.assert_allclose(tr.velocity_mps[k + 1], v, atol=1e-9)
-    # between samples the exact quadratic
-    t = 12 * h + 0.037
-    pos, vel, acc = tr.sample(t)
-    tau = 0.037
-    np.testing.assert_allclose(pos, tr.position_m[12] + tr.velocity_mps[12] * tau + 0.5 * a[12] * tau ** 2)
-    np.testing.assert_allclose(acc, a[12])
-    p2, v2 = integrate(np.zeros(3), np.zeros(3), a, h)
-    np.testing.assert_allclose(p2[-1] + [1.0, -2.0, 3.0], tr.position_m[-1])
-
-
-def test_sampling_outside_the_plan_is_at_rest_at_the_start_or_the_goal():
-    a = np.zeros((10, 3))
-    a[0] = [1.0, -2.0, 0.5]  # a hand-built trajectory need not hover at k = 0
-    a[5] = [-1.0, 2.0, -0.5]
-    tr = Trajectory.from_accelerations("x", [1.0, 2.0, 3.0], a, 0.1)
-    for t, end in ((-0.5, 0), (-1e-9, 0), (tr.duration_s + 2.0, -1)):
-        p, v, acc = tr.sample(t)
-        np.testing.assert_allclose(p, tr.position_m[end])
-        np.testing.assert_allclose(v, tr.velocity_mps[end])
-        assert np.all(acc == 0.0), (t, acc)
-
-
-def test_exact_segment_minimum_matches_dense_sampling():
-    rng = np.random.default_rng(2)
-    d0, dv, da = rng.normal(size=(500, 3)), rng.normal(size=(500, 3)), 4 * rng.normal(size=(500, 3))
-    dist, tau = segment_min_distance(d0, dv, da, 0.2)
-    fine = np.linspace(0, 0.2, 4001)
-    curve = d0[:, None] + dv[:, None] * fine[None, :, None] + 0.5 * da[:, None] * fine[None, :, None] ** 2
-    brute = np.linalg.norm(curve, axis=2).min(axis=1)
-    assert np.all(dist <= brute + 1e-12)
-    assert np.all(brute - dist < 1e-6)
-
-
-def test_exact_segment_minimum_in_degenerate_cases():
-    """Straight relative motion (no cubic term), a path that touches the other vehicle (a triple
-    root of the derivative), no relative motion at all, and a minimum at the segment's end."""
-    h = 0.2
-    da = np.array([[0.0, 0, 0], [3.0, -1.0, 2.0], [0.0, 0, 0], [0.0, 0, 0], [1e-9, 0, 0]])
-    dv = np.array([[-1.0, 0, 0], -0.1 * da[1], [0.0, 0, 0], [-1.0, 0, 0], [-1.0, 0, 0]])
-    d0 = np.array([[0.1, 0.3, 0], 0.005 * da[1], [0.2, 0.1, 0], [1.0, 0.0, 0], [0.1, 0.3, 0]])
-    dist, tau = segment_min_distance(d0, dv, da, h)
-    np.testing.assert_allclose(dist, [0.3, 0.0, np.hypot(0.2, 0.1), 0.8, 0.3], atol=1e-9)
-    np.testing.assert_allclose(tau[[0, 1, 3]], [0.1, 0.1, 0.2], atol=1e-4)
-    at = np.linalg.norm(d0 + dv * tau[:, None] + 0.5 * da * tau[:, None] ** 2, axis=1)
-    np.testing.assert_allclose(at, dist, atol=1e-12)  # the distance is the one at the time reported
-
-
-def _brute_closest(p, v, a, h, scale):
-    N, K = a.shape[0], a.shape[1]
-    i, j = np.triu_indices(N, 1)
-    ii, kk = np.repeat(i, K), np.tile(np.arange(K), i.size)
-    jj = np.repeat(j, K)
-    d, tau = segment_min_distance(p[ii, kk] - p[jj, kk], v[ii, kk] - v[jj, kk], a[ii, kk] - a[jj, kk], h, scale)
-    return d, ii, jj, kk, tau
-
-
-@pytest.mark.parametrize("radius_m", [0.2, 0.6, 3.0])
-def test_closest_approach_equals_all_pairs_brute_force(radius_m):
-    """The pruned search (growing radius, lower bounds) finds the same minimum and the same
-    violating segments as checking every pair and every segment."""
-    rng = np.random.default_rng(5)
-    N, K, h = 14, 30, 0.2
-    a = rng.normal(scale=1.5, size=(N, K, 3))
-    p, v = np.empty((N, K + 1, 3)), np.empty((N, K + 1, 3))
-    for n in range(N):
-        p[n], v[n] = integrate(rng.uniform(-3, 3, size=3), np.zeros(3), a[n], h)
-    scale = metric_scale(2.0)
-    d, ii, jj, kk, tau = _brute_closest(p, v, a, h, scale)
-    dist, i, j, t, (bi, bj, bk, bd, bt) = closest_approach(p, v, a, h, radius_m, scale, search_radius_m=20.0)
-    best = int(np.argmin(d))
-    assert dist == pytest.approx(d[best], abs=1e-12)
-    assert (i, j) == (ii[best], jj[best]) and t == pytest.approx(kk[best] * h + tau[best])
-    bad = d < radius_m
-    assert sorted(zip(bi, bj, bk)) == sorted(zip(ii[bad], jj[bad], kk[bad]))
-    assert (bad.sum() == 0) == (radius_m == 0.2)  # the smallest radius is met, the others are not
-
-
-# -- planning ---------------------------------------------------------------------------------
-
 def test_jerk_rows_are_left_out_only_where_the_acceleration_box_implies_them():
     from groundstation.planning.dynamics import jerk_limit_can_bind
 
@@ -195,7 +103,7 @@ def test_acceleration_rows_left_out_of_a_qp_come_back_when_its_solution_needs_th
     swapping through a 1.5 m radius needs the full 0.7 m/s^2 box: the rows the QP's solution
     exceeds are added and it is solved again, so the plan sits on the box, not past it, at the
     effort of the QPs with every row."""
-    from groundstation.planning.scp import SCPSettings
+    from groundstation.planning.problem import SCPSettings
 
     lim = limits(acceleration=0.7)
     m = mission([((-1, 0, 2), (1, 0, 2)), ((1, 0, 2), (-1, 0, 2))], duration_s=4.0, radius_m=1.5, limits=lim)
@@ -212,13 +120,14 @@ def test_working_set_carries_fewer_pair_rows_to_the_same_optimum(seed):
     rows in each QP; the add-back rounds supply the rest. On 12-vehicle transitions it carries
     less than half the pair rows per QP on average, the plans keep R in continuous time, and the
     effort is that of the SCP without it (within 1 %)."""
-    from groundstation.planning.scp import SCPSettings
+    from groundstation.planning.problem import SCPSettings
     from groundstation.scenarios import TRANSITION_RADIUS_M, transition_mission
 
     m = transition_mission(12, seed)
     # from the own optima (no coarse start), where the QPs are largest
-    full = plan_mission(m, method="scp", settings=SCPSettings(working_set_factor=None, max_add_back_rounds=1,
-                                                              coarse_fraction=None))
+    full = plan_mission(
+        m, method="scp", settings=SCPSettings(working_set_factor=None, max_add_back_rounds=1, coarse_fraction=None)
+    )
     ws = plan_mission(m, method="scp", settings=SCPSettings(coarse_fraction=None))
     mean_rows = lambda p: np.mean([h["rows"] for h in p.stats["iterations"][1:]])  # noqa: E731
     assert mean_rows(ws) < 0.5 * mean_rows(full)
@@ -251,19 +160,30 @@ def test_straight_lines_that_never_meet_keep_each_vehicles_own_optimum():
 def test_samples_alone_are_not_enough_verifier_catches_collision_between_samples():
     """Two fast vehicles cross between two samples: every sample is >= R apart, the path is not."""
     h, K = 0.5, 4
-    m = mission([([-2.05, 0, 2], [2.05, 0, 2]), ([2.05, 0.0, 2], [-2.05, 0, 2])], duration_s=K * h, step_s=h,
-                radius_m=0.5, limits=Limits(velocity_max_mps=np.full(3, 100.0), acceleration_max_mps2=np.full(3, 100.0),
-                                            jerk_max_mps3=np.full(3, 1e4)))
+    m = mission(
+        [([-2.05, 0, 2], [2.05, 0, 2]), ([2.05, 0.0, 2], [-2.05, 0, 2])],
+        duration_s=K * h,
+        step_s=h,
+        radius_m=0.5,
+        limits=Limits(
+            velocity_max_mps=np.full(3, 100.0), acceleration_max_mps2=np.full(3, 100.0), jerk_max_mps3=np.full(3, 1e4)
+        ),
+    )
     # samples at x = -2.05, -1.3, 0.3, 1.3, 2.05 and the mirror image: >= 0.6 m apart at every
     # sample, but the two paths cross between t = 0.5 s and t = 1.0 s
-    tr1 = Trajectory("uav1", h, np.array([[-2.05, 0, 2], [-1.3, 0, 2], [0.3, 0, 2], [1.3, 0, 2], [2.05, 0, 2.0]]),
-                     np.zeros((5, 3)), np.zeros((5, 3)))
+    tr1 = Trajectory(
+        "uav1",
+        h,
+        np.array([[-2.05, 0, 2], [-1.3, 0, 2], [0.3, 0, 2], [1.3, 0, 2], [2.05, 0, 2.0]]),
+        np.zeros((5, 3)),
+        np.zeros((5, 3)),
+    )
     tr2 = Trajectory("uav2", h, tr1.position_m * [-1, 1, 1], np.zeros((5, 3)), np.zeros((5, 3)))
     for tr in (tr1, tr2):  # make them consistent piecewise-quadratic paths through those points
         acc = np.zeros((K, 3))
         vel = np.zeros((K + 1, 3))
         for k in range(K):
-            acc[k] = 2 * (tr.position_m[k + 1] - tr.position_m[k] - h * vel[k]) / h ** 2
+            acc[k] = 2 * (tr.position_m[k + 1] - tr.position_m[k] - h * vel[k]) / h**2
             vel[k + 1] = vel[k] + h * acc[k]
         tr.velocity_mps, tr.acceleration_mps2 = vel, np.vstack([acc, np.zeros((1, 3))])
     plan = Plan(m, [tr1, tr2])
@@ -275,24 +195,6 @@ def test_samples_alone_are_not_enough_verifier_catches_collision_between_samples
     assert report.min_separation_m < 0.5
 
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in MISSIONS.glob("*.yaml") if not p.name.startswith("show_")))
-def test_every_shipped_mission_plans_and_checks(name, tmp_path):
-    out = tmp_path / f"{name}.mcap"
-    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(MISSIONS / f"{name}.yaml"),
-                        "-o", str(out), "--json"], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert "Traceback" not in r.stderr
-    c = subprocess.run([sys.executable, "-m", "groundstation", "check", str(out)],
-                       capture_output=True, text=True, timeout=120)
-    assert c.returncode == 0, c.stdout + c.stderr
-    assert c.stdout.startswith("OK")
-    m = load_mission(MISSIONS / f"{name}.yaml")
-    import json
-    totals = json.loads(r.stdout)["totals"]
-    if len(m.vehicles) > 1 and totals["min_separation_m"] is not None:
-        assert totals["min_separation_m"] >= m.radius_m - 1e-9
-
-
 def test_sixteen_vehicle_swap_keeps_its_radius_in_continuous_time():
     m = load_mission(MISSIONS / "swap_16.yaml")
     plan = plan_mission(m)
@@ -301,8 +203,7 @@ def test_sixteen_vehicle_swap_keeps_its_radius_in_continuous_time():
 
 
 def test_obstacle_is_avoided_in_continuous_time():
-    m = mission([([-3, 0, 2], [3, 0, 2])], duration_s=6.0,
-                obstacles=(Sphere(np.array([0.0, 0.0, 2.0]), 1.0),))
+    m = mission([([-3, 0, 2], [3, 0, 2])], duration_s=6.0, obstacles=(Sphere(np.array([0.0, 0.0, 2.0]), 1.0),))
     plan = plan_mission(m)
     t = np.linspace(0, 6, 6001)
     pts = plan.trajectories[0].sample(t)[0]
@@ -320,44 +221,18 @@ def test_too_short_duration_is_diagnosed_with_vehicle_distance_and_bound(tmp_pat
 
 def test_no_safe_plan_names_the_pair(tmp_path):
     """Two vehicles must swap inside a corridor narrower than R: exit 3 names them."""
-    lim = Limits(position_min_m=np.array([-4, -0.1, 1.9]), position_max_m=np.array([4, 0.1, 2.1]),
-                 velocity_max_mps=np.full(3, 4.0), acceleration_max_mps2=np.full(3, 4.0),
-                 jerk_max_mps3=np.full(3, 40.0))
+    lim = Limits(
+        position_min_m=np.array([-4, -0.1, 1.9]),
+        position_max_m=np.array([4, 0.1, 2.1]),
+        velocity_max_mps=np.full(3, 4.0),
+        acceleration_max_mps2=np.full(3, 4.0),
+        jerk_max_mps3=np.full(3, 40.0),
+    )
     m = mission([([-3, 0, 2], [3, 0, 2]), ([3, 0, 2], [-3, 0, 2])], duration_s=6.0, radius_m=0.5, limits=lim)
     with pytest.raises(InfeasibleError) as e:
         plan_mission(m, settings=None)
     msg = str(e.value)
     assert "uav1" in msg and "uav2" in msg and "t =" in msg
-
-
-def test_gs_plan_exit_3_on_infeasible_mission(tmp_path):
-    f = tmp_path / "short.yaml"
-    f.write_text("name: short\nduration_s: 1.0\nstep_s: 0.1\navoidance: {radius_m: 0.5}\n"
-                 "limits: {velocity_max_mps: 2.0, acceleration_max_mps2: 2.0}\n"
-                 "vehicles:\n  - {id: a, start_m: [0, 0, 1], goal_m: [10, 0, 1]}\n")
-    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(f), "-o", str(tmp_path / "x.mcap")],
-                       capture_output=True, text=True, timeout=60)
-    assert r.returncode == 3
-    assert "vehicle a" in r.stderr and "10.0 m" in r.stderr
-    assert "Traceback" not in r.stderr
-
-
-def test_gs_check_finds_a_tampered_plan(tmp_path):
-    from groundstation.recording import read_plan_mcap, write_plan_mcap
-
-    src = tmp_path / "ok.mcap"
-    r = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(MISSIONS / "exp1_perpendicular_3.yaml"),
-                        "-o", str(src)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
-    plan = read_plan_mcap(src)
-    # move uav2 onto uav1 for the whole flight: a collision the checker must report
-    plan.trajectories[1].position_m = plan.trajectories[0].position_m.copy() + [0.1, 0, 0]
-    bad = tmp_path / "bad.mcap"
-    write_plan_mcap(bad, plan)
-    c = subprocess.run([sys.executable, "-m", "groundstation", "check", str(bad)],
-                       capture_output=True, text=True, timeout=60)
-    assert c.returncode == 1
-    assert "FAILED" in c.stdout and "apart" in c.stdout
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])

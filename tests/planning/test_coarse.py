@@ -10,7 +10,7 @@ import pytest
 from groundstation.planning import plan_mission
 from groundstation.planning.coarse import MIN_COARSE_STEPS, coarse_problem, resample_accelerations
 from groundstation.planning.planner import problem_from_mission
-from groundstation.planning.scp import SCPSettings
+from groundstation.planning.problem import SCPSettings
 from groundstation.planning.verify import verify_plan
 from groundstation.scenarios import TRANSITION_RADIUS_M, transition_mission
 from groundstation.trajectory import Trajectory, integrate

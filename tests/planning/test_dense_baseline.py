@@ -15,15 +15,15 @@ import pytest
 
 pytest.importorskip("cvxopt")
 
-_PATH = Path(__file__).resolve().parents[1] / "scripts" / "dense_baseline.py"
+_PATH = Path(__file__).resolve().parents[2] / "scripts" / "dense_baseline.py"
 _spec = importlib.util.spec_from_file_location("dense_baseline", _PATH)
 db = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(db)
 
-LIMITS = dict(pos_min_m=[-5.0, -5.0, 0.3], pos_max_m=[5.0, 5.0, 4.0], vel_max_mps=3.0,
-              acc_max_mps2=5.0, jerk_max_mps3=40.0)
-LOOSE = dict(pos_min_m=-1e3, pos_max_m=1e3, vel_max_mps=1e3, acc_max_mps2=1e3,
-             jerk_max_mps3=1e5)
+LIMITS = dict(
+    pos_min_m=[-5.0, -5.0, 0.3], pos_max_m=[5.0, 5.0, 4.0], vel_max_mps=3.0, acc_max_mps2=5.0, jerk_max_mps3=40.0
+)
+LOOSE = dict(pos_min_m=-1e3, pos_max_m=1e3, vel_max_mps=1e3, acc_max_mps2=1e3, jerk_max_mps3=1e5)
 TOL = 1e-6
 
 
@@ -98,13 +98,11 @@ def test_parallel_lanes_that_never_meet_stop_after_two_qps_at_the_independent_op
 
     assert out["converged"], out["reason"]
     assert out["iterations"] <= 2
-    independent = [db.solve_dense_seed(s[None], g[None], T, h, 0.6, **LIMITS)
-                   for s, g in zip(starts, goals)]
+    independent = [db.solve_dense_seed(s[None], g[None], T, h, 0.6, **LIMITS) for s, g in zip(starts, goals)]
     optimum = sum(r["objective_history"][-1] for r in independent)
     assert db.effort(out["accelerations_mps2"], h) == pytest.approx(optimum, rel=1e-6)
     # the limits do not bind on these short moves: that optimum is also the closed form
-    assert optimum == pytest.approx(sum(closed_form_effort(s, g, T, h)
-                                        for s, g in zip(starts, goals)), rel=1e-4)
+    assert optimum == pytest.approx(sum(closed_form_effort(s, g, T, h) for s, g in zip(starts, goals)), rel=1e-4)
 
 
 def test_condensed_matrices_match_exact_integration():
@@ -126,11 +124,11 @@ def test_coincident_vehicles_get_a_deterministic_fallback_normal_that_still_sepa
     prev = np.zeros((2, K + 1, 3))
     prev[0] = starts[0]
     prev[1] = starts[1]
-    prev[1, 2] = prev[0, 2]                                 # coincide at k = 2
+    prev[1, 2] = prev[0, 2]  # coincide at k = 2
     G, hc, fallbacks = db.collision_rows(starts, prev, Sp, radius, vertical_scale=2.0)
     assert fallbacks == 1
     G2, hc2, _ = db.collision_rows(starts, prev, Sp, radius, vertical_scale=2.0)
-    np.testing.assert_array_equal(G, G2)                    # deterministic
+    np.testing.assert_array_equal(G, G2)  # deterministic
     # the fallback row (k = 2) is u' E (p_0 - p_1) >= R with u = +x for pair 0
     x = np.zeros(2 * 3 * K)
     d = starts[0] - starts[1]
@@ -153,7 +151,7 @@ def test_infeasible_mission_reports_failure_instead_of_raising():
     out = db.solve_dense_seed(starts, goals, 4.0, 0.2, 0.6, **LIMITS)
     assert out["converged"] is False
     assert isinstance(out["reason"], str) and out["reason"]
-    assert out["iterations"] == 1                  # only the collision-free first QP succeeded
+    assert out["iterations"] == 1  # only the collision-free first QP succeeded
     assert out["accelerations_mps2"].shape == (2, 20, 3)
 
     # a start outside the box makes even the first QP infeasible
