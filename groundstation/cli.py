@@ -165,7 +165,8 @@ def upload(plan_file, connect, sysid, autopilot_ports, instance_base, host, rate
            heartbeat_timeout, ready_timeout, ground_tolerance, start_tolerance, start_lead, status,
            realtime, as_json) -> None:
     """Fly PLAN_FILE: connect, preflight, arm, take off, start together, stream, land; report."""
-    from groundstation.mavlink.fleet import FlightOptions, upload_command
+    from groundstation.mavlink.options import FlightOptions
+    from groundstation.mavlink.upload import upload_command
 
     options = FlightOptions(rate_hz=rate_hz, on_finish=on_finish, abort=abort_action,
                             link_timeout_s=link_timeout, max_tracking_error_m=max_tracking_error,

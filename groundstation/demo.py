@@ -24,7 +24,7 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
                  instance_base: int = 0, host: str = "127.0.0.1", as_json: bool = False, out=None) -> int:
     """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4)."""
     from groundstation.executors import open_executor
-    from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
+    from groundstation.mavlink.flight import FlightOptions, fly, resolve_links
     from groundstation.mavlink.recorder_process import RecorderProcess
     from groundstation.sim.fleet import SimFleet
     from groundstation.planning.batch import PlanOptions, plan_one

@@ -41,7 +41,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from groundstation.mavlink.fleet import Fleet, FlightOptions, fly, resolve_links  # noqa: E402
+from groundstation.mavlink.flight import Flight as Fleet  # noqa: E402
+from groundstation.mavlink.flight import FlightOptions, fly, resolve_links  # noqa: E402
 from groundstation.mavlink.recorder_process import RecorderProcess  # noqa: E402
 from groundstation.mission import Mission, Vehicle, mission_to_dict  # noqa: E402
 from groundstation.trajectory import Plan, Trajectory  # noqa: E402

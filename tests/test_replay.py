@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
+from groundstation.mavlink.flight import FlightOptions, fly, resolve_links
 from groundstation.sim.fleet import SimFleet
 from groundstation.mission import Mission, Origin, Vehicle
 from groundstation.recording import FlightRecorder, read_flight

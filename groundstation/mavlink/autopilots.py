@@ -7,8 +7,9 @@ setpoints (ArduCopter GUIDED, PX4 OFFBOARD), which setpoint message and ``type_m
 how to hold and how to land. Nothing else in ``groundstation`` tests which autopilot it talks to.
 
 Commands are returned as plain ``Command`` values (a MAV_CMD and its seven parameters, plus the
-mode the heartbeat must show once it has worked); ``groundstation.mavlink.fleet`` sends them as
-COMMAND_LONG, retries them until acknowledged and waits for the heartbeat to confirm.
+mode the heartbeat must show once it has worked); ``groundstation.mavlink.commands`` sends them
+(as COMMAND_LONG over pymavlink), retries them until acknowledged and waits for the heartbeat to
+confirm.
 
 References (read, not guessed):
 
@@ -33,9 +34,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from groundstation.wire import mavlink2  # noqa: E402
-
 from groundstation.errors import FlightAborted  # noqa: E402
+from groundstation.wire import mavlink2  # noqa: E402
 
 NAN = float("nan")
 
@@ -71,8 +71,10 @@ TELEMETRY_RATES_HZ: dict[int, float] = {
 
 #: Most telemetry the ground station takes in, per second, for the whole fleet: beyond it the
 #: position streams slow down (never below these floors), so 200 vehicles get 10 Hz positions.
-TELEMETRY_BUDGET_HZ = {mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (2000.0, 5.0),
-                       mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (400.0, 1.0)}
+TELEMETRY_BUDGET_HZ = {
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: (2000.0, 5.0),
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: (400.0, 1.0),
+}
 
 
 def telemetry_rates_hz(fleet_size: int) -> dict[int, float]:
@@ -143,8 +145,17 @@ class Autopilot:
         return mode == self.offboard_mode
 
     # --- setpoints --------------------------------------------------------------------------
-    def setpoint(self, mav: "mavlink2.MAVLink", target_system: int, target_component: int,
-                 time_boot_ms: int, p_ned, v_ned, a_ned, yaw_rad: float | None):
+    def setpoint(
+        self,
+        mav: mavlink2.MAVLink,
+        target_system: int,
+        target_component: int,
+        time_boot_ms: int,
+        p_ned,
+        v_ned,
+        a_ned,
+        yaw_rad: float | None,
+    ):
         """SET_POSITION_TARGET_LOCAL_NED: position + velocity + acceleration in MAV_FRAME_LOCAL_NED.
 
         ``p_ned`` is metres from the vehicle's EKF origin (its local NED), ``v_ned``/``a_ned`` m/s,
@@ -152,12 +163,23 @@ class Autopilot:
         """
         mask = TYPE_MASK_PVA if yaw_rad is None else TYPE_MASK_PVA_YAW
         return mav.set_position_target_local_ned_encode(
-            time_boot_ms & 0xFFFFFFFF, target_system, target_component,
-            mavlink2.MAV_FRAME_LOCAL_NED, mask,
-            float(p_ned[0]), float(p_ned[1]), float(p_ned[2]),
-            float(v_ned[0]), float(v_ned[1]), float(v_ned[2]),
-            float(a_ned[0]), float(a_ned[1]), float(a_ned[2]),
-            0.0 if yaw_rad is None else float(yaw_rad), 0.0)
+            time_boot_ms & 0xFFFFFFFF,
+            target_system,
+            target_component,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            mask,
+            float(p_ned[0]),
+            float(p_ned[1]),
+            float(p_ned[2]),
+            float(v_ned[0]),
+            float(v_ned[1]),
+            float(v_ned[2]),
+            float(a_ned[0]),
+            float(a_ned[1]),
+            float(a_ned[2]),
+            0.0 if yaw_rad is None else float(yaw_rad),
+            0.0,
+        )
 
     def __repr__(self) -> str:
         return f"<Autopilot {self.name}>"
@@ -177,8 +199,13 @@ class ArduCopter(Autopilot):
             number = _ACM_NUMBERS[mode]
         except KeyError:
             raise ValueError(f"ArduCopter has no mode {mode!r}") from None
-        return _cmd(f"mode {mode}", mavlink2.MAV_CMD_DO_SET_MODE,
-                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, number, expect_mode=mode)
+        return _cmd(
+            f"mode {mode}",
+            mavlink2.MAV_CMD_DO_SET_MODE,
+            mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            number,
+            expect_mode=mode,
+        )
 
     def before_arm(self) -> list[Command]:
         # ArduCopter takes off only in GUIDED (or AUTO): be in GUIDED before arming.
@@ -213,41 +240,86 @@ class PX4(Autopilot):
         return _PX4_MAIN_NAMES.get(main, f"MAIN{main}")
 
     def set_mode(self, mode: str) -> Command:
+        main: int | None
         if mode.startswith("AUTO."):
             main, sub = _PX4_MAIN["AUTO"], _PX4_AUTO_SUB.get(mode[5:])
         else:
             main, sub = _PX4_MAIN.get(mode), 0
         if main is None or sub is None:
             raise ValueError(f"PX4 has no mode {mode!r}")
-        return _cmd(f"mode {mode}", mavlink2.MAV_CMD_DO_SET_MODE,
-                    mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub, expect_mode=mode)
+        return _cmd(
+            f"mode {mode}",
+            mavlink2.MAV_CMD_DO_SET_MODE,
+            mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+            main,
+            sub,
+            expect_mode=mode,
+        )
 
     def takeoff(self, climb_m: float, home_amsl_m: float) -> Command:
         # param7: AMSL altitude; lat/lon/yaw NaN = here, current heading (PX4 MAV_CMD_NAV_TAKEOFF).
-        return _cmd("takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN,
-                    home_amsl_m + climb_m, expect_mode=None)
+        return _cmd(
+            "takeoff", mavlink2.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, home_amsl_m + climb_m, expect_mode=None
+        )
 
     def land(self) -> Command:
         # Land where it is: lat/lon NaN. PX4 switches to AUTO.LAND.
-        return _cmd("land", mavlink2.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, 0,
-                    expect_mode="AUTO.LAND")
+        return _cmd("land", mavlink2.MAV_CMD_NAV_LAND, 0, 0, 0, NAN, NAN, NAN, 0, expect_mode="AUTO.LAND")
 
     def hold(self) -> Command | None:
         return self.set_mode("AUTO.LOITER")  # PX4 "Hold"; OFFBOARD would fail-safe once we stop
 
 
 _ACM_MODES: dict[int, str] = {
-    0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL",
-    7: "CIRCLE", 9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD",
-    17: "BRAKE", 18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL",
-    22: "FLOWHOLD", 23: "FOLLOW", 24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL",
+    0: "STABILIZE",
+    1: "ACRO",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    7: "CIRCLE",
+    9: "LAND",
+    11: "DRIFT",
+    13: "SPORT",
+    14: "FLIP",
+    15: "AUTOTUNE",
+    16: "POSHOLD",
+    17: "BRAKE",
+    18: "THROW",
+    19: "AVOID_ADSB",
+    20: "GUIDED_NOGPS",
+    21: "SMART_RTL",
+    22: "FLOWHOLD",
+    23: "FOLLOW",
+    24: "ZIGZAG",
+    25: "SYSTEMID",
+    26: "AUTOROTATE",
+    27: "AUTO_RTL",
 }
 _ACM_NUMBERS = {v: k for k, v in _ACM_MODES.items()}
-_PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6,
-             "STABILIZED": 7, "RATTITUDE": 8}
+_PX4_MAIN = {
+    "MANUAL": 1,
+    "ALTCTL": 2,
+    "POSCTL": 3,
+    "AUTO": 4,
+    "ACRO": 5,
+    "OFFBOARD": 6,
+    "STABILIZED": 7,
+    "RATTITUDE": 8,
+}
 _PX4_MAIN_NAMES = {v: k for k, v in _PX4_MAIN.items()}
-_PX4_AUTO_SUB = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6,
-                 "RTGS": 7, "FOLLOW_TARGET": 8, "PRECLAND": 9}
+_PX4_AUTO_SUB = {
+    "READY": 1,
+    "TAKEOFF": 2,
+    "LOITER": 3,
+    "MISSION": 4,
+    "RTL": 5,
+    "LAND": 6,
+    "RTGS": 7,
+    "FOLLOW_TARGET": 8,
+    "PRECLAND": 9,
+}
 _PX4_AUTO_SUB_NAMES = {v: k for k, v in _PX4_AUTO_SUB.items()}
 
 
@@ -264,16 +336,19 @@ def autopilot_from_heartbeat(heartbeat) -> Autopilot:
         return PX4()
     names = mavlink2.enums["MAV_AUTOPILOT"]
     label = names[kind].name if kind in names else str(kind)
-    raise FlightAborted(f"system {heartbeat.get_srcSystem()} reports autopilot {label}: "
-                        "only ArduPilot and PX4 can be flown")
+    raise FlightAborted(
+        f"system {heartbeat.get_srcSystem()} reports autopilot {label}: only ArduPilot and PX4 can be flown"
+    )
 
 
 def is_vehicle_heartbeat(heartbeat) -> bool:
     """A flight controller's heartbeat (not a GCS, camera, gimbal or onboard computer)."""
-    return (int(heartbeat.autopilot) != mavlink2.MAV_AUTOPILOT_INVALID
-            and int(heartbeat.type) not in (mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_GIMBAL,
-                                            mavlink2.MAV_TYPE_CAMERA,
-                                            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER))
+    return int(heartbeat.autopilot) != mavlink2.MAV_AUTOPILOT_INVALID and int(heartbeat.type) not in (
+        mavlink2.MAV_TYPE_GCS,
+        mavlink2.MAV_TYPE_GIMBAL,
+        mavlink2.MAV_TYPE_CAMERA,
+        mavlink2.MAV_TYPE_ONBOARD_CONTROLLER,
+    )
 
 
 def is_armed(base_mode: int) -> bool:

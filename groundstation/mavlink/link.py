@@ -26,13 +26,12 @@ import socket
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
-
-from groundstation.wire import mavlink2  # noqa: E402
 
 from groundstation.endpoints import Endpoint, parse_url  # noqa: E402,F401 (parse_url: re-exported)
 from groundstation.errors import InputError  # noqa: E402
+from groundstation.wire import mavlink2  # noqa: E402
 
 #: Our own identity on every link: a GCS (MAV_COMP_ID_MISSIONPLANNER).
 GCS_SYSTEM_ID = 255
@@ -66,8 +65,7 @@ class Link:
     link learns its peer from the first frame it receives).
     """
 
-    def __init__(self, url: str, signing_key: bytes | None = None, link_id: int = 0,
-                 connect_timeout_s: float = 2.0):
+    def __init__(self, url: str, signing_key: bytes | None = None, link_id: int = 0, connect_timeout_s: float = 2.0):
         self.url = url
         self.endpoint = parse_url(url)
         self.stats = LinkStats()
@@ -266,6 +264,7 @@ def open_links(urls: list[str], signing_key: bytes | None = None) -> dict[str, L
 # The I/O thread
 # =============================================================================================
 
+
 @dataclass(order=True)
 class _Job:
     deadline: float
@@ -288,8 +287,7 @@ class LinkLoop:
     Exceptions in callbacks stop the loop and are re-raised by ``check()``.
     """
 
-    def __init__(self, links: list[Link], on_frames: Callable[[Link, list, int], None],
-                 realtime: bool = False):
+    def __init__(self, links: list[Link], on_frames: Callable[[Link, list, int], None], realtime: bool = False):
         self.links = list(links)
         self.realtime = realtime
         self.realtime_error: str | None = None
@@ -310,8 +308,7 @@ class LinkLoop:
         self.ident: int | None = None
 
     # --- scheduling (any thread) ------------------------------------------------------------
-    def every(self, period_s: float, fn: Callable[[float], None], start_s: float | None = None,
-              name: str = "") -> _Job:
+    def every(self, period_s: float, fn: Callable[[float], None], start_s: float | None = None, name: str = "") -> _Job:
         """Run ``fn(deadline)`` at ``start_s + k * period_s`` (default: from now)."""
         job = _Job(time.monotonic() if start_s is None else float(start_s), 0, float(period_s), fn, name)
 

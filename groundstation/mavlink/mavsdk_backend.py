@@ -1,4 +1,4 @@
-"""``gs upload --backend mavsdk``: the same flight steps, flown through MAVSDK (PX4 only).
+"""``gs upload --backend mavsdk``: the same flight phases, flown through MAVSDK (PX4 only).
 
 MAVSDK >= 4.1's native API (``mavsdk.Mavsdk``, ctypes over libcmavsdk). ONE ``Mavsdk`` instance
 for the fleet, configured as a ground station, with ``add_any_connection`` per vehicle URL
@@ -8,11 +8,12 @@ flight mode, landed state, battery, home, health, status text, GPS global origin
 (arm, takeoff via MIS_TAKEOFF_ALT, land, hold) and ``Offboard`` (``start`` and
 ``set_position_velocity_acceleration_ned``: position + velocity + acceleration setpoints, NED).
 
-Everything else is ``fleet.Fleet``'s: ``fly`` runs the same steps, the same scheduler streams the
-plan sampled exactly at absolute deadlines, the same watchdog and abort policy apply. Only the
-transport is swapped: ``MavsdkFleet`` overrides how vehicles are found, how telemetry arrives,
-how commands are sent (``send_command`` maps each ``Command`` onto the matching MAVSDK call and
-turns its result into an acknowledgement) and how a setpoint is handed over.
+Everything else is shared with the pymavlink backend: ``flight.fly`` runs the same phases, the
+same setpoint clock streams the plan sampled exactly at absolute deadlines, the same watchdog and
+abort policy apply. ``MavsdkTransport`` is only the ``transport.Transport``: how vehicles are
+found, how telemetry arrives (MAVSDK's callbacks, handed to ``telemetry.Telemetry``), how commands
+are sent (``send_command`` maps each ``Command`` onto the matching MAVSDK call and turns its
+result into an acknowledgement) and how a setpoint is handed over.
 
 Not available with this backend (MAVSDK owns the sockets): MAVLink signing, ArduPilot vehicles,
 and the raw ``/mavlink/<id>/rx|tx`` frames in the recording (decoded positions, fixes and events
@@ -23,71 +24,99 @@ from __future__ import annotations
 
 import math
 import time
+from typing import IO, Any
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from groundstation.wire import mavlink2 as M  # noqa: E402
-
-from groundstation.errors import FlightAborted, InputError  # noqa: E402
-from groundstation.mavlink.autopilots import PX4, Command  # noqa: E402
-from groundstation.mavlink.fleet import (  # noqa: E402
-    Fleet, FlightOptions, FlightReport, GeoPoint, VehicleLink, VehicleState, fly)
-from groundstation.mavlink.link import LinkLoop, parse_url  # noqa: E402
+from groundstation.errors import FlightAborted, InputError
+from groundstation.mavlink.autopilots import PX4, Command
+from groundstation.mavlink.flight import fly
+from groundstation.mavlink.link import LinkLoop, parse_url
+from groundstation.mavlink.options import FlightOptions, VehicleLink
+from groundstation.mavlink.recorder_process import Recorder
+from groundstation.mavlink.report import FlightReport, StreamStats
+from groundstation.mavlink.stream import SetpointStream
+from groundstation.mavlink.telemetry import GeoPoint, Telemetry, VehicleState
+from groundstation.mavlink.transport import Transport
+from groundstation.trajectory import Plan
+from groundstation.wire import mavlink2 as M
 
 _MODE_NAMES = {  # mavsdk.telemetry.FlightMode -> the PX4 names autopilots.PX4 uses
-    "READY": "AUTO.READY", "TAKEOFF": "AUTO.TAKEOFF", "HOLD": "AUTO.LOITER", "MISSION": "AUTO.MISSION",
-    "RETURN_TO_LAUNCH": "AUTO.RTL", "LAND": "AUTO.LAND", "OFFBOARD": "OFFBOARD", "FOLLOW_ME": "AUTO.FOLLOW_TARGET",
-    "MANUAL": "MANUAL", "ALTCTL": "ALTCTL", "POSCTL": "POSCTL", "ACRO": "ACRO", "STABILIZED": "STABILIZED",
-    "RATTITUDE": "RATTITUDE", "UNKNOWN": "?",
+    "READY": "AUTO.READY",
+    "TAKEOFF": "AUTO.TAKEOFF",
+    "HOLD": "AUTO.LOITER",
+    "MISSION": "AUTO.MISSION",
+    "RETURN_TO_LAUNCH": "AUTO.RTL",
+    "LAND": "AUTO.LAND",
+    "OFFBOARD": "OFFBOARD",
+    "FOLLOW_ME": "AUTO.FOLLOW_TARGET",
+    "MANUAL": "MANUAL",
+    "ALTCTL": "ALTCTL",
+    "POSCTL": "POSCTL",
+    "ACRO": "ACRO",
+    "STABILIZED": "STABILIZED",
+    "RATTITUDE": "RATTITUDE",
+    "UNKNOWN": "?",
 }
 
 
-class MavsdkFleet(Fleet):
-    """``Fleet`` with MAVSDK as the transport (see the module docstring)."""
+class MavsdkTransport(Transport):
+    """The fleet through MAVSDK (see the module docstring)."""
 
-    def _open_transport(self, links: list[VehicleLink], signing_key: bytes | None) -> LinkLoop:
+    def __init__(
+        self,
+        vehicles: list[VehicleState],
+        links: list[VehicleLink],
+        options: FlightOptions,
+        telemetry: Telemetry,
+        recorder: Recorder,
+        stats: StreamStats,
+        signing_key: bytes | None,
+    ):
         if signing_key is not None:
-            raise InputError("--signing-key is not supported with --backend mavsdk "
-                             "(use --backend pymavlink)")
+            raise InputError("--signing-key is not supported with --backend mavsdk (use --backend pymavlink)")
         from mavsdk import ComponentType, Configuration, LogLevel, Mavsdk, log_subscribe
 
-        def on_log(level, message, file, line):  # MAVSDK's own log: warnings into the recording
-            if level >= LogLevel.WARN:
+        self.vehicles = vehicles
+        self.telemetry = telemetry
+        self.rec = recorder
+        self.stats = stats
+
+        def on_log(level: Any, message: str, file: Any, line: Any) -> bool:  # MAVSDK's own log
+            if level >= LogLevel.WARN:  # warnings into the recording
                 self.rec.event(time.time_ns(), "info", None, f"MAVSDK: {message}", level=level.name)
             return True  # nothing on stdout/stderr
 
         log_subscribe(on_log)
         config = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-        self._mavsdk = Mavsdk(config)
+        self._mavsdk: Any = Mavsdk(config)
         self._config = config
-        self._plugins: dict[VehicleState, tuple] = {}
+        self._plugins: dict[VehicleState, tuple] = {}  # vehicle -> (system, telemetry, action, offboard)
+        self._wrong_autopilot: str | None = None
         added = set()
-        for i, l in enumerate(links):
-            url = parse_url(l.url).mavsdk_url()
+        for v, link in zip(vehicles, links):
+            url = parse_url(link.url).mavsdk_url()
             if url not in added:
                 result = self._mavsdk.add_any_connection(url)
                 if result.name != "SUCCESS":
-                    raise FlightAborted(f"{l.vehicle_id}: MAVSDK cannot open {url}: {result.name}")
+                    raise FlightAborted(f"{link.vehicle_id}: MAVSDK cannot open {url}: {result.name}")
                 added.add(url)
-            self.vehicles.append(VehicleState(i, l.vehicle_id, None, l.system_id, url))
-        return LinkLoop([], lambda *a: None)
+            v.url = url  # where MAVSDK reaches it, in MAVSDK's form (messages name it)
+        self.loop = LinkLoop([], lambda *a: None)  # no sockets of ours: deadlines only
 
     def start(self) -> None:
-        super().start()
+        """Look for the vehicles' systems every 0.2 s (MAVSDK sends the GCS heartbeat itself)."""
         self.loop.every(0.2, self._discover, name="discover")
 
     def close(self) -> None:
-        try:
-            super().close()
-        finally:
-            mavsdk, self._mavsdk = getattr(self, "_mavsdk", None), None
-            if mavsdk is not None:
-                from mavsdk import log_unsubscribe
+        mavsdk, self._mavsdk = self._mavsdk, None
+        if mavsdk is not None:
+            from mavsdk import log_unsubscribe
 
-                mavsdk.destroy()
-                log_unsubscribe()
+            mavsdk.destroy()
+            log_unsubscribe()
 
-    # --- discovery and telemetry (MAVSDK callback threads) ------------------------------------
+    # --- discovery and telemetry (MAVSDK callback threads) ----------------------------------------
     def _discover(self, deadline: float) -> None:
         missing = {v.system_id: v for v in self.vehicles if v not in self._plugins}
         if not missing or self._mavsdk is None:
@@ -102,77 +131,77 @@ class MavsdkFleet(Fleet):
                 continue
             self._attach(v, system)
 
-    def _attach(self, v: VehicleState, system) -> None:
+    def _attach(self, v: VehicleState, system: Any) -> None:
         from mavsdk import Autopilot as Kind
         from mavsdk.plugins.action import Action
         from mavsdk.plugins.offboard import Offboard
-        from mavsdk.plugins.telemetry import Telemetry
+        from mavsdk.plugins.telemetry import Telemetry as TelemetryPlugin
 
         kind = system.autopilot_type()
         if kind in (Kind.UNKNOWN, Kind.GENERIC):
             system.destroy()  # its heartbeat has not been seen yet: look again next time
             return
         if kind != Kind.PX4:
-            self._wrong_autopilot = f"{v.id} (system {v.system_id}) is {kind.name}: the mavsdk backend flies " \
-                                    "PX4 only (use --backend pymavlink)"
-        telemetry, action, offboard = Telemetry(system), Action(system), Offboard(system)
+            self._wrong_autopilot = (
+                f"{v.id} (system {v.system_id}) is {kind.name}: the mavsdk backend flies "
+                "PX4 only (use --backend pymavlink)"
+            )
+        telemetry, action, offboard = TelemetryPlugin(system), Action(system), Offboard(system)
         self._plugins[v] = (system, telemetry, action, offboard)
         v.autopilot = PX4()
         v.component_id = M.MAV_COMP_ID_AUTOPILOT1
+        decode = self.telemetry
 
-        def seen():
+        def seen() -> None:
             now = time.monotonic()
             v.last_rx = now
             if v.last_heartbeat is None:
                 v.last_heartbeat = now
 
-        def on_pv(pv, _):
+        def on_pv(pv: Any, _: Any) -> None:
             seen()
             p, vel = pv.position, pv.velocity
-            self.update_position(v, np.array([p.north_m, p.east_m, p.down_m]),
-                                 np.array([vel.north_m_s, vel.east_m_s, vel.down_m_s]),
-                                 time.monotonic(), time.time_ns())
+            decode.position(
+                v,
+                np.array([p.north_m, p.east_m, p.down_m]),
+                np.array([vel.north_m_s, vel.east_m_s, vel.down_m_s]),
+                time.monotonic(),
+                time.time_ns(),
+            )
 
-        def on_position(pos, _):
+        def on_position(pos: Any, _: Any) -> None:
             seen()
             v.global_position = GeoPoint(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
             self.rec.fix(v.id, time.time_ns(), pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
 
-        def on_heading(h, _):
+        def on_heading(h: Any, _: Any) -> None:
             v.heading_rad = math.radians(h.heading_deg) if math.isfinite(h.heading_deg) else None
 
-        def on_armed(armed, _):
+        def on_armed(armed: Any, _: Any) -> None:
             seen()
-            if armed != v.armed and v.mode != "?":
-                self.rec.event(time.time_ns(), "arm" if armed else "disarm", v.id,
-                               f"{v.id}: {'armed' if armed else 'disarmed'}")
-            v.armed = bool(armed)
+            decode.armed(v, bool(armed), time.time_ns())
 
-        def on_mode(mode, _):
+        def on_mode(mode: Any, _: Any) -> None:
             seen()
-            name = _MODE_NAMES.get(mode.name, mode.name)
-            if name != v.mode and v.mode != "?":
-                self.rec.event(time.time_ns(), "mode", v.id, f"{v.id}: mode {v.mode} -> {name}", mode=name)
-            v.mode = name
+            decode.mode(v, _MODE_NAMES.get(mode.name, mode.name), time.time_ns())
 
-        def on_landed(state, _):
+        def on_landed(state: Any, _: Any) -> None:
             v.landed_state = int(state)  # same numbering as MAV_LANDED_STATE
 
-        def on_battery(b, _):
+        def on_battery(b: Any, _: Any) -> None:
             if math.isfinite(b.remaining_percent):
                 v.battery_pct = float(b.remaining_percent)
             if math.isfinite(b.voltage_v):
                 v.battery_v = float(b.voltage_v)
 
-        def on_home(pos, _):
+        def on_home(pos: Any, _: Any) -> None:
             v.home = GeoPoint(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
 
-        def on_health(h, _):
+        def on_health(h: Any, _: Any) -> None:
             v.health = h
 
-        def on_text(st, _):
-            v.last_text = st.text
-            self.rec.event(time.time_ns(), "info", v.id, f"{v.id}: {st.text}")
+        def on_text(st: Any, _: Any) -> None:
+            decode.text(v, st.text, time.time_ns())
 
         telemetry.subscribe_position_velocity_ned(on_pv)
         telemetry.subscribe_position(on_position)
@@ -190,31 +219,28 @@ class MavsdkFleet(Fleet):
         if plugins is None:
             return
 
-        def on_origin(result, origin, _):
+        def on_origin(result: Any, origin: Any, _: Any) -> None:
             if result.name == "SUCCESS" and math.isfinite(origin.latitude_deg):
-                g = GeoPoint(origin.latitude_deg, origin.longitude_deg, float(origin.altitude_m))
-
-                class _Msg:  # the shape Fleet._on_origin reads (degE7, mm)
-                    latitude = int(round(g.lat_deg * 1e7))
-                    longitude = int(round(g.lon_deg * 1e7))
-                    altitude = int(round(g.alt_m * 1e3))
-
-                self._on_origin(v, _Msg, time.monotonic(), time.time_ns())
+                # rounded as GPS_GLOBAL_ORIGIN carries it (degE7, mm), as the pymavlink backend sees it
+                lat_e7 = int(round(origin.latitude_deg * 1e7))
+                lon_e7 = int(round(origin.longitude_deg * 1e7))
+                alt_mm = int(round(float(origin.altitude_m) * 1e3))
+                self.telemetry.origin(v, GeoPoint(lat_e7 * 1e-7, lon_e7 * 1e-7, alt_mm * 1e-3), time.time_ns())
 
         plugins[1].get_gps_global_origin_async(on_origin)
 
-    # --- the flight steps that differ ---------------------------------------------------------
-    def wait_for_heartbeats(self) -> None:
-        super().wait_for_heartbeats()
-        wrong = getattr(self, "_wrong_autopilot", None)
-        if wrong:
-            raise FlightAborted(wrong)
+    # --- what the phases ask ----------------------------------------------------------------------
+    def check_heartbeats(self) -> None:
+        if self._wrong_autopilot:
+            raise FlightAborted(self._wrong_autopilot)
 
-    def _why_silent(self, v: VehicleState) -> str:
+    def why_silent(self, v: VehicleState) -> str:
         return f"{v.id} (system {v.system_id} on {v.url}, MAVSDK)"
 
     def request_telemetry(self) -> None:
-        noop = lambda *a: None  # noqa: E731
+        def noop(*a: Any) -> None:
+            pass
+
         for v, (_system, telemetry, _action, _offboard) in self._plugins.items():
             telemetry.set_rate_position_velocity_ned_async(20.0, noop)
             telemetry.set_rate_position_async(4.0, noop)
@@ -225,16 +251,10 @@ class MavsdkFleet(Fleet):
                 self._ask_origin(v)
 
     def readiness(self, v: VehicleState) -> list[str]:
-        problems = super().readiness(v)
-        health = getattr(v, "health", None)
+        health = v.health
         if health is None:
-            problems.append("no health report")
-        elif not health.is_armable:
-            problems.append("not armable (MAVSDK health)")
-        return problems
-
-    def _send_heartbeats(self, deadline: float) -> None:
-        pass  # MAVSDK sends the ground station's heartbeat itself
+            return ["no health report"]
+        return [] if health.is_armable else ["not armable (MAVSDK health)"]
 
     def send_command(self, v: VehicleState, cmd: Command, confirmation: int = 0) -> None:
         """Run ``cmd`` through the matching MAVSDK call; its result becomes ``v.acks[cmd.command]``."""
@@ -244,7 +264,7 @@ class MavsdkFleet(Fleet):
             return
         _system, telemetry, action, offboard = plugins
 
-        def answer(result, _=None):
+        def answer(result: Any, _: Any = None) -> None:
             ok = result.name == "SUCCESS"
             v.acks[cmd.command] = (M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED, time.monotonic())
             if not ok:
@@ -257,7 +277,7 @@ class MavsdkFleet(Fleet):
             home = v.home.alt_m if v.home is not None else 0.0
             climb = float(cmd.params[6]) - home
 
-            def then_take_off(result, _=None):
+            def then_take_off(result: Any, _: Any = None) -> None:
                 if result.name != "SUCCESS":
                     answer(result)
                 else:
@@ -277,13 +297,14 @@ class MavsdkFleet(Fleet):
         else:
             v.acks[c] = (M.MAV_RESULT_UNSUPPORTED, time.monotonic())
 
-    def _stream_tick(self, group: int, deadline: float) -> None:
-        """Hand each vehicle of ``group`` its setpoint for ``deadline`` (MAVSDK also repeats it at 20 Hz)."""
+    def stream_tick(self, stream: SetpointStream, group: int, deadline: float) -> None:
+        """Hand each vehicle of ``group`` its setpoint for ``deadline`` (MAVSDK also repeats it at
+        20 Hz). Nothing is prepared ahead: the targets are taken at each deadline."""
         from mavsdk.plugins.offboard import AccelerationNed, PositionNedYaw, VelocityNedYaw
 
         first = last = None
         sent = 0
-        for v, p, vel, acc in self.targets(deadline, group):
+        for v, p, vel, acc in stream.targets(deadline, group):
             plugins = self._plugins.get(v)
             if plugins is None:
                 continue
@@ -292,23 +313,26 @@ class MavsdkFleet(Fleet):
                 plugins[3].set_position_velocity_acceleration_ned(
                     PositionNedYaw(float(p[0]), float(p[1]), float(p[2]), yaw),
                     VelocityNedYaw(float(vel[0]), float(vel[1]), float(vel[2]), yaw),
-                    AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])))
+                    AccelerationNed(float(acc[0]), float(acc[1]), float(acc[2])),
+                )
             except Exception:  # noqa: BLE001 - counted; the watchdog decides
                 self.stats.send_failures += 1
                 continue
             last = time.monotonic()
             first = first if first is not None else last
             sent += 1
-        self._count_missed(group, sent > 0)
+        stream.count_missed(group, sent > 0)
         if sent:
-            self._record_tick(deadline, first, last, sent)
-
-    def _restream(self) -> None:
-        self._generation += 1  # nothing is precomputed: targets are taken at each deadline
+            stream.record_tick(deadline, first, last, sent)
 
 
-def fly_mavsdk(plan, links: list[VehicleLink], options: FlightOptions, recorder=None,
-               signing_key: bytes | None = None, out=None) -> FlightReport:
-    """``fleet.fly`` with MAVSDK as the transport."""
-    return fly(plan, links, options, recorder=recorder, signing_key=signing_key, out=out,
-               fleet_class=MavsdkFleet)
+def fly_mavsdk(
+    plan: Plan,
+    links: list[VehicleLink],
+    options: FlightOptions,
+    recorder: Any = None,
+    signing_key: bytes | None = None,
+    out: IO[str] | None = None,
+) -> FlightReport:
+    """``flight.fly`` with MAVSDK as the transport."""
+    return fly(plan, links, options, recorder=recorder, signing_key=signing_key, out=out, transport=MavsdkTransport)

@@ -2,9 +2,10 @@
 
 ``gs upload --record`` records every MAVLink frame, decoded positions and events while it streams
 setpoints on deadlines. ``RecorderProcess`` runs the ``FlightRecorder`` (recording.py) in a child
-process fed in batches, and ``_QueuedRecorder`` hands the flight's recording calls to a thread
+process fed in batches, and ``QueuedRecorder`` hands the flight's recording calls to a thread
 that ships them between the I/O loop's deadlines, so neither the disk nor MCAP encoding ever
-delays a setpoint (docs/performance.md, "Streaming"; docs/recording.md).
+delays a setpoint (docs/performance.md, "Streaming"; docs/recording.md). ``Recorder`` is what the
+flight code calls on any of them (``NullRecorder`` when nothing is recorded).
 """
 
 from __future__ import annotations
@@ -15,11 +16,29 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
+from typing import IO, Any, Protocol
 
 from groundstation.errors import InputError
 
 
-class _QueuedRecorder:
+class Recorder(Protocol):
+    """What the flight records: raw frames, decoded positions, WGS-84 fixes and events
+    (``recording.FlightRecorder``'s methods; ``RecorderProcess``, ``QueuedRecorder`` and
+    ``NullRecorder`` have the same)."""
+
+    def mavlink(self, vehicle_id: str, direction: str, raw: bytes, t_ns: int) -> None: ...
+
+    def position(
+        self, vehicle_id: str, t_ns: int, position_enu_m: Any, velocity_enu_mps: Any = None, setpoint_enu_m: Any = None
+    ) -> None: ...
+
+    def fix(self, vehicle_id: str, t_ns: int, lat_deg: float, lon_deg: float, alt_m: float) -> None: ...
+
+    def event(self, t_ns: int, kind: str, vehicle_id: str | None, message: str, **data: Any) -> None: ...
+
+
+class QueuedRecorder:
     """Hands recording calls to a writer thread, so the I/O thread never waits for the file.
 
     (``FlightRecorder`` is thread-safe but flushes and fsyncs under its lock once a second; a
@@ -33,9 +52,9 @@ class _QueuedRecorder:
     GUARD_S = 0.0015
     SLICE = 16
 
-    def __init__(self, recorder, next_deadline=None):
+    def __init__(self, recorder: Recorder, next_deadline: Callable[[], float | None] | None = None):
         self._rec = recorder
-        self._q: "deque" = deque()
+        self._q: deque = deque()
         self._next_deadline = next_deadline or (lambda: None)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._drain_loop, name="recorder-queue", daemon=True)
@@ -45,8 +64,7 @@ class _QueuedRecorder:
         self._q.append((self._rec.mavlink, (vehicle_id, direction, raw, t_ns), None))
 
     def position(self, vehicle_id, t_ns, position_enu_m, velocity_enu_mps=None, setpoint_enu_m=None):
-        self._q.append((self._rec.position, (vehicle_id, t_ns, position_enu_m, velocity_enu_mps,
-                                             setpoint_enu_m), None))
+        self._q.append((self._rec.position, (vehicle_id, t_ns, position_enu_m, velocity_enu_mps, setpoint_enu_m), None))
 
     def fix(self, vehicle_id, t_ns, lat_deg, lon_deg, alt_m):
         self._q.append((self._rec.fix, (vehicle_id, t_ns, lat_deg, lon_deg, alt_m), None))
@@ -110,8 +128,17 @@ class RecorderProcess:
         root = str(__import__("pathlib").Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self._proc = subprocess.Popen(
-            [sys.executable, "-c", "from groundstation.mavlink.recorder_process import _recorder_child; _recorder_child()"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env)
+            [
+                sys.executable,
+                "-c",
+                "from groundstation.mavlink.recorder_process import _recorder_child; _recorder_child()",
+            ],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            env=env,
+        )
+        assert self._proc.stdin is not None and self._proc.stdout is not None  # both are pipes
+        self._stdin: IO[bytes] = self._proc.stdin
         self._send(("open", self.path, plan))
         answer = self._proc.stdout.readline().decode("utf-8", "replace").strip()
         if answer != "ok":
@@ -126,16 +153,23 @@ class RecorderProcess:
 
     def _send(self, obj) -> None:
         data = self._pickle.dumps(obj, protocol=self._pickle.HIGHEST_PROTOCOL)
-        self._proc.stdin.write(len(data).to_bytes(4, "little") + data)
-        self._proc.stdin.flush()
+        self._stdin.write(len(data).to_bytes(4, "little") + data)
+        self._stdin.flush()
 
     def mavlink(self, vehicle_id, direction, raw, t_ns):
         self._buf.append((0, vehicle_id, direction, raw, t_ns))
 
     def position(self, vehicle_id, t_ns, position_enu_m, velocity_enu_mps=None, setpoint_enu_m=None):
-        self._buf.append((1, vehicle_id, t_ns, tuple(map(float, position_enu_m)),
-                          None if velocity_enu_mps is None else tuple(map(float, velocity_enu_mps)),
-                          None if setpoint_enu_m is None else tuple(map(float, setpoint_enu_m))))
+        self._buf.append(
+            (
+                1,
+                vehicle_id,
+                t_ns,
+                tuple(map(float, position_enu_m)),
+                None if velocity_enu_mps is None else tuple(map(float, velocity_enu_mps)),
+                None if setpoint_enu_m is None else tuple(map(float, setpoint_enu_m)),
+            )
+        )
 
     def fix(self, vehicle_id, t_ns, lat_deg, lon_deg, alt_m):
         self._buf.append((2, vehicle_id, t_ns, float(lat_deg), float(lon_deg), float(alt_m)))
@@ -167,13 +201,13 @@ class RecorderProcess:
 
     def close(self) -> None:
         """Ship what is left, let the child finish the file, wait for it. Safe to call twice."""
-        if self._proc.stdin.closed:
+        if self._stdin.closed:
             return
         self._stop.set()
         self._thread.join(5.0)
         self._ship()
         try:
-            self._proc.stdin.close()
+            self._stdin.close()
         except OSError:
             pass
         try:
@@ -181,7 +215,7 @@ class RecorderProcess:
         except Exception:  # noqa: BLE001 - never hang the exit on the recorder
             self._proc.kill()
 
-    def __enter__(self) -> "RecorderProcess":
+    def __enter__(self) -> RecorderProcess:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -236,8 +270,17 @@ def _recorder_child() -> None:
         rec.close()
 
 
-class _NullRecorder:
-    def mavlink(self, *a, **k): pass
-    def position(self, *a, **k): pass
-    def fix(self, *a, **k): pass
-    def event(self, *a, **k): pass
+class NullRecorder:
+    """Records nothing (a flight without ``--record``)."""
+
+    def mavlink(self, *a: Any, **k: Any) -> None:
+        pass
+
+    def position(self, *a: Any, **k: Any) -> None:
+        pass
+
+    def fix(self, *a: Any, **k: Any) -> None:
+        pass
+
+    def event(self, *a: Any, **k: Any) -> None:
+        pass

@@ -42,16 +42,19 @@ class FrameTransform:
     b: np.ndarray
 
     @classmethod
-    def swap(cls) -> "FrameTransform":
+    def swap(cls) -> FrameTransform:
         return cls(_ENU_TO_NED.copy(), np.zeros(3))
 
     @classmethod
-    def between(cls, mission_origin, vehicle_origin) -> "FrameTransform":
+    def between(cls, mission_origin, vehicle_origin) -> FrameTransform:
         """Exact on WGS-84: mission ENU about ``mission_origin`` -> NED about ``vehicle_origin``."""
         import pymap3d
 
-        if (float(mission_origin.lat_deg), float(mission_origin.lon_deg), float(mission_origin.alt_m)) == \
-                (float(vehicle_origin.lat_deg), float(vehicle_origin.lon_deg), float(vehicle_origin.alt_m)):
+        if (float(mission_origin.lat_deg), float(mission_origin.lon_deg), float(mission_origin.alt_m)) == (
+            float(vehicle_origin.lat_deg),
+            float(vehicle_origin.lon_deg),
+            float(vehicle_origin.alt_m),
+        ):
             return cls.swap()
         ra = _ecef_rotation(mission_origin.lat_deg, mission_origin.lon_deg)
         rb = _ecef_rotation(vehicle_origin.lat_deg, vehicle_origin.lon_deg)
@@ -102,8 +105,11 @@ class FleetSampler:
         """Position only, of one vehicle, as Python floats (the same arithmetic, per axis)."""
         k, tau = self._step(t_s)
         p, v, a = self._P[row][k], self._V[row][k], self._A[row][k]
-        return (p[0] + v[0] * tau + 0.5 * a[0] * tau * tau, p[1] + v[1] * tau + 0.5 * a[1] * tau * tau,
-                p[2] + v[2] * tau + 0.5 * a[2] * tau * tau)
+        return (
+            p[0] + v[0] * tau + 0.5 * a[0] * tau * tau,
+            p[1] + v[1] * tau + 0.5 * a[1] * tau * tau,
+            p[2] + v[2] * tau + 0.5 * a[2] * tau * tau,
+        )
 
     def sample(self, t_s: float, rows=slice(None)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         k, tau = self._step(t_s)

@@ -3,19 +3,12 @@
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
+from typing import IO, Any
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from groundstation.mavlink.fleet import Fleet, VehicleState
-
-
-def battery_text(v: VehicleState) -> str:
-    """``87 %`` or ``15.8 V``, or ``?`` before the vehicle has reported."""
-    if v.battery_pct is not None:
-        return f"{v.battery_pct:.0f} %"
-    return f"{v.battery_v:.1f} V" if v.battery_v is not None else "?"
+from groundstation.mavlink.stream import SetpointStream
+from groundstation.mavlink.telemetry import VehicleState, battery_text
 
 
 class StatusView:
@@ -23,22 +16,25 @@ class StatusView:
 
     MAX_ROWS = 24
 
-    def __init__(self, fleet: Fleet, mode: str, out):
-        self.fleet = fleet
+    def __init__(
+        self, vehicles: list[VehicleState], stream: SetpointStream, duration_s: float, mode: str, out: IO[str]
+    ):
+        self.vehicles = vehicles
+        self.stream = stream
+        self.duration_s = duration_s
         self.out = out
         tty = hasattr(out, "isatty") and out.isatty()
         self.mode = ("live" if tty else "lines") if mode == "auto" else mode
-        self._live = None
+        self._live: Any = None
         self._last = 0.0
-        self._console = None
+        self._console: Any = None
         if self.mode == "live":
             try:
                 from rich.console import Console
                 from rich.live import Live
 
                 self._console = Console(file=out)
-                self._live = Live(self._table(), console=self._console, refresh_per_second=4,
-                                  transient=False)
+                self._live = Live(self._table(), console=self._console, refresh_per_second=4, transient=False)
                 self._live.start()
             except Exception:  # noqa: BLE001 - fall back to plain lines
                 self.mode = "lines"
@@ -51,23 +47,27 @@ class StatusView:
         else:
             print(f"[gs] {text}", file=self.out, flush=True)
 
-    def _rows(self):
-        f = self.fleet
+    def _rows(self) -> list[tuple[str, ...]]:
+        t0 = self.stream.t0
         now = time.monotonic()
-        rows = []
-        for v in f.vehicles:
+        rows: list[tuple[str, ...]] = []
+        for v in self.vehicles:
             hb = "-" if v.last_rx is None else f"{now - v.last_rx:.1f}s"
             err = "-"
-            if v.position_enu is not None and v.stream == "plan" and f.t0 is not None:
-                sp = f.sampler.sample(now - f.t0, v.index)[0]
+            if v.position_enu is not None and v.stream == "plan" and t0 is not None:
+                sp = self.stream.sampler.sample(now - t0, v.index)[0]
                 err = f"{np.linalg.norm(v.position_enu - sp):.2f}"
-            elif v.position_enu is not None and v.stream == "hold" and v.hold_ned is not None:
+            elif (
+                v.position_enu is not None
+                and v.position_ned is not None
+                and v.stream == "hold"
+                and v.hold_ned is not None
+            ):
                 err = f"{np.linalg.norm(v.position_ned - v.hold_ned):.2f}"
-            rows.append((v.id, hb, v.mode, "armed" if v.armed else "-", err, battery_text(v),
-                         "LOST" if v.lost else ""))
+            rows.append((v.id, hb, v.mode, "armed" if v.armed else "-", err, battery_text(v), "LOST" if v.lost else ""))
         return rows
 
-    def _table(self):
+    def _table(self) -> Any:
         from rich.table import Table
 
         t = Table(title=self._title(), expand=False)
@@ -81,11 +81,10 @@ class StatusView:
         return t
 
     def _title(self) -> str:
-        f = self.fleet
-        if f.t0 is None:
+        t0 = self.stream.t0
+        if t0 is None:
             return "groundstation: preparing"
-        t = time.monotonic() - f.t0
-        return f"groundstation: plan time {t:+.1f} s of {f.plan.duration_s:.1f} s"
+        return f"groundstation: plan time {time.monotonic() - t0:+.1f} s of {self.duration_s:.1f} s"
 
     def update(self) -> None:
         now = time.monotonic()

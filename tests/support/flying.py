@@ -1,5 +1,5 @@
 """Flying on the loopback simulator in tests: addresses, free port ranges, plans built by hand,
-and ``gs`` as a subprocess.
+and ``gs`` as a subprocess (``gs upload`` started mid-test, and waiting until it is mid-plan).
 
 Every flight test starts its own ``SimFleet`` on its own instance range (ports 14540+n /
 5760+10n and system ids n+1 never collide between tests, ``free_base``) on the loopback address
@@ -10,12 +10,15 @@ place.
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 from groundstation.mission import Mission, Origin, Vehicle
+from groundstation.recording import write_plan_mcap
 from groundstation.sim import SimFleet
 from groundstation.trajectory import Plan, Trajectory
 
@@ -36,16 +39,17 @@ def rest_to_rest(vehicle_id: str, start, goal, duration_s: float, step_s: float 
     m = (K - 2) // 2
     d = np.asarray(goal, float) - np.asarray(start, float)
     a = np.zeros((K, 3))
-    a[1:1 + m] = d / (m * step_s) ** 2
-    a[1 + m:1 + 2 * m] = -d / (m * step_s) ** 2
+    a[1 : 1 + m] = d / (m * step_s) ** 2
+    a[1 + m : 1 + 2 * m] = -d / (m * step_s) ** 2
     return Trajectory.from_accelerations(vehicle_id, start, a, step_s)
 
 
 def lanes_plan(duration_s: float = 3.0, z_m: float = 1.2) -> Plan:
     """uav1/uav3 fly east, uav2/uav4 west, in lanes y = -1.2, -0.4, 0.4, 1.2."""
     ys = [-1.2, -0.4, 0.4, 1.2]
-    ends = [((-2.0, y, z_m), (2.0, y, z_m)) if i % 2 == 0 else ((2.0, y, z_m), (-2.0, y, z_m))
-            for i, y in enumerate(ys)]
+    ends = [
+        ((-2.0, y, z_m), (2.0, y, z_m)) if i % 2 == 0 else ((2.0, y, z_m), (-2.0, y, z_m)) for i, y in enumerate(ys)
+    ]
     vehicles = tuple(Vehicle(f"uav{i + 1}", np.array(s), np.array(g)) for i, (s, g) in enumerate(ends))
     mission = Mission("lanes-4", duration_s, RADIUS_M, vehicles, step_s=0.1, origin=ORIGIN)
     return Plan(mission, [rest_to_rest(v.id, v.start_m, v.goal_m, duration_s) for v in vehicles])
@@ -71,8 +75,11 @@ def free_base(preferred: int, autopilot: str = "px4", count: int = 4) -> int:
 
     def free(base: int) -> bool:
         for k in range(base, base + count):
-            for kind, port in ((socket.SOCK_DGRAM, 14540 + k), (socket.SOCK_DGRAM, 14580 + k),
-                               (socket.SOCK_STREAM, 5760 + 10 * k)):
+            for kind, port in (
+                (socket.SOCK_DGRAM, 14540 + k),
+                (socket.SOCK_DGRAM, 14580 + k),
+                (socket.SOCK_STREAM, 5760 + 10 * k),
+            ):
                 if autopilot == "px4" and kind == socket.SOCK_STREAM:
                     continue
                 if autopilot == "ardupilot" and kind == socket.SOCK_DGRAM:
@@ -92,3 +99,48 @@ def free_base(preferred: int, autopilot: str = "px4", count: int = 4) -> int:
 
 def landed(sim: SimFleet, ids) -> bool:
     return all(s.landed_state == 1 for s in sim.snapshot() if s.vehicle_id in ids)
+
+
+def start_upload(tmp_path, plan, base, *extra):
+    """``gs upload`` of ``plan`` (PX4 ports at ``base``, recording to ``tmp_path/flight.mcap``) as a subprocess."""
+    plan_file = tmp_path / "plan.mcap"
+    write_plan_mcap(plan_file, plan)
+    return subprocess.Popen(
+        gs(
+            "upload",
+            plan_file,
+            "--autopilot-ports",
+            "px4",
+            "--instance-base",
+            base,
+            "--host",
+            HOST,
+            "--record",
+            tmp_path / "flight.mcap",
+            "--status",
+            "lines",
+            "--start-lead",
+            1.5,
+            *extra,
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env(),
+        cwd=REPO,
+    )
+
+
+def wait_until_mid_plan(sim: SimFleet, plan: Plan, proc, progress_m: float = 0.4, timeout_s: float = 40.0) -> None:
+    """Until every simulated vehicle has flown ``progress_m`` of its planned move (ground truth,
+    not the mode: in OFFBOARD the upload may still be taking off or waiting for the start)."""
+    starts, goals = plan.positions_m()[:, 0], plan.positions_m()[:, -1]
+    unit = (goals - starts) / np.linalg.norm(goals - starts, axis=1, keepdims=True)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        p = np.array([s.position_enu_m for s in sim.snapshot()])
+        if np.all(np.einsum("ij,ij->i", p - starts, unit) > progress_m):
+            return
+        time.sleep(0.02)
+    raise AssertionError("the vehicles never got under way on the plan")

@@ -10,31 +10,27 @@ from __future__ import annotations
 
 import json
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
+from support.flying import HOST, REPO, env, free_base, gs
 
-from groundstation.errors import FlightAborted
-from groundstation.mavlink.fleet import FlightOptions, fly, resolve_links
-from groundstation.sim.fleet import SimFleet
-from groundstation.mission import Mission, Vehicle
 from groundstation.recording import read_flight
 from groundstation.show import load_show
-from groundstation.trajectory import Plan
 
-from support.flying import HOST, ORIGIN, env, free_base, gs, rest_to_rest  # noqa: E402
-
-REPO = Path(__file__).resolve().parent.parent
 DEMO_SHOW = REPO / "missions" / "show_demo.yaml"
 
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
     out = tmp_path_factory.mktemp("show") / "out"
-    r = subprocess.run(gs("demo", DEMO_SHOW, "-o", out, "--instance-base", free_base(150, "px4", count=8),
-                          "--host", HOST, "--json"),
-                       capture_output=True, text=True, env=env(), timeout=180)
+    r = subprocess.run(
+        gs("demo", DEMO_SHOW, "-o", out, "--instance-base", free_base(150, "px4", count=8), "--host", HOST, "--json"),
+        capture_output=True,
+        text=True,
+        env=env(),
+        timeout=180,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout), read_flight(out / "flight.mcap"), r.stderr
 
@@ -51,8 +47,13 @@ def test_a_show_is_one_take_off_every_formation_and_one_landing(flown):
     t0_ns = start.data["t0_ns"]
     formations = [e for e in flight.events if e.kind == "formation"]
     assert [(e.data["event"], e.data["name"]) for e in formations] == [
-        ("arrive", "cube"), ("leave", "cube"), ("arrive", "wall"), ("leave", "wall"), ("arrive", "ring"),
-        ("leave", "ring")]
+        ("arrive", "cube"),
+        ("leave", "cube"),
+        ("arrive", "wall"),
+        ("leave", "wall"),
+        ("arrive", "ring"),
+        ("leave", "ring"),
+    ]
     for e in formations:  # recorded at the planned instant of plan time
         span = flight.plan.formations[e.data["index"]]
         t_s = span.arrive_s if e.data["event"] == "arrive" else span.leave_s
@@ -82,27 +83,14 @@ def test_the_demo_prints_the_formations_it_flies(flown):
 
 def test_gs_sim_takes_a_show(tmp_path):
     base = free_base(170, "px4", count=8)
-    r = subprocess.run(gs("sim", "--mission", DEMO_SHOW, "--json", "--duration", "0.5", "--instance-base", base,
-                          "--host", HOST), capture_output=True, text=True, env=env(), timeout=60)
+    r = subprocess.run(
+        gs("sim", "--mission", DEMO_SHOW, "--json", "--duration", "0.5", "--instance-base", base, "--host", HOST),
+        capture_output=True,
+        text=True,
+        env=env(),
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     endpoints = json.loads(r.stdout.splitlines()[0])["vehicles"]
     assert [e["id"] for e in endpoints] == load_show(DEMO_SHOW).ids
     assert [e["sysid"] for e in endpoints] == list(range(base + 1, base + 9))
-
-
-def test_preflight_refuses_to_land_a_vehicle_on_top_of_another():
-    """A plan that ends with uav2 0.8 m above uav1 cannot land in place: refused before take-off,
-    naming both (with --on-finish hold the same plan passes)."""
-    starts = [np.array([0.0, 0.0, 1.0]), np.array([1.5, 0.0, 1.0])]
-    goals = [np.array([0.5, 0.0, 1.2]), np.array([0.5, 0.1, 2.0])]
-    mission = Mission("stacked", 3.0, 0.6, tuple(Vehicle(f"uav{i + 1}", s, g) for i, (s, g) in
-                                                 enumerate(zip(starts, goals))), step_s=0.1, origin=ORIGIN)
-    plan = Plan(mission, [rest_to_rest(v.id, v.start_m, v.goal_m, 3.0) for v in mission.vehicles])
-    base = free_base(176, "px4", count=2)
-    with SimFleet(mission, autopilot="px4", instance_base=base, host=HOST):
-        links = resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST)
-        with pytest.raises(FlightAborted) as e:
-            fly(plan, links, FlightOptions(dry_run=True, status="off"))
-        assert "land in place" in str(e.value) and "uav2 above uav1 (0.10 m)" in str(e.value)
-        report = fly(plan, links, FlightOptions(dry_run=True, status="off", on_finish="hold"))
-        assert all(c.ok for c in report.checks)

@@ -1,0 +1,97 @@
+"""Preflight: ``--dry-run`` names a vehicle not below its start, a missing vehicle is named and
+``gs upload`` exits 4, and a plan that could only land one vehicle on top of another is refused
+before take-off."""
+
+from __future__ import annotations
+
+import subprocess
+
+import numpy as np
+import pytest
+from support.flying import HOST, ORIGIN, RADIUS_M, REPO, env, free_base, gs, lanes_plan, rest_to_rest
+
+from groundstation.errors import FlightAborted
+from groundstation.mavlink.flight import FlightOptions, fly, resolve_links
+from groundstation.mission import Mission, Vehicle
+from groundstation.recording import write_plan_mcap
+from groundstation.sim.fleet import SimFleet
+from groundstation.trajectory import Plan
+
+
+def test_dry_run_fails_when_a_vehicle_is_not_below_its_start(tmp_path):
+    base = free_base(180, "px4")
+    plan = lanes_plan()
+    moved = Mission(
+        "moved",
+        plan.mission.duration_s,
+        RADIUS_M,
+        (Vehicle("uav1", np.array([0.0, -1.2, 1.5]), plan.mission.vehicles[0].goal_m), *plan.mission.vehicles[1:]),
+        step_s=0.1,
+        origin=ORIGIN,
+    )
+    with SimFleet(moved, autopilot="px4", instance_base=base, host=HOST):  # uav1 stands 2 m from below its start
+        with pytest.raises(FlightAborted) as e:
+            fly(
+                plan,
+                resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
+                FlightOptions(dry_run=True, status="off"),
+            )
+    assert "uav1: below start" in str(e.value)
+    assert "uav2" not in str(e.value)
+    failed = [c for c in e.value.report.checks if not c.ok]
+    assert [(c.vehicle_id, c.name) for c in failed] == [("uav1", "below start")]
+
+
+def test_missing_vehicle_is_named_and_exits_4(tmp_path):
+    base = free_base(185, "px4")
+    plan = lanes_plan()
+    write_plan_mcap(tmp_path / "plan.mcap", plan)
+    with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST, vehicles=3):  # no uav4
+        r = subprocess.run(
+            gs(
+                "upload",
+                tmp_path / "plan.mcap",
+                "--autopilot-ports",
+                "px4",
+                "--instance-base",
+                base,
+                "--host",
+                HOST,
+                "--heartbeat-timeout",
+                2,
+                "--status",
+                "off",
+            ),
+            capture_output=True,
+            text=True,
+            env=env(),
+            cwd=REPO,
+            timeout=60,
+        )
+    assert r.returncode == 4
+    last = r.stderr.strip().splitlines()[-1]
+    assert "no heartbeat from uav4" in last and "uav1" not in last.split(":")[1]
+
+
+def test_preflight_refuses_to_land_a_vehicle_on_top_of_another():
+    """A plan that ends with uav2 0.8 m above uav1 cannot land in place: refused before take-off,
+    naming both (with --on-finish hold the same plan passes)."""
+    starts = [np.array([0.0, 0.0, 1.0]), np.array([1.5, 0.0, 1.0])]
+    goals = [np.array([0.5, 0.0, 1.2]), np.array([0.5, 0.1, 2.0])]
+    mission = Mission(
+        "stacked",
+        3.0,
+        0.6,
+        tuple(Vehicle(f"uav{i + 1}", s, g) for i, (s, g) in enumerate(zip(starts, goals))),
+        step_s=0.1,
+        origin=ORIGIN,
+    )
+    plan = Plan(mission, [rest_to_rest(v.id, v.start_m, v.goal_m, 3.0) for v in mission.vehicles])
+    base = free_base(176, "px4", count=2)
+    with SimFleet(mission, autopilot="px4", instance_base=base, host=HOST):
+        links = resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST)
+        with pytest.raises(FlightAborted) as e:
+            fly(plan, links, FlightOptions(dry_run=True, status="off"))
+        assert "land in place" in str(e.value) and "uav2 above uav1 (0.10 m)" in str(e.value)
+        report = fly(plan, links, FlightOptions(dry_run=True, status="off", on_finish="hold"))
+        assert all(c.ok for c in report.checks)
