@@ -18,18 +18,31 @@ def _progress_printer():
         rho_txt = f"{rho:8.3f} m" if rho is not None else "       -  "
         stage = entry.get("stage") or ("accepted" if entry.get("accepted") else "rejected")
         if entry.get("start") == "coarse":
-            stage = (f"start: the plan on {entry['coarse_steps']} coarse steps "
-                     f"({entry['coarse_iterations']} iterations, {entry['coarse_time_s']:.2f} s)")
-        print(f"  iter {entry['iteration']:3d}  effort {entry['objective']:12.4f}  worst violation "
-              f"{entry['max_violation_m']:8.4f} m  trust region {rho_txt}  {entry['time_s']:7.2f} s"
-              f"  {stage}", file=sys.stderr, flush=True)
+            stage = (
+                f"start: the plan on {entry['coarse_steps']} coarse steps "
+                f"({entry['coarse_iterations']} iterations, {entry['coarse_time_s']:.2f} s)"
+            )
+        print(
+            f"  iter {entry['iteration']:3d}  effort {entry['objective']:12.4f}  worst violation "
+            f"{entry['max_violation_m']:8.4f} m  trust region {rho_txt}  {entry['time_s']:7.2f} s"
+            f"  {stage}",
+            file=sys.stderr,
+            flush=True,
+        )
 
     return show
 
 
-def plan_command(mission_files, output: str | None, solver: str = "osqp", as_json: bool = False,
-                 method: str = "auto", auto_duration: bool = False, workers: int | None = None,
-                 ray_address: str | None = None) -> int:
+def plan_command(
+    mission_files,
+    output: str | None,
+    solver: str = "osqp",
+    as_json: bool = False,
+    method: str = "auto",
+    auto_duration: bool = False,
+    workers: int | None = None,
+    ray_address: str | None = None,
+) -> int:
     """``gs plan``: load and validate every input (a mission or a show), plan them on one
     executor (this process, ``--workers`` processes, or ``--ray``), verify, write the plan MCAP
     files, print the summary. One input raises its error (exit 2 or 3); with several, every
@@ -78,14 +91,14 @@ def plan_command(mission_files, output: str | None, solver: str = "osqp", as_jso
             print(_describe(f, item, solver, batch), file=sys.stderr, flush=True)
         single_mission = not batch and not isinstance(items[0], Show)
         progress = Progress(iteration=_progress_printer(), probe=_probe_printer()) if single_mission else None
-        outcomes = plan_all(files, items, options, executor, on_result=_leg_printer(files, items),
-                            progress=progress)
+        outcomes = plan_all(files, items, options, executor, on_result=_leg_printer(files, items), progress=progress)
     finally:
         executor.close()
     if single_mission and auto_duration and outcomes[0].plan is not None:
         m = outcomes[0].plan.mission
-        print(f"shortest safe duration: {m.duration_s:.1f} s (step {m.step_s:.4g} s, K = {m.num_steps})",
-              file=sys.stderr)
+        print(
+            f"shortest safe duration: {m.duration_s:.1f} s (step {m.step_s:.4g} s, K = {m.num_steps})", file=sys.stderr
+        )
     for outcome, target in zip(outcomes, targets):
         if outcome.plan is not None:
             write_plan_mcap(target, outcome.plan)
@@ -102,8 +115,11 @@ def _probe_printer():
     import sys
 
     def probe(t, ok, msg):
-        print(f"  T = {t:6.1f} s: {'safe plan' if ok else 'no safe plan (' + msg[:120] + ')'}",
-              file=sys.stderr, flush=True)
+        print(
+            f"  T = {t:6.1f} s: {'safe plan' if ok else 'no safe plan (' + msg[:120] + ')'}",
+            file=sys.stderr,
+            flush=True,
+        )
 
     return probe
 
@@ -111,12 +127,18 @@ def _probe_printer():
 def _describe(source: str, item, solver: str, batch: bool) -> str:
     where = f"{source}: " if batch else ""
     if isinstance(item, Show):
-        timing = ", ".join(f"{f.name} ({'auto' if f.auto else f'{f.transition_s:g} s'}"
-                           f"{f' + {f.hold_s:g} s' if f.hold_s else ''})" for f in item.formations)
-        return (f"{where}planning show {item.name}: {len(item.vehicles)} vehicles, {len(item.formations)} "
-                f"formations: {timing}; h = {item.step_s:g} s, R = {item.radius_m:g} m, solver {solver}")
-    return (f"{where}planning {item.name}: {len(item.vehicles)} vehicles, T = {item.duration_s:g} s, "
-            f"h = {item.step_s:g} s (K = {item.num_steps}), R = {item.radius_m:g} m, solver {solver}")
+        timing = ", ".join(
+            f"{f.name} ({'auto' if f.auto else f'{f.transition_s:g} s'}{f' + {f.hold_s:g} s' if f.hold_s else ''})"
+            for f in item.formations
+        )
+        return (
+            f"{where}planning show {item.name}: {len(item.vehicles)} vehicles, {len(item.formations)} "
+            f"formations: {timing}; h = {item.step_s:g} s, R = {item.radius_m:g} m, solver {solver}"
+        )
+    return (
+        f"{where}planning {item.name}: {len(item.vehicles)} vehicles, T = {item.duration_s:g} s, "
+        f"h = {item.step_s:g} s (K = {item.num_steps}), R = {item.radius_m:g} m, solver {solver}"
+    )
 
 
 def _leg_printer(files, items):
@@ -135,9 +157,12 @@ def _leg_printer(files, items):
             print(f"{head}no plan ({result.error})", file=sys.stderr, flush=True)
             return
         st = result.plan.stats
-        print(f"{head}{result.seconds:.2f} s, {st.get('method')}, T = {result.plan.duration_s:g} s, "
-              f"{max(len(st.get('iterations', [])) - 1, 0)} iterations, effort {result.plan.effort():.4f}",
-              file=sys.stderr, flush=True)
+        print(
+            f"{head}{result.seconds:.2f} s, {st.get('method')}, T = {result.plan.duration_s:g} s, "
+            f"{max(len(st.get('iterations', [])) - 1, 0)} iterations, effort {result.plan.effort():.4f}",
+            file=sys.stderr,
+            flush=True,
+        )
 
     return show
 
@@ -151,14 +176,22 @@ def _print_one(plan, out, solver: str, as_json: bool) -> int:
     mission = plan.mission
     summary = plan_summary(plan)
     stats = plan.stats
-    totals = {"plan_file": str(out), "mission": mission.name, "vehicles": len(mission.vehicles),
-              "method": stats.get("method"), "solver": solver,
-              "solve_time_s": stats.get("solve_time_s"), "iterations": _iterations(stats),
-              "converged": stats.get("converged", all(leg.get("converged") for leg in stats.get("legs", []))),
-              "effort": summary["effort"],
-              "min_separation_m": summary["min_separation_m"], "radius_m": mission.radius_m,
-              "duration_s": mission.duration_s, "step_s": mission.step_s,
-              "assignment": plan.assignment}
+    totals = {
+        "plan_file": str(out),
+        "mission": mission.name,
+        "vehicles": len(mission.vehicles),
+        "method": stats.get("method"),
+        "solver": solver,
+        "solve_time_s": stats.get("solve_time_s"),
+        "iterations": _iterations(stats),
+        "converged": stats.get("converged", all(leg.get("converged") for leg in stats.get("legs", []))),
+        "effort": summary["effort"],
+        "min_separation_m": summary["min_separation_m"],
+        "radius_m": mission.radius_m,
+        "duration_s": mission.duration_s,
+        "step_s": mission.step_s,
+        "assignment": plan.assignment,
+    }
     doc = {"totals": totals, "vehicles": summary["vehicles"]}
     if plan.formations is not None:
         doc["formations"] = _formation_rows(plan)
@@ -171,9 +204,11 @@ def _print_one(plan, out, solver: str, as_json: bool) -> int:
         print(format_formation_table(doc["formations"]))
     sep = totals["min_separation_m"]
     what = f"{len(plan.formations)} legs" if plan.formations is not None else totals["method"]
-    print(f"\nsolve time {totals['solve_time_s']:.2f} s, {totals['iterations']} SCP iterations "
-          f"({what}), effort {totals['effort']:.4f} m^2/s^3, min separation in continuous "
-          f"time {'n/a' if sep is None else f'{sep:.4f} m'} (R = {mission.radius_m:g} m)")
+    print(
+        f"\nsolve time {totals['solve_time_s']:.2f} s, {totals['iterations']} SCP iterations "
+        f"({what}), effort {totals['effort']:.4f} m^2/s^3, min separation in continuous "
+        f"time {'n/a' if sep is None else f'{sep:.4f} m'} (R = {mission.radius_m:g} m)"
+    )
     print(f"plan written to {out}")
     return 0
 
@@ -190,24 +225,36 @@ def _formation_rows(plan) -> list[dict]:
     rows = []
     for f, span in enumerate(plan.formations):
         leg = legs[f] if f < len(legs) else {}
-        rows.append({**span.to_json(), "transition_s": leg.get("duration_s"), "method": leg.get("method"),
-                     "auto_duration": leg.get("auto_duration"), "solve_time_s": leg.get("solve_time_s"),
-                     "iterations": max(len(leg.get("iterations", [])) - 1, 0), "effort": leg.get("effort"),
-                     "min_separation_m": leg.get("min_separation_m")})
+        rows.append(
+            {
+                **span.to_json(),
+                "transition_s": leg.get("duration_s"),
+                "method": leg.get("method"),
+                "auto_duration": leg.get("auto_duration"),
+                "solve_time_s": leg.get("solve_time_s"),
+                "iterations": max(len(leg.get("iterations", [])) - 1, 0),
+                "effort": leg.get("effort"),
+                "min_separation_m": leg.get("min_separation_m"),
+            }
+        )
     return rows
 
 
 def format_formation_table(rows: list[dict]) -> str:
     """Fixed-width per-formation table of a show's plan."""
-    head = (f"{'formation':<16} {'arrive s':>9} {'leave s':>9} {'leg s':>7} {'method':<10} {'iters':>5} "
-            f"{'effort':>9} {'closest m':>9} {'time s':>7}")
+    head = (
+        f"{'formation':<16} {'arrive s':>9} {'leave s':>9} {'leg s':>7} {'method':<10} {'iters':>5} "
+        f"{'effort':>9} {'closest m':>9} {'time s':>7}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.3f}"
         leg = f"{r['transition_s']:g}" + ("*" if r["auto_duration"] else "")
-        lines.append(f"{r['name'][:16]:<16} {r['arrive_s']:9.2f} {r['leave_s']:9.2f} {leg:>7} "
-                     f"{str(r['method']):<10} {r['iterations']:5d} {r['effort']:9.4f} {sep:>9} "
-                     f"{r['solve_time_s']:7.2f}")
+        lines.append(
+            f"{r['name'][:16]:<16} {r['arrive_s']:9.2f} {r['leave_s']:9.2f} {leg:>7} "
+            f"{str(r['method']):<10} {r['iterations']:5d} {r['effort']:9.4f} {sep:>9} "
+            f"{r['solve_time_s']:7.2f}"
+        )
     if any(r["auto_duration"] for r in rows):
         lines.append("* the shortest safe transition (transition_s: auto, or --auto-duration)")
     return "\n".join(lines)
@@ -223,17 +270,32 @@ def _print_batch(outcomes, targets, as_json: bool) -> int:
     rows = []
     for outcome, target in zip(outcomes, targets):
         item = outcome.item
-        row = {"source": outcome.source, "name": item.name, "kind": "show" if isinstance(item, Show) else "mission",
-               "vehicles": len(item.vehicles), "plan_file": None, "ok": outcome.plan is not None,
-               "method": None, "duration_s": None, "iterations": None, "effort": None,
-               "min_separation_m": None, "solve_time_s": outcome.seconds,
-               "error": None if outcome.error is None else str(outcome.error),
-               "exit_code": 0 if outcome.error is None else outcome.error.exit_code}
+        row = {
+            "source": outcome.source,
+            "name": item.name,
+            "kind": "show" if isinstance(item, Show) else "mission",
+            "vehicles": len(item.vehicles),
+            "plan_file": None,
+            "ok": outcome.plan is not None,
+            "method": None,
+            "duration_s": None,
+            "iterations": None,
+            "effort": None,
+            "min_separation_m": None,
+            "solve_time_s": outcome.seconds,
+            "error": None if outcome.error is None else str(outcome.error),
+            "exit_code": 0 if outcome.error is None else outcome.error.exit_code,
+        }
         if outcome.plan is not None:
             plan = outcome.plan
-            row.update(plan_file=str(target), method=plan.stats.get("method"), duration_s=plan.duration_s,
-                       iterations=_iterations(plan.stats), effort=plan.effort(),
-                       min_separation_m=plan_summary(plan)["min_separation_m"])
+            row.update(
+                plan_file=str(target),
+                method=plan.stats.get("method"),
+                duration_s=plan.duration_s,
+                iterations=_iterations(plan.stats),
+                effort=plan.effort(),
+                min_separation_m=plan_summary(plan)["min_separation_m"],
+            )
         rows.append(row)
     failed = [r for r in rows if not r["ok"]]
     if as_json:
@@ -241,19 +303,25 @@ def _print_batch(outcomes, targets, as_json: bool) -> int:
     else:
         for r in rows:
             r["label"] = Path(r["source"]).name
-        head = (f"{'input':<28} {'kind':<7} {'N':>4} {'method':<10} {'T s':>7} {'iters':>5} {'effort':>10} "
-                f"{'closest m':>9} {'time s':>7}  result")
+        head = (
+            f"{'input':<28} {'kind':<7} {'N':>4} {'method':<10} {'T s':>7} {'iters':>5} {'effort':>10} "
+            f"{'closest m':>9} {'time s':>7}  result"
+        )
         print(head)
         print("-" * len(head))
         for r in rows:
             if r["ok"]:
                 sep = "-" if r["min_separation_m"] is None else f"{r['min_separation_m']:.3f}"
-                print(f"{r['label'][:28]:<28} {r['kind']:<7} {r['vehicles']:>4} {str(r['method']):<10} "
-                      f"{r['duration_s']:7.2f} {r['iterations']:5d} {r['effort']:10.4f} {sep:>9} "
-                      f"{r['solve_time_s']:7.2f}  {r['plan_file']}")
+                print(
+                    f"{r['label'][:28]:<28} {r['kind']:<7} {r['vehicles']:>4} {str(r['method']):<10} "
+                    f"{r['duration_s']:7.2f} {r['iterations']:5d} {r['effort']:10.4f} {sep:>9} "
+                    f"{r['solve_time_s']:7.2f}  {r['plan_file']}"
+                )
             else:
-                print(f"{r['label'][:28]:<28} {r['kind']:<7} {r['vehicles']:>4} {'-':<10} {'-':>7} {'-':>5} "
-                      f"{'-':>10} {'-':>9} {r['solve_time_s']:7.2f}  NO PLAN: {r['error']}")
+                print(
+                    f"{r['label'][:28]:<28} {r['kind']:<7} {r['vehicles']:>4} {'-':<10} {'-':>7} {'-':>5} "
+                    f"{'-':>10} {'-':>9} {r['solve_time_s']:7.2f}  NO PLAN: {r['error']}"
+                )
         print(f"\n{len(rows) - len(failed)} of {len(rows)} planned")
     return 3 if failed else 0
 
@@ -265,8 +333,10 @@ def format_plan_table(vehicles: list[dict]) -> str:
     for v in vehicles:
         close = "-" if v["closest_approach_m"] is None else f"{v['closest_approach_m']:.3f}"
         to = "-" if v["closest_to"] is None else f"{v['closest_to']} ({v['closest_at_s']:.2f})"
-        lines.append(f"{v['id']:<12} {v['path_length_m']:8.2f} {v['max_speed_mps']:10.2f} "
-                     f"{v['max_acceleration_mps2']:11.2f} {close:>10}  {to}")
+        lines.append(
+            f"{v['id']:<12} {v['path_length_m']:8.2f} {v['max_speed_mps']:10.2f} "
+            f"{v['max_acceleration_mps2']:11.2f} {close:>10}  {to}"
+        )
     return "\n".join(lines)
 
 
@@ -287,9 +357,11 @@ def check_command(plan_file: str, as_json: bool = False) -> int:
         sep_txt = "n/a" if sep == float("inf") else f"{sep:.4f} m"
         if report.ok:
             held = "" if plan.formations is None else f", {len(plan.formations)} formations reached and held"
-            print(f"OK: {plan_file}: {len(plan.trajectories)} vehicles, min separation {sep_txt} in "
-                  f"continuous time (R = {m.radius_m:g} m); limits, boundary conditions and obstacles "
-                  f"hold{held}")
+            print(
+                f"OK: {plan_file}: {len(plan.trajectories)} vehicles, min separation {sep_txt} in "
+                f"continuous time (R = {m.radius_m:g} m); limits, boundary conditions and obstacles "
+                f"hold{held}"
+            )
         else:
             print(f"FAILED: {plan_file}: {len(report.violations)} violation(s)")
             for line in report.violations:
@@ -317,8 +389,9 @@ def export_command(plan_file: str, fmt: str, output: str | None) -> int:
     elif fmt == "csv":
         buf = io.StringIO()
         rows = csv.writer(buf, lineterminator="\n")
-        rows.writerow(["vehicle_id", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
-                       "ax_mps2", "ay_mps2", "az_mps2"])
+        rows.writerow(
+            ["vehicle_id", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "ax_mps2", "ay_mps2", "az_mps2"]
+        )
         for v in doc["vehicles"]:
             for t, p, vel, a in zip(v["t_s"], v["position_m"], v["velocity_mps"], v["acceleration_mps2"]):
                 rows.writerow([v["id"], repr(t), *map(repr, p), *map(repr, vel), *map(repr, a)])

@@ -1,11 +1,11 @@
 """``gs demo``: plan the demo mission, fly it in the loopback simulator with recording, replay it.
 
-One command shows the whole product: ``plan_one`` on missions/demo.yaml (five vehicles
-crossing a pentagon), or on the mission or show given (``gs demo missions/show_demo.yaml``: eight
-vehicles, three formations, one take-off and one landing), ``write_plan_mcap`` to ``DIR/plan.mcap``, the loopback simulator started
-in-process (``SimFleet``, PX4 dialect unless ``--autopilot ardupilot``), ``fly`` recording to
-``DIR/flight.mcap`` exactly as ``gs upload --record`` does, then the ``gs replay``
-summary of that recording. Takes about 25 s.
+One command shows the whole product: ``plan_one`` on missions/demo.yaml (five vehicles crossing a
+pentagon), or on the mission or show given (``gs demo missions/show_demo.yaml``: eight vehicles,
+three formations, one take-off and one landing), ``write_plan_mcap`` to ``DIR/plan.mcap``, the
+loopback simulator started in-process (``SimFleet``, PX4 dialect unless ``--autopilot ardupilot``),
+``fly`` recording to ``DIR/flight.mcap`` exactly as ``gs upload --record`` does, then the ``gs
+replay`` summary of that recording. Takes about 25 s.
 """
 
 from __future__ import annotations
@@ -20,17 +20,24 @@ from groundstation.errors import FlightAborted, InputError
 DEMO_MISSION = Path(__file__).resolve().parent.parent / "missions" / "demo.yaml"
 
 
-def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: str | None = None,
-                 instance_base: int = 0, host: str = "127.0.0.1", as_json: bool = False, out=None) -> int:
+def demo_command(
+    output_dir: str = ".",
+    autopilot: str = "px4",
+    mission_file: str | None = None,
+    instance_base: int = 0,
+    host: str = "127.0.0.1",
+    as_json: bool = False,
+    out=None,
+) -> int:
     """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4)."""
     from groundstation.executors import open_executor
     from groundstation.mavlink.flight import FlightOptions, fly, resolve_links
     from groundstation.mavlink.recorder_process import RecorderProcess
-    from groundstation.sim.fleet import SimFleet
     from groundstation.planning.batch import PlanOptions, plan_one
     from groundstation.recording import write_plan_mcap
     from groundstation.replay import replay_file
     from groundstation.show import Show, load_mission_or_show
+    from groundstation.sim.fleet import SimFleet
 
     err = out if out is not None else sys.stderr
 
@@ -50,8 +57,10 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
     t_start = time.monotonic()
     mission = load_mission_or_show(mission_path)
     if isinstance(mission, Show):
-        say(f"planning show {mission.name}: {len(mission.vehicles)} vehicles, "
-            f"{len(mission.formations)} formations ({', '.join(f.name for f in mission.formations)})")
+        say(
+            f"planning show {mission.name}: {len(mission.vehicles)} vehicles, "
+            f"{len(mission.formations)} formations ({', '.join(f.name for f in mission.formations)})"
+        )
     else:
         say(f"planning {mission.name}: {len(mission.vehicles)} vehicles, T = {mission.duration_s:g} s")
     executor = open_executor()
@@ -68,8 +77,9 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
     sim.start()
     try:
         links = resolve_links(plan, autopilot_ports=autopilot, instance_base=instance_base, host=host)
-        report = fly(plan, links, FlightOptions(status="lines" if not _tty(err) else "auto"),
-                     recorder=recorder, out=err)
+        report = fly(
+            plan, links, FlightOptions(status="lines" if not _tty(err) else "auto"), recorder=recorder, out=err
+        )
     finally:
         recorder.close()
         sim.stop()
@@ -80,8 +90,10 @@ def demo_command(output_dir: str = ".", autopilot: str = "px4", mission_file: st
     print(json.dumps(summary.to_json(), indent=2) if as_json else summary.format(), flush=True)
     if summary.aborts:
         raise FlightAborted(summary.aborts[0].reason)
-    say(f"done in {time.monotonic() - t_start:.1f} s: open {flight_path} in Foxglove, or run "
-        f"`gs replay {flight_path} --plot flight.png`")
+    say(
+        f"done in {time.monotonic() - t_start:.1f} s: open {flight_path} in Foxglove, or run "
+        f"`gs replay {flight_path} --plot flight.png`"
+    )
     return 0
 
 

@@ -22,6 +22,7 @@ import os
 import socket
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
+from typing import Any
 
 from groundstation.errors import InputError
 
@@ -78,7 +79,7 @@ class LocalPool:
 def _reachable(address: str, timeout_s: float = 3.0) -> str | None:
     """Why nothing answers at ``HOST:PORT`` or ``ray://HOST:PORT`` (None: something does; other
     forms, ``auto`` and ``local``, are left to Ray)."""
-    rest = address[len("ray://"):] if address.startswith("ray://") else address
+    rest = address[len("ray://") :] if address.startswith("ray://") else address
     host, sep, port = rest.rpartition(":")
     if not sep or not port.isdigit():
         return None
@@ -96,13 +97,14 @@ class RayCluster:
         try:
             import ray
         except ImportError:
-            raise InputError("--ray: Ray is not installed; install the extra: "
-                             "pip install 'groundstation[ray]'") from None
+            raise InputError(
+                "--ray: Ray is not installed; install the extra: pip install 'groundstation[ray]'"
+            ) from None
         self._ray = ray
         why = _reachable(address)
         if why is not None:
             raise InputError(f"--ray {address}: no Ray cluster answers there ({why})")
-        kwargs = dict(log_to_driver=False, logging_level="ERROR", configure_logging=True)
+        kwargs: dict[str, Any] = dict(log_to_driver=False, logging_level="ERROR", configure_logging=True)
         if address == "local":
             kwargs.update(num_cpus=max(1, int(workers)), include_dashboard=False)
         try:

@@ -21,6 +21,7 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.layout_engine import ConstrainedLayoutEngine  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from groundstation.mission import Sphere  # noqa: E402
@@ -56,7 +57,7 @@ def min_pairwise_distance(plan: Plan, subsamples: int | None = None):
     d_min = np.full(t.shape, np.inf)
     pair = np.zeros((t.size, 2), dtype=int)
     for i in range(len(p) - 1):
-        d = np.linalg.norm(p[i + 1:] - p[i], axis=2)  # (N-i-1, n)
+        d = np.linalg.norm(p[i + 1 :] - p[i], axis=2)  # (N-i-1, n)
         j = np.argmin(d, axis=0)
         d_i = d[j, np.arange(t.size)]
         better = d_i < d_min
@@ -76,6 +77,7 @@ def _per_axis_label(values: np.ndarray) -> list[tuple[float, str]]:
 # ---------------------------------------------------------------------------------------------
 # Panels
 # ---------------------------------------------------------------------------------------------
+
 
 def _draw_obstacles(ax, mission, z_lo: float, z_hi: float) -> None:
     u = np.linspace(0, 2 * np.pi, 25)
@@ -132,23 +134,31 @@ def _draw_paths(ax, plan: Plan, colors) -> None:
             bounds.append(np.array([ob.center_m - ob.radius_m, ob.center_m + ob.radius_m]))
         else:
             r = ob.radius_m
-            bounds.append(np.array([[ob.center_m[0] - r, ob.center_m[1] - r, max(ob.z_min_m, z_lo)],
-                                    [ob.center_m[0] + r, ob.center_m[1] + r, min(ob.z_max_m, z_hi)]]))
+            bounds.append(
+                np.array(
+                    [
+                        [ob.center_m[0] - r, ob.center_m[1] - r, max(ob.z_min_m, z_lo)],
+                        [ob.center_m[0] + r, ob.center_m[1] + r, min(ob.z_max_m, z_hi)],
+                    ]
+                )
+            )
     _equal_3d_limits(ax, np.concatenate(bounds))
     ax.view_init(elev=28, azim=-60)
     ax.set_xlabel("x east [m]")
     ax.set_ylabel("y north [m]")
     ax.set_zlabel("z up [m]")
-    ax.set_title("(a) paths: start ○, goal ★" + (", obstacles grey" if plan.mission.obstacles else ""),
-                 loc="left", fontsize=11)
-    handles = [Line2D([], [], marker="o", color="0.3", linestyle="", markeredgecolor="k", label="start"),
-               Line2D([], [], marker="*", color="0.3", linestyle="", markersize=12, markeredgecolor="k",
-                      label="goal")]
+    ax.set_title(
+        "(a) paths: start ○, goal ★" + (", obstacles grey" if plan.mission.obstacles else ""), loc="left", fontsize=11
+    )
+    handles = [
+        Line2D([], [], marker="o", color="0.3", linestyle="", markeredgecolor="k", label="start"),
+        Line2D([], [], marker="*", color="0.3", linestyle="", markersize=12, markeredgecolor="k", label="goal"),
+    ]
     if len(plan.trajectories) <= SHOW_LEGEND_UP_TO:
-        handles = [Line2D([], [], color=c, linewidth=2, label=tr.vehicle_id)
-                   for tr, c in zip(plan.trajectories, colors)] + handles
-    ax.legend(handles=handles, loc="upper left", fontsize=8, framealpha=0.8,
-              ncol=2 if len(handles) > 6 else 1)
+        handles = [
+            Line2D([], [], color=c, linewidth=2, label=tr.vehicle_id) for tr, c in zip(plan.trajectories, colors)
+        ] + handles
+    ax.legend(handles=handles, loc="upper left", fontsize=8, framealpha=0.8, ncol=2 if len(handles) > 6 else 1)
 
 
 def _draw_formation_points(ax, plan: Plan) -> None:
@@ -158,23 +168,38 @@ def _draw_formation_points(ax, plan: Plan) -> None:
         return
     for f, formation in enumerate(plan.show.formations):
         pts = formation.points_m
-        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], marker="s", s=14, color="0.45", alpha=0.7,
-                   depthshade=False)
+        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], marker="s", s=14, color="0.45", alpha=0.7, depthshade=False)
         top = pts[np.argmax(pts[:, 2])]
-        ax.text(pts[:, 0].mean(), pts[:, 1].mean(), top[2] + 0.4, f"{f + 1}. {formation.name}",
-                fontsize=9, ha="center", color="0.2")
+        ax.text(
+            pts[:, 0].mean(),
+            pts[:, 1].mean(),
+            top[2] + 0.4,
+            f"{f + 1}. {formation.name}",
+            fontsize=9,
+            ha="center",
+            color="0.2",
+        )
 
 
 def _shade_holds(ax, plan: Plan, label_y: float | None = None) -> None:
     """A show's holds as grey spans over time, each named (at ``label_y``, data units) once."""
-    for f, span in enumerate(plan.formations or []):
+    formations = plan.formations or []
+    for f, span in enumerate(formations):
         if span.leave_s > span.arrive_s:
             ax.axvspan(span.arrive_s, span.leave_s, color="0.5", alpha=0.12, linewidth=0)
         else:
             ax.axvline(span.arrive_s, color="0.5", alpha=0.5, linewidth=1)
         if label_y is not None:
-            ax.text((span.arrive_s + span.leave_s) / 2, label_y, f"{f + 1}. {span.name}", ha="center",
-                    va="top", fontsize=8, color="0.3", rotation=90 if len(plan.formations) > 6 else 0)
+            ax.text(
+                (span.arrive_s + span.leave_s) / 2,
+                label_y,
+                f"{f + 1}. {span.name}",
+                ha="center",
+                va="top",
+                fontsize=8,
+                color="0.3",
+                rotation=90 if len(formations) > 6 else 0,
+            )
 
 
 def _draw_separation(ax, plan: Plan) -> None:
@@ -200,11 +225,21 @@ def _draw_separation(ax, plan: Plan) -> None:
     ids = plan.ids
     ok = d[k] >= R * (1 - 1e-9)
     ax.plot(t[k], d[k], "o", color="#27ae60" if ok else "#c0392b", markersize=7, zorder=5)
-    text = (f"closest: {ids[i]}–{ids[j]}\n{d[k]:.3f} m at t = {t[k]:.2f} s\n"
-            f"({d[k] / R:.0%} of R{'' if ok else ', VIOLATION'})")
-    ax.annotate(text, (t[k], d[k]), xytext=(0.98, 0.96), textcoords="axes fraction", ha="right", va="top",
-                fontsize=9, arrowprops={"arrowstyle": "->", "color": "0.4"},
-                bbox={"boxstyle": "round", "fc": "white", "ec": "0.7"})
+    text = (
+        f"closest: {ids[i]}–{ids[j]}\n{d[k]:.3f} m at t = {t[k]:.2f} s\n"
+        f"({d[k] / R:.0%} of R{'' if ok else ', VIOLATION'})"
+    )
+    ax.annotate(
+        text,
+        (t[k], d[k]),
+        xytext=(0.98, 0.96),
+        textcoords="axes fraction",
+        ha="right",
+        va="top",
+        fontsize=9,
+        arrowprops={"arrowstyle": "->", "color": "0.4"},
+        bbox={"boxstyle": "round", "fc": "white", "ec": "0.7"},
+    )
     ax.legend(loc="upper left", fontsize=8)
 
 
@@ -252,21 +287,30 @@ def _draw_convergence(ax, stats: dict) -> None:
     starts = []  # a show: the legs' iterations one after the other, numbered on
     for leg in legs:
         starts.append((len(iterations), leg.get("formation", "")))
-        iterations += [{**it, "iteration": len(iterations) + k} for k, it in enumerate(leg.get("iterations") or [])
-                       if isinstance(it, dict)]
+        iterations += [
+            {**it, "iteration": len(iterations) + k}
+            for k, it in enumerate(leg.get("iterations") or [])
+            if isinstance(it, dict)
+        ]
     solver = (stats or {}).get("solver")
     title = "(e) SCP convergence" + (f" ({solver})" if solver else "") + (", legs in turn" if legs else "")
     ax.set_title(title, loc="left", fontsize=11)
     if not iterations:
-        ax.text(0.5, 0.5, "no solver iterations recorded in this plan", ha="center", va="center",
-                transform=ax.transAxes, color="0.4")
+        ax.text(
+            0.5,
+            0.5,
+            "no solver iterations recorded in this plan",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+            color="0.4",
+        )
         ax.set_xticks([])
         ax.set_yticks([])
         return
 
     def series(key):
-        return np.array([float(it.get(key, np.nan)) if it.get(key) is not None else np.nan
-                         for it in iterations])
+        return np.array([float(it.get(key, np.nan)) if it.get(key) is not None else np.nan for it in iterations])
 
     k = series("iteration")
     k = np.where(np.isnan(k), np.arange(len(iterations)), k)
@@ -290,20 +334,22 @@ def _draw_convergence(ax, stats: dict) -> None:
             ax2.set_yscale("log")
         ax2.set_ylabel("objective", color="#27ae60")
     ax.xaxis.get_major_locator().set_params(integer=True)
-    for k0, name in starts[1:]:
+    for k0, _name in starts[1:]:
         ax.axvline(k0 - 0.5, color="0.6", linewidth=0.8)
     for k0, name in starts:
         ax.text(k0, 1.0, name, transform=ax.get_xaxis_transform(), fontsize=7, color="0.35", va="bottom")
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8,
-              frameon=False)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=3, fontsize=8, frameon=False)
 
 
 # ---------------------------------------------------------------------------------------------
 
+
 def _title(plan: Plan) -> str:
     m = plan.mission
-    line1 = (f"{m.name}:  N = {len(plan.trajectories)} vehicles,  T = {plan.duration_s:g} s,  "
-             f"h = {plan.step_s:g} s,  R = {m.radius_m:g} m")
+    line1 = (
+        f"{m.name}:  N = {len(plan.trajectories)} vehicles,  T = {plan.duration_s:g} s,  "
+        f"h = {plan.step_s:g} s,  R = {m.radius_m:g} m"
+    )
     if plan.formations is not None:
         line1 += f",  {len(plan.formations)} formations"
     if m.vertical_scale != 1:
@@ -313,8 +359,10 @@ def _title(plan: Plan) -> str:
     if stats.get("iterations"):
         facts.append(f"{len(stats['iterations'])} SCP iterations")
     if stats.get("legs"):
-        facts.append(f"{sum(max(len(leg.get('iterations') or []) - 1, 0) for leg in stats['legs'])} SCP "
-                     f"iterations over {len(stats['legs'])} legs")
+        facts.append(
+            f"{sum(max(len(leg.get('iterations') or []) - 1, 0) for leg in stats['legs'])} SCP "
+            f"iterations over {len(stats['legs'])} legs"
+        )
     if isinstance(stats.get("solve_time_s"), (int, float)):
         facts.append(f"solved in {stats['solve_time_s']:.2f} s")
     return line1 + "\n" + ",  ".join(facts)
@@ -332,7 +380,9 @@ def plan_figure(plan: Plan, dpi: int = 110) -> Figure:
     """The ``gs show`` figure of ``plan`` (panels in the module docstring)."""
     colors = vehicle_colors(len(plan.trajectories))
     fig = Figure(figsize=(19, 10), dpi=dpi, layout="constrained")
-    fig.get_layout_engine().set(wspace=0.05)  # room for the 3D panel's z label
+    engine = fig.get_layout_engine()
+    assert isinstance(engine, ConstrainedLayoutEngine)  # layout="constrained"
+    engine.set(wspace=0.05)  # room for the 3D panel's z label
     grid = fig.add_gridspec(2, 3, width_ratios=[1.45, 1, 1])
     _draw_paths(fig.add_subplot(grid[:, 0], projection="3d"), plan, colors)
     _draw_separation(fig.add_subplot(grid[0, 1]), plan)

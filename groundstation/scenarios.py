@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from groundstation.mission import Limits, Mission, Vehicle, closest_pair
+from groundstation.shapes import SPACING_TOL_M, shape_points
 
 #: The transition benchmark's workspace: a 4 m^3 cube (their test/comp_3approaches.m).
 TRANSITION_MIN_M = np.array([-0.7937, -0.7937, 0.2])
@@ -25,8 +26,15 @@ TRANSITION_STEP_S = 0.2
 TRANSITION_DURATION_S = {4: 3.5, 8: 4.6, 12: 6.5, 16: 8.5, 20: 9.7}
 
 
-def random_separated_points(rng: np.random.Generator, n: int, low_m, high_m, radius_m: float,
-                            vertical_scale: float = 1.0, max_tries: int = 100_000) -> np.ndarray:
+def random_separated_points(
+    rng: np.random.Generator,
+    n: int,
+    low_m,
+    high_m,
+    radius_m: float,
+    vertical_scale: float = 1.0,
+    max_tries: int = 100_000,
+) -> np.ndarray:
     """``n`` points drawn uniformly in the box, each kept only if its ellipsoidal distance
     ``||(dx, dy, dz / s)||`` to every point kept so far exceeds ``radius_m`` (rejection sampling,
     as the benchmark's random test generator does)."""
@@ -43,8 +51,13 @@ def random_separated_points(rng: np.random.Generator, n: int, low_m, high_m, rad
     return np.array(pts)
 
 
-def transition_mission(n: int, seed: int, duration_s: float | None = None, density_per_m3: float | None = None,
-                       step_s: float = TRANSITION_STEP_S) -> Mission:
+def transition_mission(
+    n: int,
+    seed: int,
+    duration_s: float | None = None,
+    density_per_m3: float | None = None,
+    step_s: float = TRANSITION_STEP_S,
+) -> Mission:
     """One random transition instance: N starts and N goals uniform in the cube, separated.
 
     With ``density_per_m3`` the cube is scaled to hold that many vehicles per cubic metre (the
@@ -63,16 +76,35 @@ def transition_mission(n: int, seed: int, duration_s: float | None = None, densi
     if duration_s is None:
         duration_s = TRANSITION_DURATION_S.get(n, 20.0)
     K = max(3, int(math.ceil(duration_s / step_s - 1e-9)))
-    lim = Limits(position_min_m=low, position_max_m=high, velocity_max_mps=np.full(3, 1e3),
-                 acceleration_max_mps2=np.full(3, TRANSITION_ACCEL_MPS2), jerk_max_mps3=np.full(3, 1e4))
+    lim = Limits(
+        position_min_m=low,
+        position_max_m=high,
+        velocity_max_mps=np.full(3, 1e3),
+        acceleration_max_mps2=np.full(3, TRANSITION_ACCEL_MPS2),
+        jerk_max_mps3=np.full(3, 1e4),
+    )
     vehicles = tuple(Vehicle(f"cf{i + 1}", starts[i], goals[i]) for i in range(n))
-    return Mission(f"transition-{n}-{seed}", K * step_s, TRANSITION_RADIUS_M, vehicles, step_s=step_s,
-                   vertical_scale=TRANSITION_VERTICAL_SCALE, limits=lim)
+    return Mission(
+        f"transition-{n}-{seed}",
+        K * step_s,
+        TRANSITION_RADIUS_M,
+        vehicles,
+        step_s=step_s,
+        vertical_scale=TRANSITION_VERTICAL_SCALE,
+        limits=lim,
+    )
 
 
-def antipodal_swap(n: int, radius_of_avoidance_m: float = 0.5, duration_s: float = 10.0, step_s: float = 0.2,
-                   circle_radius_m: float | None = None, height_m: float = 2.0, rotate_goals_rad: float = 0.0,
-                   limit: float = 5.0) -> Mission:
+def antipodal_swap(
+    n: int,
+    radius_of_avoidance_m: float = 0.5,
+    duration_s: float = 10.0,
+    step_s: float = 0.2,
+    circle_radius_m: float | None = None,
+    height_m: float = 2.0,
+    rotate_goals_rad: float = 0.0,
+    limit: float = 5.0,
+) -> Mission:
     """N vehicles on a horizontal circle, each flying to the opposite point (all meet at the centre).
 
     The circle radius defaults to ``max(4, 1.3 N R / 2 pi)`` so neighbours start well apart.
@@ -83,54 +115,49 @@ def antipodal_swap(n: int, radius_of_avoidance_m: float = 0.5, duration_s: float
     for i in range(n):
         th = 2 * math.pi * i / n
         start = np.array([r * math.cos(th), r * math.sin(th), height_m])
-        goal = np.array([r * math.cos(th + math.pi + rotate_goals_rad),
-                         r * math.sin(th + math.pi + rotate_goals_rad), height_m])
+        goal = np.array(
+            [r * math.cos(th + math.pi + rotate_goals_rad), r * math.sin(th + math.pi + rotate_goals_rad), height_m]
+        )
         vs.append(Vehicle(f"uav{i + 1}", start, goal))
-    lim = Limits(position_min_m=np.array([-r - 3, -r - 3, 0.3]), position_max_m=np.array([r + 3, r + 3, height_m + 3]),
-                 velocity_max_mps=np.full(3, limit), acceleration_max_mps2=np.full(3, limit),
-                 jerk_max_mps3=np.full(3, 10 * limit))
+    lim = Limits(
+        position_min_m=np.array([-r - 3, -r - 3, 0.3]),
+        position_max_m=np.array([r + 3, r + 3, height_m + 3]),
+        velocity_max_mps=np.full(3, limit),
+        acceleration_max_mps2=np.full(3, limit),
+        jerk_max_mps3=np.full(3, 10 * limit),
+    )
     return Mission(f"swap-{n}", duration_s, radius_of_avoidance_m, tuple(vs), step_s=step_s, limits=lim)
 
 
-def random_box(n: int, seed: int, radius_m: float = 0.5, duration_s: float = 10.0, step_s: float = 0.2,
-               side_m: float | None = None) -> Mission:
+def random_box(
+    n: int, seed: int, radius_m: float = 0.5, duration_s: float = 10.0, step_s: float = 0.2, side_m: float | None = None
+) -> Mission:
     """N random starts and goals in a box (side grows with N), separated by 1.5 R."""
     rng = np.random.default_rng(seed)
     side = side_m or max(8.0, 2.0 * (n ** (1 / 3)) * radius_m * 2.5)
     low, high = np.array([-side / 2, -side / 2, 1.0]), np.array([side / 2, side / 2, 4.0])
     starts = random_separated_points(rng, n, low, high, 1.5 * radius_m)
     goals = random_separated_points(rng, n, low, high, 1.5 * radius_m)
-    lim = Limits(position_min_m=low - [1, 1, 0.7], position_max_m=high + [1, 1, 1],
-                 velocity_max_mps=np.full(3, 5.0), acceleration_max_mps2=np.full(3, 5.0),
-                 jerk_max_mps3=np.full(3, 50.0))
-    return Mission(f"random-{n}-{seed}", duration_s, radius_m,
-                   tuple(Vehicle(f"uav{i + 1}", starts[i], goals[i]) for i in range(n)), step_s=step_s, limits=lim)
+    lim = Limits(
+        position_min_m=low - [1, 1, 0.7],
+        position_max_m=high + [1, 1, 1],
+        velocity_max_mps=np.full(3, 5.0),
+        acceleration_max_mps2=np.full(3, 5.0),
+        jerk_max_mps3=np.full(3, 50.0),
+    )
+    return Mission(
+        f"random-{n}-{seed}",
+        duration_s,
+        radius_m,
+        tuple(Vehicle(f"uav{i + 1}", starts[i], goals[i]) for i in range(n)),
+        step_s=step_s,
+        limits=lim,
+    )
 
 
 # ---------------------------------------------------------------------------------------------
 # Drone shows: a fleet takes off from a ground grid and flies a sequence of formations
 # ---------------------------------------------------------------------------------------------
-
-#: The formations ``shape_points`` builds, with what each is. Every one is ``n`` points for any
-#: ``n``, pairwise at least the spacing apart, centred on the z axis with its lowest point at z = 0.
-SHAPES = {
-    "grid": "a flat square lattice, the spacing apart, row by row (the last row centred); as a "
-            "formation it is the ground layout the fleet starts from (landing)",
-    "wall": "a vertical square lattice in the plane y = 0, about twice as wide as high",
-    "rings": "concentric horizontal rings of radius 1, 2, 3, ... spacings, each holding as many "
-             "points as the spacing allows (6, 12, 18, ...), filled from the inside (the outermost "
-             "one evenly)",
-    "ring": "one horizontal circle, neighbours the spacing apart (its radius grows with n: small fleets)",
-    "sphere": "a Fibonacci sphere (golden-angle spiral over the surface), its radius the smallest that "
-              "keeps the spacing",
-    "helix": "one helix about the z axis, about 1.44 sqrt(n) points a turn and a turn every spacing of "
-             "height",
-    "cube": "a cubic lattice, filled layer by layer from the bottom",
-    "heart": "a filled heart in the vertical plane y = 0: the square lattice points inside the smallest "
-             "scaled heart (x^2 + z^2 - 1)^3 <= x^2 z^3 that holds n of them",
-    "star": "a filled five-pointed star in the vertical plane y = 0 (the lattice points inside the "
-            "smallest scaled star that holds n of them)",
-}
 
 #: The default show: rings, a sphere, a helix and a heart, in that order.
 DEFAULT_SHOW_SHAPES = ("rings", "sphere", "helix", "heart")
@@ -139,132 +166,8 @@ SHOW_VELOCITY_MAX_MPS = 3.0
 SHOW_ACCELERATION_MAX_MPS2 = 2.5
 SHOW_JERK_MAX_MPS3 = 30.0
 #: Shape coordinates are rounded to this many decimals (as the YAML files write them); the
-#: spacing is then checked to ``SPACING_TOL_M``.
+#: spacing is then checked to ``SPACING_TOL_M`` (shapes.py).
 SHOW_DECIMALS = 6
-SPACING_TOL_M = 1e-5
-
-
-def _lattice_rows(n: int, columns: int, spacing_m: float) -> np.ndarray:
-    """``n`` lattice points (x, row) in rows of ``columns``, each row centred on x = 0."""
-    out = np.zeros((n, 2))
-    for i in range(n):
-        row, col = divmod(i, columns)
-        in_row = min(columns, n - row * columns)
-        out[i] = ((col - (in_row - 1) / 2) * spacing_m, row * spacing_m)
-    return out
-
-
-def _heart_inside(x: np.ndarray, z: np.ndarray) -> np.ndarray:
-    return (x * x + z * z - 1.0) ** 3 - x * x * z ** 3 <= 0.0
-
-
-def _star_polygon() -> np.ndarray:
-    outer, inner = 1.0, math.sin(math.radians(18)) / math.sin(math.radians(126))  # a regular star
-    return np.array([[(outer if k % 2 == 0 else inner) * math.cos(math.pi / 2 + k * math.pi / 5),
-                      (outer if k % 2 == 0 else inner) * math.sin(math.pi / 2 + k * math.pi / 5)]
-                     for k in range(10)])
-
-
-def _star_inside(x: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Even-odd rule against the star polygon, on the right half (exactly mirror-symmetric)."""
-    x = np.abs(x)
-    poly = _star_polygon()
-    inside = np.zeros(np.shape(x), dtype=bool)
-    for (x1, z1), (x2, z2) in zip(poly, np.roll(poly, -1, axis=0)):
-        crosses = (z1 > z) != (z2 > z)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x_cross = x1 + (z - z1) * (x2 - x1) / (z2 - z1)
-        inside ^= crosses & (x < x_cross)
-    return inside
-
-
-def _filled_region(n: int, spacing_m: float, inside, reach: float) -> np.ndarray:
-    """The ``n`` points of the square lattice (spacing ``spacing_m``, through the origin) in the
-    vertical plane y = 0 with the smallest gauge ``g(p) = min{L : p / L inside}`` of a region
-    star-shaped about the origin (``inside(x, z)`` on the unit region, within ``reach`` of the
-    origin): the lattice points inside the smallest scaled region that holds ``n`` of them,
-    ties broken nearest the axis x = 0 first, then x < 0 first. Gauges by bisection (60 halvings)."""
-    half = max(2, int(math.ceil(math.sqrt(n))))
-    while True:
-        ij = np.array([(i, j) for j in range(-half, half + 1) for i in range(-half, half + 1)], dtype=float)
-        pts = ij * spacing_m
-        norm = np.hypot(pts[:, 0], pts[:, 1])
-        lo = np.zeros(len(pts))
-        hi = np.full(len(pts), max(1.0, float(norm.max())) * 1e3)
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            ok = inside(pts[:, 0] / mid, pts[:, 1] / mid)
-            hi = np.where(ok, mid, hi)
-            lo = np.where(ok, lo, mid)
-        gauge = np.round(hi, 9)  # mirror images tie exactly (the polygon's float asymmetry aside)
-        order = np.lexsort((pts[:, 1], pts[:, 0], np.abs(pts[:, 0]), gauge))[:n]
-        # the scaled region must lie inside the lattice window, or points outside it were missed
-        if gauge[order[-1]] * reach < half * spacing_m:
-            chosen = np.sort(order)
-            return np.column_stack([pts[chosen, 0], np.zeros(n), pts[chosen, 1]])
-        half *= 2
-
-
-def shape_points(shape: str, n: int, spacing_m: float) -> np.ndarray:
-    """``n`` points (n, 3) of ``shape`` (``SHAPES``), pairwise at least ``spacing_m`` apart
-    (Euclidean; checked, and the shape scaled up about its base if it falls short), centred on
-    the z axis (bounding box) with its lowest point at z = 0."""
-    if n < 1:
-        raise ValueError(f"a shape needs at least one point, got n = {n}")
-    s = float(spacing_m)
-    if shape == "grid":
-        xy = _lattice_rows(n, int(math.ceil(math.sqrt(n) - 1e-9)), s)
-        pts = np.column_stack([xy[:, 0], xy[:, 1], np.zeros(n)])
-    elif shape == "wall":
-        xz = _lattice_rows(n, int(math.ceil(math.sqrt(2 * n) - 1e-9)), s)
-        pts = np.column_stack([xz[:, 0], np.zeros(n), xz[:, 1]])
-    elif shape == "rings":
-        out: list[tuple[float, float, float]] = []
-        k = 0
-        while len(out) < n:
-            k += 1
-            r = k * s
-            count = int(math.floor(math.pi / math.asin(min(1.0, s / (2 * r))) + 1e-9))
-            take = min(count, n - len(out))
-            phase = 0.5 * k * 2 * math.pi / count  # turn alternate rings by half a step
-            out += [(r * math.cos(phase + 2 * math.pi * j / take), r * math.sin(phase + 2 * math.pi * j / take), 0.0)
-                    for j in range(take)]
-        pts = np.array(out)
-    elif shape == "ring":
-        r = s / (2 * math.sin(math.pi / n)) if n > 1 else 0.0
-        th = 2 * math.pi * np.arange(n) / n
-        pts = np.column_stack([r * np.cos(th), r * np.sin(th), np.zeros(n)])
-    elif shape == "sphere":
-        i = np.arange(n) + 0.5
-        z = 1.0 - 2.0 * i / n
-        rho = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-        th = math.pi * (3.0 - math.sqrt(5.0)) * np.arange(n)
-        pts = np.column_stack([rho * np.cos(th), rho * np.sin(th), z])
-        d = closest_pair(pts, 1.0)[0] if n > 1 else 1.0
-        pts = pts * (s / d)
-    elif shape == "helix":
-        per_turn = max(6, int(math.ceil(1.44 * math.sqrt(n))))
-        r = s / (2 * math.sin(math.pi / per_turn))
-        th = 2 * math.pi * np.arange(n) / per_turn
-        pts = np.column_stack([r * np.cos(th), r * np.sin(th), s * np.arange(n) / per_turn])
-    elif shape == "cube":
-        side = int(math.ceil(n ** (1.0 / 3.0) - 1e-9))
-        side += side ** 3 < n
-        i = np.arange(n)
-        pts = np.column_stack([i % side, (i // side) % side, i // (side * side)]).astype(float) * s
-    elif shape == "heart":
-        pts = _filled_region(n, s, _heart_inside, 1.25)
-    elif shape == "star":
-        pts = _filled_region(n, s, _star_inside, 1.0)
-    else:
-        raise ValueError(f"unknown shape {shape!r}: expected one of {', '.join(SHAPES)}")
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    pts = pts - np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
-    if n > 1:
-        d = closest_pair(pts, 1.0)[0]
-        if d < s - SPACING_TOL_M:
-            pts = pts * (s / d)
-    return pts + 0.0
 
 
 def _per_formation(value, count: int, what: str) -> list:
@@ -275,17 +178,31 @@ def _per_formation(value, count: int, what: str) -> list:
     return [value] * count
 
 
-def formation_show(n: int, shapes=DEFAULT_SHOW_SHAPES, *, radius_m: float = 0.5, spacing_m: float | None = None,
-                   transition_s=20.0, hold_s=2.0, assign="free", step_s: float = 0.1,
-                   ground_z_m: float = 1.5, lift_m: float = 3.0, margin_m: float = 2.0,
-                   vertical_scale: float = 1.0, velocity_max_mps: float = SHOW_VELOCITY_MAX_MPS,
-                   acceleration_max_mps2: float = SHOW_ACCELERATION_MAX_MPS2,
-                   jerk_max_mps3: float = SHOW_JERK_MAX_MPS3, name: str | None = None):
+def formation_show(
+    n: int,
+    shapes=DEFAULT_SHOW_SHAPES,
+    *,
+    radius_m: float = 0.5,
+    spacing_m: float | None = None,
+    transition_s=20.0,
+    hold_s=2.0,
+    assign="free",
+    step_s: float = 0.1,
+    ground_z_m: float = 1.5,
+    lift_m: float = 3.0,
+    margin_m: float = 2.0,
+    vertical_scale: float = 1.0,
+    velocity_max_mps: float = SHOW_VELOCITY_MAX_MPS,
+    acceleration_max_mps2: float = SHOW_ACCELERATION_MAX_MPS2,
+    jerk_max_mps3: float = SHOW_JERK_MAX_MPS3,
+    name: str | None = None,
+):
     """A drone show of ``n`` vehicles (``groundstation.show.Show``), deterministic in its arguments.
 
     The vehicles start on the ``grid`` shape at ``z = ground_z_m`` (the ground layout), then
-    fly one formation per entry of ``shapes`` (``SHAPES``; ``grid`` is the ground layout again:
-    landing), each centred over the ground grid with its lowest point ``lift_m`` above it. ``transition_s`` (seconds, or ``"auto"``), ``hold_s`` and ``assign``
+    fly one formation per entry of ``shapes`` (``shapes.SHAPES``; ``grid`` is the ground layout again:
+    landing), each centred over the ground grid with its lowest point ``lift_m`` above it.
+    ``transition_s`` (seconds, or ``"auto"``), ``hold_s`` and ``assign``
     (``free`` or ``fixed``: vehicle ``i`` takes the shape's point ``i``) are one value for every
     formation or one per formation.
 
@@ -335,9 +252,13 @@ def formation_show(n: int, shapes=DEFAULT_SHOW_SHAPES, *, radius_m: float = 0.5,
     low = np.floor((every.min(axis=0) - margin_m) * 10) / 10
     high = np.ceil((every.max(axis=0) + margin_m) * 10) / 10
     low[2] = max(0.5, low[2])
-    limits = Limits(position_min_m=low, position_max_m=high, velocity_max_mps=np.full(3, float(velocity_max_mps)),
-                    acceleration_max_mps2=np.full(3, float(acceleration_max_mps2)),
-                    jerk_max_mps3=np.full(3, float(jerk_max_mps3)))
+    limits = Limits(
+        position_min_m=low,
+        position_max_m=high,
+        velocity_max_mps=np.full(3, float(velocity_max_mps)),
+        acceleration_max_mps2=np.full(3, float(acceleration_max_mps2)),
+        jerk_max_mps3=np.full(3, float(jerk_max_mps3)),
+    )
     width = len(str(n))
     vehicles = tuple(ShowVehicle(f"uav{i + 1:0{max(3, width)}d}", starts[i]) for i in range(n))
     transitions = _per_formation(transition_s, len(shapes), "transition_s")
@@ -346,23 +267,47 @@ def formation_show(n: int, shapes=DEFAULT_SHOW_SHAPES, *, radius_m: float = 0.5,
     names: list[str] = []
     for shape in shapes:  # unique names: ring, ring-2, ...
         names.append(shape if shape not in names else f"{shape}-{sum(x.split('-')[0] == shape for x in names) + 1}")
-    formations = tuple(Formation(fname, pts, None if t in (None, AUTO) else float(t), float(hold), a)
-                       for fname, pts, t, hold, a in zip(names, points, transitions, holds, assigns))
-    show = Show(name=name or f"show-{n}", radius_m=float(radius_m), vehicles=vehicles, formations=formations,
-                step_s=float(step_s), vertical_scale=float(vertical_scale), limits=limits)
+    formations = tuple(
+        Formation(fname, pts, None if t in (None, AUTO) else float(t), float(hold), a)
+        for fname, pts, t, hold, a in zip(names, points, transitions, holds, assigns)
+    )
+    show = Show(
+        name=name or f"show-{n}",
+        radius_m=float(radius_m),
+        vehicles=vehicles,
+        formations=formations,
+        step_s=float(step_s),
+        vertical_scale=float(vertical_scale),
+        limits=limits,
+    )
     show_from_dict(show_to_dict(show))  # the loader's rules (MissionError if one is broken)
-    problems = [f"formation {leg.formation!r}: {p}" for leg in show_legs(show) if not leg.auto_duration
-                for p in reachability_problems(leg.mission)]
+    problems = [
+        f"formation {leg.formation!r}: {p}"
+        for leg in show_legs(show)
+        if not leg.auto_duration
+        for p in reachability_problems(leg.mission)
+    ]
     if problems:
         raise ValueError(f"{len(problems)} moves cannot be flown in time: " + "; ".join(problems[:3]))
     return show
 
 
-def ring_swap_show(n: int, swaps: int = 4, *, radius_m: float = 0.5, ring_radius_m: float | None = None,
-                   transition_s: float = 10.0, hold_s: float = 1.0, step_s: float = 0.2, z_m: float = 2.0,
-                   turn_rad: float = 0.0, velocity_max_mps: float = SHOW_VELOCITY_MAX_MPS,
-                   acceleration_max_mps2: float = SHOW_ACCELERATION_MAX_MPS2,
-                   jerk_max_mps3: float = SHOW_JERK_MAX_MPS3, name: str | None = None):
+def ring_swap_show(
+    n: int,
+    swaps: int = 4,
+    *,
+    radius_m: float = 0.5,
+    ring_radius_m: float | None = None,
+    transition_s: float = 10.0,
+    hold_s: float = 1.0,
+    step_s: float = 0.2,
+    z_m: float = 2.0,
+    turn_rad: float = 0.0,
+    velocity_max_mps: float = SHOW_VELOCITY_MAX_MPS,
+    acceleration_max_mps2: float = SHOW_ACCELERATION_MAX_MPS2,
+    jerk_max_mps3: float = SHOW_JERK_MAX_MPS3,
+    name: str | None = None,
+):
     """A show whose legs cost the same: ``n`` vehicles on a horizontal circle at ``z_m`` (vehicle
     ``i`` at angle ``2 pi i / n``) swap to the opposite point ``swaps`` times, each formation the
     ring turned by another ``pi + turn_rad`` with ``assign: fixed`` (vehicle ``i`` keeps its
@@ -377,23 +322,33 @@ def ring_swap_show(n: int, swaps: int = 4, *, radius_m: float = 0.5, ring_radius
 
     def ring(turn: float) -> np.ndarray:
         th = 2 * math.pi * np.arange(n) / n + turn
-        return np.round(np.column_stack([r * np.cos(th), r * np.sin(th), np.full(n, float(z_m))]),
-                        SHOW_DECIMALS) + 0.0
+        return np.round(np.column_stack([r * np.cos(th), r * np.sin(th), np.full(n, float(z_m))]), SHOW_DECIMALS) + 0.0
 
     starts = ring(0.0)
-    formations = tuple(Formation(f"swap-{k + 1}", ring((k + 1) * (math.pi + turn_rad)), float(transition_s),
-                                 float(hold_s), "fixed") for k in range(swaps))
-    limits = Limits(position_min_m=np.array([-r - 3, -r - 3, max(0.5, z_m - 3)]),
-                    position_max_m=np.array([r + 3, r + 3, z_m + 3]),
-                    velocity_max_mps=np.full(3, float(velocity_max_mps)),
-                    acceleration_max_mps2=np.full(3, float(acceleration_max_mps2)),
-                    jerk_max_mps3=np.full(3, float(jerk_max_mps3)))
+    formations = tuple(
+        Formation(f"swap-{k + 1}", ring((k + 1) * (math.pi + turn_rad)), float(transition_s), float(hold_s), "fixed")
+        for k in range(swaps)
+    )
+    limits = Limits(
+        position_min_m=np.array([-r - 3, -r - 3, max(0.5, z_m - 3)]),
+        position_max_m=np.array([r + 3, r + 3, z_m + 3]),
+        velocity_max_mps=np.full(3, float(velocity_max_mps)),
+        acceleration_max_mps2=np.full(3, float(acceleration_max_mps2)),
+        jerk_max_mps3=np.full(3, float(jerk_max_mps3)),
+    )
     vehicles = tuple(ShowVehicle(f"uav{i + 1:0{max(3, len(str(n)))}d}", starts[i]) for i in range(n))
-    show = Show(name=name or f"ring-swap-{n}x{swaps}", radius_m=float(radius_m), vehicles=vehicles,
-                formations=formations, step_s=float(step_s), limits=limits)
+    show = Show(
+        name=name or f"ring-swap-{n}x{swaps}",
+        radius_m=float(radius_m),
+        vehicles=vehicles,
+        formations=formations,
+        step_s=float(step_s),
+        limits=limits,
+    )
     show_from_dict(show_to_dict(show))  # the loader's rules (MissionError if one is broken)
-    problems = [f"formation {leg.formation!r}: {p}" for leg in show_legs(show)
-                for p in reachability_problems(leg.mission)]
+    problems = [
+        f"formation {leg.formation!r}: {p}" for leg in show_legs(show) for p in reachability_problems(leg.mission)
+    ]
     if problems:
         raise ValueError(f"{len(problems)} moves cannot be flown in time: " + "; ".join(problems[:3]))
     return show

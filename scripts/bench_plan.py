@@ -70,15 +70,20 @@ def mission_dict(kind: str, n: int, seed: int = 0, step_s: float = H_S) -> dict:
             return pts
 
         starts, goals = points(), points()
-        veh = [dict(id=f"v{i:03d}", start_m=list(s), goal_m=list(g))
-               for i, (s, g) in enumerate(zip(starts, goals))]
+        veh = [dict(id=f"v{i:03d}", start_m=list(s), goal_m=list(g)) for i, (s, g) in enumerate(zip(starts, goals))]
         lo, hi = [-5.0, -5.0, 0.3], [5.0, 5.0, 4.0]
     else:
         raise ValueError(kind)
-    return dict(name=f"{kind}-{n}", duration_s=T_S, step_s=step_s, avoidance=dict(radius_m=R_M),
-                limits=dict(position_min_m=lo, position_max_m=hi, velocity_max_mps=VMAX,
-                            acceleration_max_mps2=AMAX, jerk_max_mps3=JERK),
-                vehicles=veh)
+    return dict(
+        name=f"{kind}-{n}",
+        duration_s=T_S,
+        step_s=step_s,
+        avoidance=dict(radius_m=R_M),
+        limits=dict(
+            position_min_m=lo, position_max_m=hi, velocity_max_mps=VMAX, acceleration_max_mps2=AMAX, jerk_max_mps3=JERK
+        ),
+        vehicles=veh,
+    )
 
 
 def _peak_mb() -> float:
@@ -98,13 +103,22 @@ def run_product(case: dict) -> dict:
     dt = time.perf_counter() - t0
     a = plan.accelerations_mps2()
     p, v = plan.positions_m(), plan.velocities_mps()
-    d, *_ = col.closest_approach(p, v, a, m.step_s, m.radius_m, col.metric_scale(m.vertical_scale),
-                                 search_radius_m=2 * m.radius_m)
+    d, *_ = col.closest_approach(
+        p, v, a, m.step_s, m.radius_m, col.metric_scale(m.vertical_scale), search_radius_m=2 * m.radius_m
+    )
     its = plan.stats["iterations"]
-    return dict(ok=True, seconds=dt, method=plan.stats["method"], iterations=len(its) - 1,
-                effort=float(np.sum(a * a) * m.step_s), min_sep=float(d), K=m.num_steps,
-                qp_iters=int(sum(e.get("qp_iterations", 0) or 0 for e in its)),
-                fallbacks=len(plan.stats["fallbacks"]), peak_mb=_peak_mb())
+    return dict(
+        ok=True,
+        seconds=dt,
+        method=plan.stats["method"],
+        iterations=len(its) - 1,
+        effort=float(np.sum(a * a) * m.step_s),
+        min_sep=float(d),
+        K=m.num_steps,
+        qp_iters=int(sum(e.get("qp_iterations", 0) or 0 for e in its)),
+        fallbacks=len(plan.stats["fallbacks"]),
+        peak_mb=_peak_mb(),
+    )
 
 
 def run_dense(case: dict) -> dict:
@@ -122,8 +136,9 @@ def run_dense(case: dict) -> dict:
     goals = np.array([v["goal_m"] for v in md["vehicles"]])
     lim = md["limits"]
     t0 = time.perf_counter()
-    out = db.solve_dense_seed(starts, goals, T_S, H_S, R_M, lim["position_min_m"], lim["position_max_m"],
-                              VMAX, AMAX, JERK)
+    out = db.solve_dense_seed(
+        starts, goals, T_S, H_S, R_M, lim["position_min_m"], lim["position_max_m"], VMAX, AMAX, JERK
+    )
     dt = time.perf_counter() - t0
     acc = out["accelerations_mps2"]
     if acc is None or not out["converged"]:
@@ -131,8 +146,15 @@ def run_dense(case: dict) -> dict:
     p, v = db.positions(starts, acc, H_S, return_velocities=True)
     d, *_ = col.closest_approach(p, v, acc, H_S, R_M, np.ones(3), search_radius_m=2 * R_M)
     sample_sep = db.min_separation_at_samples(p)
-    return dict(ok=True, seconds=dt, iterations=out["iterations"], effort=db.effort(acc, H_S),
-                min_sep=float(d), sample_sep=float(sample_sep), peak_mb=_peak_mb())
+    return dict(
+        ok=True,
+        seconds=dt,
+        iterations=out["iterations"],
+        effort=db.effort(acc, H_S),
+        min_sep=float(d),
+        sample_sep=float(sample_sep),
+        peak_mb=_peak_mb(),
+    )
 
 
 def child(case_json: str) -> None:
@@ -147,8 +169,9 @@ def child(case_json: str) -> None:
 def spawn(case: dict, timeout_s: float) -> dict:
     t0 = time.perf_counter()
     try:
-        proc = subprocess.run([sys.executable, __file__, "--child", json.dumps(case)],
-                              capture_output=True, text=True, timeout=timeout_s)
+        proc = subprocess.run(
+            [sys.executable, __file__, "--child", json.dumps(case)], capture_output=True, text=True, timeout=timeout_s
+        )
     except subprocess.TimeoutExpired:
         return dict(ok=False, reason=f"timed out after {timeout_s:g} s", seconds=time.perf_counter() - t0)
     for line in proc.stdout.splitlines():
@@ -175,13 +198,20 @@ def main() -> int:
     elif args.quick:
         cases = [("swap", 8), ("swap", 16), ("swap~", 8), ("box", 16), ("swap", 32)]
     else:
-        cases = ([("swap", n) for n in (4, 8, 16, 32, 64, 128)] + [("swap~", n) for n in (4, 8, 16)]
-                 + [("box", n) for n in (8, 16, 32, 64)])
-    print(f"# {time.strftime('%Y-%m-%d')}  T {T_S:g} s, h {H_S:g} s, R {R_M:g} m; "
-          f"method {args.method}; dense baseline up to N = {args.dense_max_n}, cap {args.dense_cap_s:g} s")
-    head = (f"| {'mission':9} | {'N':>3} | {'K':>3} | {'method':7} | {'iters':>5} | {'seconds':>8} | "
-            f"{'effort':>9} | {'min sep m':>9} | {'peak MB':>7} | {'dense s':>8} | {'dense effort':>12} | "
-            f"{'dense min sep':>13} | {'speed-up':>8} | {'effort diff':>11} |")
+        cases = (
+            [("swap", n) for n in (4, 8, 16, 32, 64, 128)]
+            + [("swap~", n) for n in (4, 8, 16)]
+            + [("box", n) for n in (8, 16, 32, 64)]
+        )
+    print(
+        f"# {time.strftime('%Y-%m-%d')}  T {T_S:g} s, h {H_S:g} s, R {R_M:g} m; "
+        f"method {args.method}; dense baseline up to N = {args.dense_max_n}, cap {args.dense_cap_s:g} s"
+    )
+    head = (
+        f"| {'mission':9} | {'N':>3} | {'K':>3} | {'method':7} | {'iters':>5} | {'seconds':>8} | "
+        f"{'effort':>9} | {'min sep m':>9} | {'peak MB':>7} | {'dense s':>8} | {'dense effort':>12} | "
+        f"{'dense min sep':>13} | {'speed-up':>8} | {'effort diff':>11} |"
+    )
     print(head)
     print("|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|")
     for kind, n in cases:
@@ -191,19 +221,23 @@ def main() -> int:
         if n <= args.dense_max_n:
             dense = spawn(dict(who="dense", kind=kind, n=n, seed=seed), args.dense_cap_s)
         if prod.get("ok"):
-            pcols = (f"{prod['method']:7} | {prod['iterations']:>5} | {prod['seconds']:>8.3f} | "
-                     f"{prod['effort']:>9.3f} | {prod['min_sep']:>9.4f} | {prod['peak_mb']:>7.0f}")
+            pcols = (
+                f"{prod['method']:7} | {prod['iterations']:>5} | {prod['seconds']:>8.3f} | "
+                f"{prod['effort']:>9.3f} | {prod['min_sep']:>9.4f} | {prod['peak_mb']:>7.0f}"
+            )
         else:
             pcols = f"{'failed':7} | {'':>5} | {'':>8} | {prod.get('reason', '')[:40]:>31} | {'':>7}"
         if dense is None:
             dcols = f"{'-':>8} | {'-':>12} | {'-':>13} | {'-':>8} | {'-':>11}"
         elif not dense.get("ok"):
-            dcols = (f"{'failed':>8} | {dense.get('reason', '')[:28]:>28} | {'':>8} | {'':>11}")
+            dcols = f"{'failed':>8} | {dense.get('reason', '')[:28]:>28} | {'':>8} | {'':>11}"
         else:
             ratio = dense["seconds"] / prod["seconds"] if prod.get("ok") else float("nan")
             diff = 100 * (prod["effort"] - dense["effort"]) / dense["effort"] if prod.get("ok") else float("nan")
-            dcols = (f"{dense['seconds']:>8.2f} | {dense['effort']:>12.3f} | {dense['min_sep']:>13.4f} | "
-                     f"{ratio:>7.0f}x | {diff:>+10.2f}% ")
+            dcols = (
+                f"{dense['seconds']:>8.2f} | {dense['effort']:>12.3f} | {dense['min_sep']:>13.4f} | "
+                f"{ratio:>7.0f}x | {diff:>+10.2f}% "
+            )
         K = prod.get("K", int(round(T_S / H_S)))
         print(f"| {kind:9} | {n:>3} | {K:>3} | {pcols} | {dcols}|", flush=True)
     return 0

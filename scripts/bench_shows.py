@@ -43,6 +43,7 @@ import argparse
 import hashlib
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -100,7 +101,7 @@ class Run:
     stderr: str
     doc: dict = field(default_factory=dict)  # --json output
 
-    def check(self) -> "Run":
+    def check(self) -> Run:
         if self.returncode != 0:
             tail = "\n".join(self.stderr.strip().splitlines()[-5:])
             raise RuntimeError(f"{' '.join(self.args)} exited {self.returncode}:\n{tail}")
@@ -122,8 +123,14 @@ def run(args: list[str], logs: Path, label: str, timeout_s: float) -> Run:
             timer.cancel()
         wall = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
-    r = Run(args, wall, usage.ru_maxrss / 1024.0, proc.returncode, out_path.read_text(errors="replace"),
-            err_path.read_text(errors="replace"))
+    r = Run(
+        args,
+        wall,
+        usage.ru_maxrss / 1024.0,
+        proc.returncode,
+        out_path.read_text(errors="replace"),
+        err_path.read_text(errors="replace"),
+    )
     if "--json" in args and r.returncode == 0:
         r.doc = json.loads(r.stdout)
     print(f"  {label}: {wall:.2f} s, peak {r.peak_mb:.0f} MB, exit {r.returncode}", file=sys.stderr, flush=True)
@@ -147,19 +154,42 @@ class Bench:
 
     def plan(self, path: Path, label: str, *executor: str) -> Run:
         out = self.folder / f"{label}.mcap"
-        return run([self.gs, "plan", str(path), "-o", str(out), "--method", self.method, "--json", *executor],
-                   self.logs, label, self.timeout_s).check()
+        return run(
+            [self.gs, "plan", str(path), "-o", str(out), "--method", self.method, "--json", *executor],
+            self.logs,
+            label,
+            self.timeout_s,
+        ).check()
 
     def export_digest(self, label: str) -> str:
-        r = subprocess.run([self.gs, "export", str(self.folder / f"{label}.mcap"), "--format", "json"],
-                           capture_output=True, check=True)
+        r = subprocess.run(
+            [self.gs, "export", str(self.folder / f"{label}.mcap"), "--format", "json"], capture_output=True, check=True
+        )
         return hashlib.sha256(r.stdout).hexdigest()
 
-    def row(self, key: str, what: str, measured: str, target: str, met: bool | None, ratio: str = "-",
-            peak_mb: float | None = None, notes: str = "") -> None:
-        self.rows.append(dict(key=key, what=what, measured=measured, target=target,
-                              met="-" if met is None else ("yes" if met else "NO"), ratio=ratio,
-                              peak=f"{peak_mb:.0f}" if peak_mb is not None else "-", notes=notes))
+    def row(
+        self,
+        key: str,
+        what: str,
+        measured: str,
+        target: str,
+        met: bool | None,
+        ratio: str = "-",
+        peak_mb: float | None = None,
+        notes: str = "",
+    ) -> None:
+        self.rows.append(
+            dict(
+                key=key,
+                what=what,
+                measured=measured,
+                target=target,
+                met="-" if met is None else ("yes" if met else "NO"),
+                ratio=ratio,
+                peak=f"{peak_mb:.0f}" if peak_mb is not None else "-",
+                notes=notes,
+            )
+        )
         print(f"{key} {what}: {measured} (target {target}) {self.rows[-1]['met']}", file=sys.stderr, flush=True)
 
 
@@ -169,8 +199,10 @@ def _legs_s(r: Run) -> list[float]:
 
 def _legs_note(r: Run) -> str:
     legs = _legs_s(r)
-    return (f"{len(legs)} legs, {sum(legs):.1f} s planning in all (each {min(legs):.1f}-{max(legs):.1f} s), "
-            f"min separation {r.doc['totals']['min_separation_m']:.3f} m (R {r.doc['totals']['radius_m']:g})")
+    return (
+        f"{len(legs)} legs, {sum(legs):.1f} s planning in all (each {min(legs):.1f}-{max(legs):.1f} s), "
+        f"min separation {r.doc['totals']['min_separation_m']:.3f} m (R {r.doc['totals']['radius_m']:g})"
+    )
 
 
 def big_show(b: Bench, key: str, n: int, target_s: float, baseline: Run | None = None) -> Run:
@@ -182,8 +214,16 @@ def big_show(b: Bench, key: str, n: int, target_s: float, baseline: Run | None =
     ratio = f"{r.wall_s / legs_wall:.2f}x the legs' planning (sum / 2 workers, {legs_wall:.1f} s)"
     if baseline is not None:
         ratio += f"; {r.wall_s / baseline.wall_s:.2f}x row a for {n / len(baseline.doc['vehicles']):g}x vehicles"
-    b.row(key, f"{n} vehicles, 4 formations (free, 20 s), --workers 2: whole process", f"{r.wall_s:.1f} s",
-          f"< {target_s:g} s", r.wall_s < target_s, ratio, r.peak_mb, _legs_note(r))
+    b.row(
+        key,
+        f"{n} vehicles, 4 formations (free, 20 s), --workers 2: whole process",
+        f"{r.wall_s:.1f} s",
+        f"< {target_s:g} s",
+        r.wall_s < target_s,
+        ratio,
+        r.peak_mb,
+        _legs_note(r),
+    )
     return r
 
 
@@ -206,10 +246,16 @@ def swap_rows(b: Bench, n: int, swaps: int, want_ray: bool, repeat: int) -> tupl
         w2s.append(b.plan(path, f"c-swap-w2-{k + 1}", "--workers", "2"))
     w1, w2 = _best(w1s), _best(w2s)
     speedup = w1.wall_s / w2.wall_s
-    b.row("c", f"parallel efficiency, {n} vehicles x {swaps} equal legs: --workers 1 / --workers 2 "
-          f"(best of {repeat} each)", f"{speedup:.2f}x", f">= {TARGET_SPEEDUP:g}x", speedup >= TARGET_SPEEDUP,
-          f"--workers 1 {_walls(w1s)} (baseline), --workers 2 {_walls(w2s)}", max(r.peak_mb for r in w1s + w2s),
-          _legs_note(w1))
+    b.row(
+        "c",
+        f"parallel efficiency, {n} vehicles x {swaps} equal legs: --workers 1 / --workers 2 (best of {repeat} each)",
+        f"{speedup:.2f}x",
+        f">= {TARGET_SPEEDUP:g}x",
+        speedup >= TARGET_SPEEDUP,
+        f"--workers 1 {_walls(w1s)} (baseline), --workers 2 {_walls(w2s)}",
+        max(r.peak_mb for r in w1s + w2s),
+        _legs_note(w1),
+    )
     digests = {f"--workers 1 run {k + 1}": b.export_digest(f"c-swap-w1-{k + 1}") for k in range(repeat)}
     digests.update({f"--workers 2 run {k + 1}": b.export_digest(f"c-swap-w2-{k + 1}") for k in range(repeat)})
     if want_ray:
@@ -220,10 +266,18 @@ def swap_rows(b: Bench, n: int, swaps: int, want_ray: bool, repeat: int) -> tupl
             b.row("d", "FAILED", str(e).splitlines()[0][:200], "-", False)
     same = len(set(digests.values())) == 1
     kinds = sorted({k.split(" run")[0] for k in digests})
-    b.row("d2", f"plans identical (gs export --format json, sha256) across {', '.join(kinds)} "
-          f"({len(digests)} plans)", "identical" if same else "DIFFER", "identical", same, "-", None,
-          f"sha256 {next(iter(digests.values()))[:16]}... for all" if same else
-          ", ".join(f"{k} {v[:12]}" for k, v in digests.items()))
+    b.row(
+        "d2",
+        f"plans identical (gs export --format json, sha256) across {', '.join(kinds)} ({len(digests)} plans)",
+        "identical" if same else "DIFFER",
+        "identical",
+        same,
+        "-",
+        None,
+        f"sha256 {next(iter(digests.values()))[:16]}... for all"
+        if same
+        else ", ".join(f"{k} {v[:12]}" for k, v in digests.items()),
+    )
     return path, w1, digests
 
 
@@ -241,10 +295,29 @@ def ray_row(b: Bench, path: Path, digests: dict, repeat: int) -> None:
     port = _free_port()
     temp = Path(tempfile.mkdtemp(prefix="rb", dir="/tmp"))  # short: Ray's socket paths must fit
     print(f"d: starting a local Ray cluster (2 CPUs, port {port})", file=sys.stderr, flush=True)
-    head = subprocess.Popen([_bin("ray"), "start", "--head", "--num-cpus", "2", "--port", str(port),
-                             "--include-dashboard=false", "--block", "--temp-dir", str(temp)],
-                            stdout=open(b.logs / "ray-head.out", "wb"), stderr=open(b.logs / "ray-head.err", "wb"),
-                            start_new_session=True)
+    # Ray 2.5x and later clusters use token authentication: the head and our gs clients (which
+    # inherit this environment) read the same token file
+    token = temp / "auth_token"
+    token.write_text(secrets.token_hex(32))
+    os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
+    head = subprocess.Popen(
+        [
+            _bin("ray"),
+            "start",
+            "--head",
+            "--num-cpus",
+            "2",
+            "--port",
+            str(port),
+            "--include-dashboard=false",
+            "--block",
+            "--temp-dir",
+            str(temp),
+        ],
+        stdout=open(b.logs / "ray-head.out", "wb"),
+        stderr=open(b.logs / "ray-head.err", "wb"),
+        start_new_session=True,
+    )
     address = f"127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 120
@@ -270,11 +343,18 @@ def ray_row(b: Bench, path: Path, digests: dict, repeat: int) -> None:
             digests[f"--ray run {k + 1}"] = b.export_digest(f"d-swap-ray-{k + 1}")
         w2, r = _best(w2s), _best(rays)
         ratio = r.wall_s / w2.wall_s
-        b.row("d", f"Ray (local 2-CPU cluster) / --workers 2, the same show (best of {repeat} each, "
-              "alternating, the cluster up for both)", f"{ratio:.2f}x", f"<= {TARGET_RAY_RATIO:g}x",
-              ratio <= TARGET_RAY_RATIO, f"--ray {_walls(rays)}, --workers 2 {_walls(w2s)} (baseline)", r.peak_mb,
-              _legs_note(r) + f"; peak: the driver only; a 4-vehicle 2-leg show (the warm-up run "
-              f"first, not in the ratio): --ray {warm.wall_s:.1f} s, --workers 2 {warm_w2.wall_s:.1f} s")
+        b.row(
+            "d",
+            f"Ray (local 2-CPU cluster) / --workers 2, the same show (best of {repeat} each, "
+            "alternating, the cluster up for both)",
+            f"{ratio:.2f}x",
+            f"<= {TARGET_RAY_RATIO:g}x",
+            ratio <= TARGET_RAY_RATIO,
+            f"--ray {_walls(rays)}, --workers 2 {_walls(w2s)} (baseline)",
+            r.peak_mb,
+            _legs_note(r) + f"; peak: the driver only; a 4-vehicle 2-leg show (the warm-up run "
+            f"first, not in the ratio): --ray {warm.wall_s:.1f} s, --workers 2 {warm_w2.wall_s:.1f} s",
+        )
     finally:
         _stop_cluster(head)
         shutil.rmtree(temp, ignore_errors=True)
@@ -312,11 +392,16 @@ def effort_rows(b: Bench, key: str, label: str, show, path: Path, show_run: Run 
         alone_s.append(r.wall_s)
         ratios.append(show_run.doc["formations"][leg.index]["effort"] / r.doc["totals"]["effort"])
     worst = max(abs(x - 1.0) for x in ratios)
-    b.row(key, f"effort per leg, {label}: in the show / alone as a mission ({len(ratios)} legs)",
-          f"max deviation of the ratio from 1: {worst:.1e}", f"<= {EFFORT_RTOL:g}", worst <= EFFORT_RTOL,
-          (f"every ratio {ratios[0]:.9f}" if len(set(ratios)) == 1 else
-           "ratios " + " ".join(f"{x:.9f}" for x in ratios)), None,
-          f"legs alone {sum(alone_s):.1f} s whole-process in all, the show {show_run.wall_s:.1f} s")
+    b.row(
+        key,
+        f"effort per leg, {label}: in the show / alone as a mission ({len(ratios)} legs)",
+        f"max deviation of the ratio from 1: {worst:.1e}",
+        f"<= {EFFORT_RTOL:g}",
+        worst <= EFFORT_RTOL,
+        (f"every ratio {ratios[0]:.9f}" if len(set(ratios)) == 1 else "ratios " + " ".join(f"{x:.9f}" for x in ratios)),
+        None,
+        f"legs alone {sum(alone_s):.1f} s whole-process in all, the show {show_run.wall_s:.1f} s",
+    )
 
 
 def main() -> int:
@@ -325,9 +410,12 @@ def main() -> int:
     ap.add_argument("--rows", nargs="+", default=list("abcde"), choices=list("abcde"))
     ap.add_argument("--method", default="auto", help="gs plan --method for every run (default auto)")
     ap.add_argument("--timeout", type=float, default=900.0, help="seconds per gs process")
-    ap.add_argument("--repeat", type=int, default=None,
-                    help="runs of each configuration in rows c and d, alternating; the best counts "
-                         "(default 2, 1 with --quick)")
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=None,
+        help="runs of each configuration in rows c and d, alternating; the best counts (default 2, 1 with --quick)",
+    )
     ap.add_argument("--keep", default=None, metavar="DIR", help="write shows, plans and logs here and keep them")
     a = ap.parse_args()
     sizes = QUICK if a.quick else FULL
@@ -356,13 +444,13 @@ def main() -> int:
         if set(a.rows) & set("cde"):
             want_ray = "d" in a.rows and _ray_installed()
             if "d" in a.rows and not want_ray:
-                notes.append("Ray row skipped: the venv has no Ray; install it with "
-                             f"{_bin('pip')} install 'ray[default]'")
+                notes.append(
+                    f"Ray row skipped: the venv has no Ray; install it with {_bin('pip')} install 'ray[default]'"
+                )
                 print(notes[-1], file=sys.stderr)
             swap_path, w1, _ = guarded("c", swap_rows, b, n, swaps, want_ray, a.repeat) or (None, None, None)
         if "e" in a.rows and swap_path is not None:
-            guarded("e", effort_rows, b, "e", f"ring_swap_show({n}, {swaps})", ring_swap_show(n, swaps),
-                    swap_path, w1)
+            guarded("e", effort_rows, b, "e", f"ring_swap_show({n}, {swaps})", ring_swap_show(n, swaps), swap_path, w1)
         if "e" in a.rows and not a.quick:
             show = show_100()
             path = b.write_show(show, "missions/show_100.yaml, as scripts/make_missions.py writes it")
@@ -370,14 +458,18 @@ def main() -> int:
     finally:
         if not a.keep:
             shutil.rmtree(folder, ignore_errors=True)
-    print(f"\nShow benchmark ({'quick' if a.quick else 'full'} run, method {a.method}; whole gs plan processes, "
-          f"wall clock from outside, peak = largest process of gs and its forked workers; "
-          f"{os.cpu_count()} cores; {time.perf_counter() - t0:.0f} s in all)\n")
+    print(
+        f"\nShow benchmark ({'quick' if a.quick else 'full'} run, method {a.method}; whole gs plan processes, "
+        f"wall clock from outside, peak = largest process of gs and its forked workers; "
+        f"{os.cpu_count()} cores; {time.perf_counter() - t0:.0f} s in all)\n"
+    )
     print("| row | what | measured | target | met | against the baseline (same run) | peak MB | notes |")
     print("|---|---|---|---|---|---|---|---|")
     for r in b.rows:
-        print(f"| {r['key']} | {r['what']} | {r['measured']} | {r['target']} | {r['met']} | {r['ratio']} | "
-              f"{r['peak']} | {r['notes']} |")
+        print(
+            f"| {r['key']} | {r['what']} | {r['measured']} | {r['target']} | {r['met']} | {r['ratio']} | "
+            f"{r['peak']} | {r['notes']} |"
+        )
     for note in notes:
         print(f"\n{note}")
     if a.quick:

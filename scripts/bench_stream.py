@@ -2,7 +2,7 @@
 """Streaming benchmark: one ground-station process flying N loopback vehicles at R Hz.
 
 For each (N, rate): ``gs sim`` runs the N vehicles (PX4 dialect) in a *separate* process, so the
-CPU measured here is the uploader's alone; this process flies a plan through ``fleet.fly`` exactly
+CPU measured here is the uploader's alone; this process flies a plan through ``flight.fly`` exactly
 as ``gs upload --record`` does (real UDP sockets, real MAVLink 2 bytes, every frame recorded to an
 MCAP file by the recorder process). Measured over the plan phase only (from the synchronised start to the end of the
 plan, when every vehicle is streamed to):
@@ -59,8 +59,8 @@ def grid_plan(n: int, duration_s: float) -> Plan:
         a = np.zeros((K, 3))
         # there and back: +a, -a, -a, +a quarters (rest at both ends, a_0 = 0)
         acc = 1.0 / (q * h) ** 2
-        a[1:q + 1, 0], a[q + 1:2 * q + 1, 0] = acc, -acc
-        a[2 * q + 1:3 * q + 1, 0], a[3 * q + 1:4 * q + 1, 0] = -acc, acc
+        a[1 : q + 1, 0], a[q + 1 : 2 * q + 1, 0] = acc, -acc
+        a[2 * q + 1 : 3 * q + 1, 0], a[3 * q + 1 : 4 * q + 1, 0] = -acc, acc
         tr = Trajectory.from_accelerations(f"v{i + 1}", start, a, h)
         vehicles.append(Vehicle(tr.vehicle_id, start, tr.position_m[-1]))
         trajectories.append(tr)
@@ -77,16 +77,21 @@ class _Measured(Fleet):
 
     def follow_plan(self) -> None:
         self.pause(max(0.0, self.t0 - time.monotonic()))
-        self.bench = {"cpu0": time.process_time(), "rcpu0": self._rec_cpu(), "wall0": time.monotonic(),
-                      "rx0": self.stats.rx_frames}
+        self.bench = {
+            "cpu0": time.process_time(),
+            "rcpu0": self._rec_cpu(),
+            "wall0": time.monotonic(),
+            "rx0": self.stats.rx_frames,
+        }
         super().follow_plan()
         b = self.bench
         b["cpu1"], b["rcpu1"], b["wall1"] = time.process_time(), self._rec_cpu(), time.monotonic()
         b["rx1"] = self.stats.rx_frames
 
 
-def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record: bool = True,
-        realtime: bool = False) -> dict:
+def run(
+    n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record: bool = True, realtime: bool = False
+) -> dict:
     import yaml
 
     load0 = os.getloadavg()[0]
@@ -94,9 +99,23 @@ def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record:
     mission_file = tmp / f"bench-{n}.yaml"
     mission_file.write_text(yaml.safe_dump(mission_to_dict(plan.mission)))
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    sim = subprocess.Popen([sys.executable, "-m", "groundstation", "sim", "--mission", mission_file,
-                            "--autopilot", "px4", "--instance-base", str(base)],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    sim = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "groundstation",
+            "sim",
+            "--mission",
+            mission_file,
+            "--autopilot",
+            "px4",
+            "--instance-base",
+            str(base),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
     try:
         time.sleep(2.0 + n / 100)
         fleet_box = {}
@@ -107,8 +126,14 @@ def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record:
                 fleet_box["fleet"] = self
 
         links = resolve_links(plan, autopilot_ports="px4", instance_base=base)
-        options = FlightOptions(rate_hz=rate_hz, status="off", start_lead_s=2.0, takeoff_timeout_s=120,
-                                ready_timeout_s=60, realtime=realtime)
+        options = FlightOptions(
+            rate_hz=rate_hz,
+            status="off",
+            start_lead_s=2.0,
+            takeoff_timeout_s=120,
+            ready_timeout_s=60,
+            realtime=realtime,
+        )
         if record:  # as gs upload --record does: the recorder in its own process
             with RecorderProcess(tmp / f"flight-{n}-{rate_hz:g}.mcap", plan) as rec:
                 report = fly(plan, links, options, recorder=rec, fleet_class=Fleet_)
@@ -127,17 +152,28 @@ def run(n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record:
     first = np.asarray(s.first_error_s)[inside] * 1e3
     sent = int(np.asarray(s.sent_per_tick)[inside].sum())
     # every send group's grid points within the plan phase, times its size
-    expected = sum(size * (math.floor((b["wall1"] - t0) / period) - math.ceil((b["wall0"] - t0) / period) + 1)
-                   for t0, period, size in fleet.group_grid)
+    expected = sum(
+        size * (math.floor((b["wall1"] - t0) / period) - math.ceil((b["wall0"] - t0) / period) + 1)
+        for t0, period, size in fleet.group_grid
+    )
     return {
-        "vehicles": n, "rate_hz": rate_hz, "wall_s": wall,
-        "achieved_hz": sent / n / wall, "sent": sent, "expected": expected,
-        "p50_ms": float(np.percentile(last, 50)), "p99_ms": float(np.percentile(last, 99)),
-        "first_p99_ms": float(np.percentile(first, 99)), "max_ms": float(last.max()),
-        "missed_deadlines_whole_flight": s.missed, "send_failures": s.send_failures,
+        "vehicles": n,
+        "rate_hz": rate_hz,
+        "wall_s": wall,
+        "achieved_hz": sent / n / wall,
+        "sent": sent,
+        "expected": expected,
+        "p50_ms": float(np.percentile(last, 50)),
+        "p99_ms": float(np.percentile(last, 99)),
+        "first_p99_ms": float(np.percentile(first, 99)),
+        "max_ms": float(last.max()),
+        "missed_deadlines_whole_flight": s.missed,
+        "send_failures": s.send_failures,
         "dropped": expected - sent,
-        "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall, "recorder_cpu_per_s": (b["rcpu1"] - b["rcpu0"]) / wall,
-        "rx_per_s": (b["rx1"] - b["rx0"]) / wall, "aborted": report.aborted,
+        "cpu_per_s": (b["cpu1"] - b["cpu0"]) / wall,
+        "recorder_cpu_per_s": (b["rcpu1"] - b["rcpu0"]) / wall,
+        "rx_per_s": (b["rx1"] - b["rx0"]) / wall,
+        "aborted": report.aborted,
         "load": max(load0, os.getloadavg()[0]),
     }
 
@@ -156,27 +192,40 @@ def main() -> None:
         for rate in [float(r) for r in args.rates.split(",")]:
             for n in [int(v) for v in args.vehicles.split(",")]:
                 try:
-                    r = run(n, rate, args.duration, args.instance_base, Path(d), record=not args.no_record,
-                            realtime=args.realtime)
+                    r = run(
+                        n,
+                        rate,
+                        args.duration,
+                        args.instance_base,
+                        Path(d),
+                        record=not args.no_record,
+                        realtime=args.realtime,
+                    )
                 except Exception as e:  # noqa: BLE001 - one failed row must not hide the others
                     print(f"# {n} vehicles at {rate:g} Hz FAILED: {e}", file=sys.stderr, flush=True)
                     continue
                 rows.append(r)
                 print(f"# {n} vehicles at {rate:g} Hz: {r}", file=sys.stderr, flush=True)
     cpu = _cpu_model()
-    print(f"Machine: {os.cpu_count()} cores, {cpu}, Python {platform.python_version()}; "
-          f"plan phase of {args.duration:g} s per row, sim in a separate process, "
-          f"recording {'off' if args.no_record else 'on'}"
-          f"{', I/O thread at real-time priority (--realtime)' if args.realtime else ''}.\n")
-    print("| vehicles | rate Hz | achieved Hz/vehicle | send error p50 ms | p99 ms | max ms | "
-          "dropped setpoints | CPU s/s flight + recorder | telemetry rx+recorded msg/s | machine load |")
+    print(
+        f"Machine: {os.cpu_count()} cores, {cpu}, Python {platform.python_version()}; "
+        f"plan phase of {args.duration:g} s per row, sim in a separate process, "
+        f"recording {'off' if args.no_record else 'on'}"
+        f"{', I/O thread at real-time priority (--realtime)' if args.realtime else ''}.\n"
+    )
+    print(
+        "| vehicles | rate Hz | achieved Hz/vehicle | send error p50 ms | p99 ms | max ms | "
+        "dropped setpoints | CPU s/s flight + recorder | telemetry rx+recorded msg/s | machine load |"
+    )
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         cpu = r["cpu_per_s"] + r["recorder_cpu_per_s"]
-        print(f"| {r['vehicles']} | {r['rate_hz']:g} | {r['achieved_hz']:.2f} | {r['p50_ms']:.2f} | "
-              f"{r['p99_ms']:.2f} | {r['max_ms']:.2f} | {r['dropped']} | {cpu:.2f} = "
-              f"{r['cpu_per_s']:.2f} + {r['recorder_cpu_per_s']:.2f} | "
-              f"{r['rx_per_s']:.0f} | {r['load']:.1f} |" + (f" aborted: {r['aborted']}" if r["aborted"] else ""))
+        print(
+            f"| {r['vehicles']} | {r['rate_hz']:g} | {r['achieved_hz']:.2f} | {r['p50_ms']:.2f} | "
+            f"{r['p99_ms']:.2f} | {r['max_ms']:.2f} | {r['dropped']} | {cpu:.2f} = "
+            f"{r['cpu_per_s']:.2f} + {r['recorder_cpu_per_s']:.2f} | "
+            f"{r['rx_per_s']:.0f} | {r['load']:.1f} |" + (f" aborted: {r['aborted']}" if r["aborted"] else "")
+        )
 
 
 def _cpu_model() -> str:

@@ -49,8 +49,7 @@ PUBLISHED = {  # N: (success cSCP, dec-iSCP, DMPC) and mean time (s), MATLAB, ot
 #: velocity box and pair search of 5785a4b); ``own-optima``, the joint SCP as it is but started
 #: from the own optima, not from the coarse plan (as before commit 085083b)
 BASELINES = {
-    "rows": dict(working_set_factor=None, max_add_back_rounds=1, acceleration_working_set=None,
-                 coarse_fraction=None),
+    "rows": dict(working_set_factor=None, max_add_back_rounds=1, acceleration_working_set=None, coarse_fraction=None),
     "own-optima": dict(coarse_fraction=None),
 }
 
@@ -100,11 +99,6 @@ def _trial(args):
     n, seed, scaling, assign, method, baseline, reference = args
     import numpy as np
 
-    from groundstation.errors import InfeasibleError
-    from groundstation.planning import plan_mission
-    from groundstation.planning.verify import verify_plan
-    from groundstation.scenarios import transition_mission
-
     # the QP solvers are imported lazily by the planner; import them before the clock starts, as
     # the planner's own modules are (osqp's import alone takes 0.3 s: interpreter start-up, not
     # planning; figures before 2026-12-16's working set include it)
@@ -112,8 +106,12 @@ def _trial(args):
     import piqp  # noqa: F401
     import scipy.sparse.linalg  # noqa: F401
 
-    m = transition_mission(n, seed, duration_s=20.0 if scaling else None,
-                           density_per_m3=1.0 if scaling else None)
+    from groundstation.errors import InfeasibleError
+    from groundstation.planning import plan_mission
+    from groundstation.planning.verify import verify_plan
+    from groundstation.scenarios import transition_mission
+
+    m = transition_mission(n, seed, duration_s=20.0 if scaling else None, density_per_m3=1.0 if scaling else None)
     if assign:
         m = replace(m, assign_goals=True)
     base = _baseline(m, baseline) if baseline and seed % 2 else {}  # odd seeds: the baseline pays the warm-up
@@ -131,15 +129,26 @@ def _trial(args):
         ok, dist, effort, used, reason = False, float("nan"), float("nan"), "-", str(e)[:80]
     dt = time.perf_counter() - t0 if dt is None else dt
     # this process and the planner's worker (a finished child): the sum bounds the pair's peak
-    peak_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-               + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss) / 1024.0
+    peak_mb = (
+        resource.getrusage(resource.RUSAGE_SELF).ru_maxrss + resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    ) / 1024.0
     if baseline and not seed % 2:
         base = _baseline(m, baseline)
     if reference:
         base.update(_reference(m))
     del np
-    return dict(n=n, seed=seed, ok=ok, time_s=dt, distance_m=dist, effort=effort, method=used,
-                peak_mb=peak_mb, reason=reason, **base)
+    return dict(
+        n=n,
+        seed=seed,
+        ok=ok,
+        time_s=dt,
+        distance_m=dist,
+        effort=effort,
+        method=used,
+        peak_mb=peak_mb,
+        reason=reason,
+        **base,
+    )
 
 
 def _to_queue(args, queue) -> None:
@@ -171,35 +180,65 @@ def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False, refer
         for seed in range(trials):
             limit_s = time_limit_s + REFERENCE_TIME_LIMIT_S * (seed < reference)
             result = _in_process(ctx, (n, seed, scaling, assign, method, baseline, seed < reference), limit_s)
-            results.append(result if result is not None else dict(
-                n=n, seed=seed, ok=False, time_s=time_limit_s, distance_m=float("nan"), effort=float("nan"),
-                method="timeout", peak_mb=float("nan"), reason=f"over {limit_s:g} s"))
+            results.append(
+                result
+                if result is not None
+                else dict(
+                    n=n,
+                    seed=seed,
+                    ok=False,
+                    time_s=time_limit_s,
+                    distance_m=float("nan"),
+                    effort=float("nan"),
+                    method="timeout",
+                    peak_mb=float("nan"),
+                    reason=f"over {limit_s:g} s",
+                )
+            )
             r = results[-1]
-            extra = (f" baseline {r['base_time_s']:.2f} s effort {r['effort']:.4f} / {r['base_effort']:.4f}"
-                     if "base_time_s" in r else "")
+            extra = (
+                f" baseline {r['base_time_s']:.2f} s effort {r['effort']:.4f} / {r['base_effort']:.4f}"
+                if "base_time_s" in r
+                else ""
+            )
             if "ref_time_s" in r:
-                extra += (f" centralised SCP {r['ref_time_s']:.2f} s effort {r['effort']:.4f} / {r['ref_effort']:.4f}"
-                          f" distance {r['distance_m']:.2f} / {r['ref_distance_m']:.2f} m")
-            print(f"  N={n:4d} seed={seed:3d} {'ok  ' if r['ok'] else 'FAIL'} {r['time_s']:8.2f} s "
-                  f"{r['method']:>9} {r['reason']}{extra}", file=sys.stderr, flush=True)
+                extra += (
+                    f" centralised SCP {r['ref_time_s']:.2f} s effort {r['effort']:.4f} / {r['ref_effort']:.4f}"
+                    f" distance {r['distance_m']:.2f} / {r['ref_distance_m']:.2f} m"
+                )
+            print(
+                f"  N={n:4d} seed={seed:3d} {'ok  ' if r['ok'] else 'FAIL'} {r['time_s']:8.2f} s "
+                f"{r['method']:>9} {r['reason']}{extra}",
+                file=sys.stderr,
+                flush=True,
+            )
         good = [r for r in results if r["ok"]]
         times = sorted(r["time_s"] for r in results)
         p90 = times[min(len(times) - 1, int(round(0.9 * (len(times) - 1))))]
-        rows.append(dict(
-            n=n, trials=len(results), success=len(good) / len(results),
-            median_s=statistics.median(times), p90_s=p90,
-            distance_m=statistics.mean(r["distance_m"] for r in good) if good else float("nan"),
-            effort=statistics.mean(r["effort"] for r in good) if good else float("nan"),
-            peak_mb=max(r["peak_mb"] for r in results if r["peak_mb"] == r["peak_mb"]) if any(
-                r["peak_mb"] == r["peak_mb"] for r in results) else float("nan"),
-            methods=",".join(sorted({r["method"] for r in good})) or "-"))
+        rows.append(
+            dict(
+                n=n,
+                trials=len(results),
+                success=len(good) / len(results),
+                median_s=statistics.median(times),
+                p90_s=p90,
+                distance_m=statistics.mean(r["distance_m"] for r in good) if good else float("nan"),
+                effort=statistics.mean(r["effort"] for r in good) if good else float("nan"),
+                peak_mb=max(r["peak_mb"] for r in results if r["peak_mb"] == r["peak_mb"])
+                if any(r["peak_mb"] == r["peak_mb"] for r in results)
+                else float("nan"),
+                methods=",".join(sorted({r["method"] for r in good})) or "-",
+            )
+        )
         both = [r for r in good if r.get("base_effort", float("nan")) == r.get("base_effort")]
         if baseline and both:
             rows[-1].update(
                 base_median_s=statistics.median(r["base_time_s"] for r in results if "base_time_s" in r),
                 time_ratio=statistics.median(r["time_s"] / r["base_time_s"] for r in both),
                 effort_ratio=statistics.mean(r["effort"] / r["base_effort"] for r in both),
-                effort_ratio_max=max(r["effort"] / r["base_effort"] for r in both), compared=len(both))
+                effort_ratio_max=max(r["effort"] / r["base_effort"] for r in both),
+                compared=len(both),
+            )
         both = [r for r in good if r.get("ref_effort", float("nan")) == r.get("ref_effort")]
         if reference and both:
             rows[-1].update(
@@ -208,7 +247,8 @@ def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False, refer
                 ref_effort_ratio_max=max(r["effort"] / r["ref_effort"] for r in both),
                 ref_distance_ratio=statistics.mean(r["distance_m"] / r["ref_distance_m"] for r in both),
                 ref_distance_ratio_max=max(r["distance_m"] / r["ref_distance_m"] for r in both),
-                ref_compared=len(both))
+                ref_compared=len(both),
+            )
     return rows
 
 
@@ -222,8 +262,7 @@ def formation_change(n: int, radius_m: float = 0.5, spacing_m: float = 1.5, seed
     from groundstation.mission import Limits, Mission, Vehicle
 
     side = int(math.ceil(math.sqrt(n)))
-    starts = np.array([[(i % side - side / 2) * spacing_m, (i // side - side / 2) * spacing_m, 2.0]
-                       for i in range(n)])
+    starts = np.array([[(i % side - side / 2) * spacing_m, (i // side - side / 2) * spacing_m, 2.0] for i in range(n)])
     goals = []
     ring = 0
     while len(goals) < n:
@@ -236,11 +275,22 @@ def formation_change(n: int, radius_m: float = 0.5, spacing_m: float = 1.5, seed
         ring += 1
     goals = np.array(goals)[np.random.default_rng(seed).permutation(n)]
     extent = np.abs(np.vstack([starts, goals])[:, :2]).max() + 3
-    lim = Limits(position_min_m=np.array([-extent, -extent, 0.5]), position_max_m=np.array([extent, extent, 7.0]),
-                 velocity_max_mps=np.full(3, 8.0), acceleration_max_mps2=np.full(3, 4.0),
-                 jerk_max_mps3=np.full(3, 40.0))
-    return Mission(f"formation-{n}", 20.0, radius_m, tuple(Vehicle(f"d{i}", starts[i], goals[i]) for i in range(n)),
-                   step_s=0.2, limits=lim, assign_goals=True)
+    lim = Limits(
+        position_min_m=np.array([-extent, -extent, 0.5]),
+        position_max_m=np.array([extent, extent, 7.0]),
+        velocity_max_mps=np.full(3, 8.0),
+        acceleration_max_mps2=np.full(3, 4.0),
+        jerk_max_mps3=np.full(3, 40.0),
+    )
+    return Mission(
+        f"formation-{n}",
+        20.0,
+        radius_m,
+        tuple(Vehicle(f"d{i}", starts[i], goals[i]) for i in range(n)),
+        step_s=0.2,
+        limits=lim,
+        assign_goals=True,
+    )
 
 
 def formation_benchmark(ns) -> None:
@@ -255,8 +305,11 @@ def formation_benchmark(ns) -> None:
         plan = plan_mission(m)
         report = verify_plan(plan)
         dt = time.perf_counter() - t0
-        print(f"| {n} | {dt:.2f} | {report.ok} | {plan.stats['method']} | {len(plan.stats['iterations']) - 1} | "
-              f"{plan.effort():.2f} | {report.min_separation_m:.3f} |", flush=True)
+        print(
+            f"| {n} | {dt:.2f} | {report.ok} | {plan.stats['method']} | {len(plan.stats['iterations']) - 1} | "
+            f"{plan.effort():.2f} | {report.min_separation_m:.3f} |",
+            flush=True,
+        )
 
 
 def main() -> None:
@@ -267,14 +320,30 @@ def main() -> None:
     ap.add_argument("--assign", action="store_true", help="goals interchangeable (assign_goals)")
     ap.add_argument("--method", default="auto")
     ap.add_argument("--time-limit", type=float, default=300.0, help="seconds per trial")
-    ap.add_argument("--baseline", nargs="?", const="rows", default=None, choices=sorted(BASELINES),
-                    help="also plan every instance with a baseline of the joint SCP (BASELINES; "
-                         "default rows: without the working sets and the coarse start); print ratios")
-    ap.add_argument("--reference", type=int, default=0, metavar="K",
-                    help="also plan the first K seeds with the centralised SCP (--method scp, the "
-                         "issue's effort and distance reference); print ratios")
-    ap.add_argument("--formation", type=int, nargs="+", default=None,
-                    help="formation change with assign_goals for these N (e.g. 100 1000)")
+    ap.add_argument(
+        "--baseline",
+        nargs="?",
+        const="rows",
+        default=None,
+        choices=sorted(BASELINES),
+        help="also plan every instance with a baseline of the joint SCP (BASELINES; "
+        "default rows: without the working sets and the coarse start); print ratios",
+    )
+    ap.add_argument(
+        "--reference",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also plan the first K seeds with the centralised SCP (--method scp, the "
+        "issue's effort and distance reference); print ratios",
+    )
+    ap.add_argument(
+        "--formation",
+        type=int,
+        nargs="+",
+        default=None,
+        help="formation change with assign_goals for these N (e.g. 100 1000)",
+    )
     a = ap.parse_args()
     if a.formation:
         formation_benchmark(a.formation)
@@ -282,33 +351,47 @@ def main() -> None:
     ns = a.n or ([50, 100, 200] if a.scaling else [4, 8, 12, 16, 20])
     rows = run(ns, a.trials, a.scaling, a.assign, a.method, a.time_limit, a.baseline, a.reference)
     label = "1 agent/m^3, T = 20 s" if a.scaling else "4 m^3 cube, DMPC's durations"
-    print(f"\nTransition benchmark ({label}; method {a.method}{', assign_goals' if a.assign else ''}; "
-          f"{a.trials} seeded trials per N; time limit {a.time_limit:g} s per trial)\n")
+    print(
+        f"\nTransition benchmark ({label}; method {a.method}{', assign_goals' if a.assign else ''}; "
+        f"{a.trials} seeded trials per N; time limit {a.time_limit:g} s per trial)\n"
+    )
     print("| N | success | median s | p90 s | mean total distance m | mean effort | peak MB | methods |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['n']} | {100 * r['success']:.0f}% | {r['median_s']:.2f} | {r['p90_s']:.2f} | "
-              f"{r['distance_m']:.2f} | {r['effort']:.3f} | {r['peak_mb']:.0f} | {r['methods']} |")
+        print(
+            f"| {r['n']} | {100 * r['success']:.0f}% | {r['median_s']:.2f} | {r['p90_s']:.2f} | "
+            f"{r['distance_m']:.2f} | {r['effort']:.3f} | {r['peak_mb']:.0f} | {r['methods']} |"
+        )
     if a.baseline:
-        print(f"\nAgainst the joint SCP baseline {a.baseline!r} ({BASELINES[a.baseline]}), same instances and run "
-              "(time: median of per-instance ratios; effort: mean and max of ratios)\n")
+        print(
+            f"\nAgainst the joint SCP baseline {a.baseline!r} ({BASELINES[a.baseline]}), same instances and run "
+            "(time: median of per-instance ratios; effort: mean and max of ratios)\n"
+        )
         print("| N | baseline median s | time ratio | effort ratio (mean) | effort ratio (max) | instances |")
         print("|---|---|---|---|---|---|")
         for r in rows:
             if "time_ratio" in r:
-                print(f"| {r['n']} | {r['base_median_s']:.2f} | {r['time_ratio']:.2f} | "
-                      f"{r['effort_ratio']:.4f} | {r['effort_ratio_max']:.4f} | {r['compared']} |")
+                print(
+                    f"| {r['n']} | {r['base_median_s']:.2f} | {r['time_ratio']:.2f} | "
+                    f"{r['effort_ratio']:.4f} | {r['effort_ratio_max']:.4f} | {r['compared']} |"
+                )
     if a.reference:
-        print("\nAgainst the centralised SCP (--method scp) on the first instances, same run "
-              "(mean and max of the per-instance ratios)\n")
-        print("| N | instances | centralised median s | effort ratio (mean) | effort ratio (max) "
-              "| distance ratio (mean) | distance ratio (max) |")
+        print(
+            "\nAgainst the centralised SCP (--method scp) on the first instances, same run "
+            "(mean and max of the per-instance ratios)\n"
+        )
+        print(
+            "| N | instances | centralised median s | effort ratio (mean) | effort ratio (max) "
+            "| distance ratio (mean) | distance ratio (max) |"
+        )
         print("|---|---|---|---|---|---|---|")
         for r in rows:
             if "ref_effort_ratio" in r:
-                print(f"| {r['n']} | {r['ref_compared']} | {r['ref_median_s']:.2f} | {r['ref_effort_ratio']:.4f} | "
-                      f"{r['ref_effort_ratio_max']:.4f} | {r['ref_distance_ratio']:.4f} | "
-                      f"{r['ref_distance_ratio_max']:.4f} |")
+                print(
+                    f"| {r['n']} | {r['ref_compared']} | {r['ref_median_s']:.2f} | {r['ref_effort_ratio']:.4f} | "
+                    f"{r['ref_effort_ratio_max']:.4f} | {r['ref_distance_ratio']:.4f} | "
+                    f"{r['ref_distance_ratio_max']:.4f} |"
+                )
 
 
 if __name__ == "__main__":

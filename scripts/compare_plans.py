@@ -41,8 +41,15 @@ def cases(quick: bool):
         if quick and path.stem == "swap_64":
             continue
         yield path.stem, load_mission_or_show(path), auto
-    for kind, n, seed in (("swap", 8, 0), ("swap", 16, 0), ("swap~", 16, 0), ("box", 12, 1), ("box", 24, 2),
-                          ("swap", 32, 0), ("box", 32, 3)):
+    for kind, n, seed in (
+        ("swap", 8, 0),
+        ("swap", 16, 0),
+        ("swap~", 16, 0),
+        ("box", 12, 1),
+        ("box", 24, 2),
+        ("swap", 32, 0),
+        ("box", 32, 3),
+    ):
         if quick and n > 24:
             continue
         yield f"bench-{kind}-{n}-{seed}", mission_from_dict(mission_dict(kind, n, seed)), auto

@@ -76,6 +76,7 @@ _NEAR_OPTIMAL_RESIDUAL = 1e-6
 # Helpers: effort, exact integration, separation
 # ----------------------------------------------------------------------------------------------
 
+
 def effort(accelerations_mps2, step_s: float) -> float:
     """Objective of eqs. 7-8 in our convention: ``h * sum_i sum_k ||a_i[k]||^2``.
 
@@ -127,6 +128,7 @@ def min_separation_at_samples(positions_m, vertical_scale: float = 1.0) -> float
 # Dense matrices of the formulation
 # ----------------------------------------------------------------------------------------------
 
+
 def condensed_matrices(num_steps: int, step_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Per-axis condensed dynamics (eqs. 5-6): ``v[k] = Sv[k] @ a``, ``p[k] = p[0] + Sp[k] @ a``.
 
@@ -149,8 +151,9 @@ def _per_axis(value, name: str) -> np.ndarray:
     return arr
 
 
-def build_base_problem(starts_m, goals_m, num_steps, step_s, pos_min_m, pos_max_m,
-                       vel_max_mps, acc_max_mps2, jerk_max_mps3):
+def build_base_problem(
+    starts_m, goals_m, num_steps, step_s, pos_min_m, pos_max_m, vel_max_mps, acc_max_mps2, jerk_max_mps3
+):
     """Dense ``A, b`` (eq. 18) and ``G, h`` without collision rows (eq. 31) for all vehicles.
 
     Per vehicle the equality block is ``[A_fp; A_fv; A_ia]`` (eqs. 9-16, 9 rows) and the
@@ -168,16 +171,16 @@ def build_base_problem(starts_m, goals_m, num_steps, step_s, pos_min_m, pos_max_
     Sv, Sp = condensed_matrices(K, dt)
 
     # Per-vehicle blocks acting on chi_i = [a_i[0], ..., a_i[K-1]] (3K entries, axis fastest).
-    A_fp = np.kron(Sp[K:K + 1], I3)              # p_i[K] - p_i[0]           (eqs. 9-10)
-    A_fv = np.kron(Sv[K:K + 1], I3)              # v_i[K]                    (eqs. 11-12)
-    A_ia = np.kron(np.eye(1, K, 0), I3)          # a_i[0]                    (eqs. 15-16)
-    A_i = np.vstack([A_fp, A_fv, A_ia])          # (9, 3K)
-    A_p = np.kron(Sp[1:], I3)                    # p_i[k] - p_i[0], k = 1..K (eqs. 19-20)
-    A_v = np.kron(Sv[1:], I3)                    # v_i[k], k = 1..K          (eqs. 21-22)
-    A_a = np.eye(3 * K)                          # a_i[k], k = 0..K-1        (eqs. 23-24)
-    D = np.eye(K, k=1)[:K] - np.eye(K)           # row k-1: a[k] - a[k-1], a[K] = 0 (eqs. 25-26)
+    A_fp = np.kron(Sp[K : K + 1], I3)  # p_i[K] - p_i[0]           (eqs. 9-10)
+    A_fv = np.kron(Sv[K : K + 1], I3)  # v_i[K]                    (eqs. 11-12)
+    A_ia = np.kron(np.eye(1, K, 0), I3)  # a_i[0]                    (eqs. 15-16)
+    A_i = np.vstack([A_fp, A_fv, A_ia])  # (9, 3K)
+    A_p = np.kron(Sp[1:], I3)  # p_i[k] - p_i[0], k = 1..K (eqs. 19-20)
+    A_v = np.kron(Sv[1:], I3)  # v_i[k], k = 1..K          (eqs. 21-22)
+    A_a = np.eye(3 * K)  # a_i[k], k = 0..K-1        (eqs. 23-24)
+    D = np.eye(K, k=1)[:K] - np.eye(K)  # row k-1: a[k] - a[k-1], a[K] = 0 (eqs. 25-26)
     A_j = np.kron(D, I3)
-    G_i = np.vstack([A_p, -A_p, A_v, -A_v, A_a, -A_a, A_j, -A_j])   # (24K, 3K)
+    G_i = np.vstack([A_p, -A_p, A_v, -A_v, A_a, -A_a, A_j, -A_j])  # (24K, 3K)
 
     nv = 3 * K
     A = np.zeros((9 * N, nv * N))
@@ -185,16 +188,22 @@ def build_base_problem(starts_m, goals_m, num_steps, step_s, pos_min_m, pos_max_
     b = np.zeros(9 * N)
     h = np.zeros(G_i.shape[0] * N)
     for i in range(N):
-        A[9 * i:9 * (i + 1), nv * i:nv * (i + 1)] = A_i
-        b[9 * i:9 * i + 3] = xf[i] - x0[i]
+        A[9 * i : 9 * (i + 1), nv * i : nv * (i + 1)] = A_i
+        b[9 * i : 9 * i + 3] = xf[i] - x0[i]
         rows = slice(G_i.shape[0] * i, G_i.shape[0] * (i + 1))
-        G[rows, nv * i:nv * (i + 1)] = G_i
-        h[rows] = np.concatenate([
-            np.tile(pmax - x0[i], K), np.tile(x0[i] - pmin, K),
-            np.tile(vmax, K), np.tile(vmax, K),
-            np.tile(amax, K), np.tile(amax, K),
-            np.tile(dt * jmax, K), np.tile(dt * jmax, K),
-        ])
+        G[rows, nv * i : nv * (i + 1)] = G_i
+        h[rows] = np.concatenate(
+            [
+                np.tile(pmax - x0[i], K),
+                np.tile(x0[i] - pmin, K),
+                np.tile(vmax, K),
+                np.tile(vmax, K),
+                np.tile(amax, K),
+                np.tile(amax, K),
+                np.tile(dt * jmax, K),
+                np.tile(dt * jmax, K),
+            ]
+        )
     return A, b, G, h, Sp
 
 
@@ -217,9 +226,9 @@ def collision_rows(starts_m, previous_positions_m, Sp, radius_m, vertical_scale=
     G_col = np.zeros((len(pairs) * K, 3 * K * N))
     h_col = np.zeros(len(pairs) * K)
     fallbacks = 0
-    Spk = Sp[1:]                                           # (K, K): rows k = 1..K
+    Spk = Sp[1:]  # (K, K): rows k = 1..K
     for pair_index, (i, j) in enumerate(pairs):
-        alpha = E * (pq[i, 1:] - pq[j, 1:])                # (K, 3)
+        alpha = E * (pq[i, 1:] - pq[j, 1:])  # (K, 3)
         norm = np.linalg.norm(alpha, axis=1)
         coincident = norm < _COINCIDENT_M
         if np.any(coincident):
@@ -227,12 +236,12 @@ def collision_rows(starts_m, previous_positions_m, Sp, radius_m, vertical_scale=
             alpha[coincident] = [math.cos(theta), math.sin(theta), 0.0]
             norm[coincident] = 1.0
             fallbacks += int(coincident.sum())
-        normal = E * alpha                                  # eq. 28 in scaled coordinates
+        normal = E * alpha  # eq. 28 in scaled coordinates
         # coefficient of a_i[m, axis] in row k: -normal[k, axis] * Sp[k, m]
         block = -(Spk[:, :, None] * normal[:, None, :]).reshape(K, 3 * K)
         rows = slice(pair_index * K, (pair_index + 1) * K)
-        G_col[rows, 3 * K * i:3 * K * (i + 1)] = block
-        G_col[rows, 3 * K * j:3 * K * (j + 1)] = -block
+        G_col[rows, 3 * K * i : 3 * K * (i + 1)] = block
+        G_col[rows, 3 * K * j : 3 * K * (j + 1)] = -block
         h_col[rows] = normal @ (x0[i] - x0[j]) - float(radius_m) * norm
     return G_col, h_col, fallbacks
 
@@ -248,31 +257,56 @@ def _solve_qp(P, q, G, h, A, b):
 
     t0 = time.perf_counter()
     try:
-        sol = solvers.qp(matrix(P), matrix(q), matrix(G), matrix(h), matrix(A), matrix(b),
-                         options={"show_progress": False})
-    except (ValueError, ArithmeticError) as exc:   # rank-deficient A / singular KKT system
+        sol = solvers.qp(
+            matrix(P), matrix(q), matrix(G), matrix(h), matrix(A), matrix(b), options={"show_progress": False}
+        )
+    except (ValueError, ArithmeticError) as exc:  # rank-deficient A / singular KKT system
         return None, f"cvxopt failed: {exc}", time.perf_counter() - t0
     seconds = time.perf_counter() - t0
     pres, dres = sol["primal infeasibility"], sol["dual infeasibility"]
     if sol["status"] == "optimal":
         return np.array(sol["x"]).ravel(), None, seconds
-    if (sol["status"] == "unknown" and pres is not None and dres is not None
-            and pres <= _NEAR_OPTIMAL_RESIDUAL and dres <= _NEAR_OPTIMAL_RESIDUAL):
+    if (
+        sol["status"] == "unknown"
+        and pres is not None
+        and dres is not None
+        and pres <= _NEAR_OPTIMAL_RESIDUAL
+        and dres <= _NEAR_OPTIMAL_RESIDUAL
+    ):
         # cvxopt stalled in the last digits (typically "singular KKT matrix" near the optimum)
         # with feasible residuals: accept the iterate, as a user of the seed code would.
         return np.array(sol["x"]).ravel(), "near-optimal", seconds
-    return None, (f"cvxopt status {sol['status']!r} (likely infeasible): primal "
-                  f"infeasibility {pres}, dual infeasibility {dres}, "
-                  f"{sol['iterations']} iterations"), seconds
+    return (
+        None,
+        (
+            f"cvxopt status {sol['status']!r} (likely infeasible): primal "
+            f"infeasibility {pres}, dual infeasibility {dres}, "
+            f"{sol['iterations']} iterations"
+        ),
+        seconds,
+    )
 
 
 # ----------------------------------------------------------------------------------------------
 # Algorithm 2
 # ----------------------------------------------------------------------------------------------
 
-def solve_dense_seed(starts_m, goals_m, duration_s, step_s, radius_m, pos_min_m, pos_max_m,
-                     vel_max_mps, acc_max_mps2, jerk_max_mps3, vertical_scale=1.0, eps=1e-3,
-                     max_iterations=30) -> dict:
+
+def solve_dense_seed(
+    starts_m,
+    goals_m,
+    duration_s,
+    step_s,
+    radius_m,
+    pos_min_m,
+    pos_max_m,
+    vel_max_mps,
+    acc_max_mps2,
+    jerk_max_mps3,
+    vertical_scale=1.0,
+    eps=1e-3,
+    max_iterations=30,
+) -> dict:
     """Plan N rest-to-rest trajectories with the seed's Algorithm 2 on dense CVXOPT QPs.
 
     Parameters: ``starts_m``, ``goals_m`` (N, 3) ENU metres; ``duration_s`` T and ``step_s`` h
@@ -310,16 +344,24 @@ def solve_dense_seed(starts_m, goals_m, duration_s, step_s, radius_m, pos_min_m,
         raise ValueError("vertical_scale must be >= 1")
     N = x0.shape[0]
 
-    A, b, G1, h1, Sp = build_base_problem(x0, xf, K, dt, pos_min_m, pos_max_m, vel_max_mps,
-                                          acc_max_mps2, jerk_max_mps3)
+    A, b, G1, h1, Sp = build_base_problem(x0, xf, K, dt, pos_min_m, pos_max_m, vel_max_mps, acc_max_mps2, jerk_max_mps3)
     n = 3 * K * N
-    P = 2.0 * dt * np.eye(n)       # cvxopt minimises 1/2 x'Px + q'x, so f = h ||chi||^2 (eq. 8)
+    P = 2.0 * dt * np.eye(n)  # cvxopt minimises 1/2 x'Px + q'x, so f = h ||chi||^2 (eq. 8)
     q = np.zeros(n)
 
-    result = {"accelerations_mps2": None, "iterations": 0, "objective_history": [],
-              "converged": False, "reason": None, "solve_time_s": 0.0, "qp_time_s": 0.0,
-              "fallback_rows": 0, "near_optimal_qps": 0, "num_variables": n,
-              "num_inequalities": G1.shape[0]}
+    result = {
+        "accelerations_mps2": None,
+        "iterations": 0,
+        "objective_history": [],
+        "converged": False,
+        "reason": None,
+        "solve_time_s": 0.0,
+        "qp_time_s": 0.0,
+        "fallback_rows": 0,
+        "near_optimal_qps": 0,
+        "num_variables": n,
+        "num_inequalities": G1.shape[0],
+    }
 
     def finish():
         result["solve_time_s"] = time.perf_counter() - t_start
@@ -353,39 +395,51 @@ def solve_dense_seed(starts_m, goals_m, duration_s, step_s, radius_m, pos_min_m,
             return finish()
         chi = chi_new
         f_c = effort(chi, dt)
-        result.update(accelerations_mps2=chi.reshape(N, K, 3),
-                      iterations=result["iterations"] + 1)
+        result.update(accelerations_mps2=chi.reshape(N, K, 3), iterations=result["iterations"] + 1)
         result["objective_history"].append(f_c)
         if abs(f_c - f_p) < eps:
             result["converged"] = True
             return finish()
         f_p = f_c
-    result["reason"] = (f"objective still changing by more than eps={eps} after "
-                        f"{max_iterations} collision-constrained QPs")
+    result["reason"] = (
+        f"objective still changing by more than eps={eps} after {max_iterations} collision-constrained QPs"
+    )
     return finish()
 
 
 def antipodal_circle(num_vehicles: int, circle_radius_m: float = 4.0, height_m: float = 1.5):
     """Starts on a horizontal circle and goals diametrically opposite (the benchmark mission)."""
     ang = 2.0 * math.pi * np.arange(num_vehicles) / num_vehicles
-    starts = np.stack([circle_radius_m * np.cos(ang), circle_radius_m * np.sin(ang),
-                       np.full(num_vehicles, height_m)], axis=1)
+    starts = np.stack(
+        [circle_radius_m * np.cos(ang), circle_radius_m * np.sin(ang), np.full(num_vehicles, height_m)], axis=1
+    )
     return starts, np.stack([-starts[:, 0], -starts[:, 1], starts[:, 2]], axis=1)
 
 
-if __name__ == "__main__":   # quick timing: python3 scripts/dense_baseline.py [N ...]
+if __name__ == "__main__":  # quick timing: python3 scripts/dense_baseline.py [N ...]
     import sys
 
     for n_vehicles in [int(a) for a in sys.argv[1:]] or [4]:
         s, g = antipodal_circle(n_vehicles)
-        out = solve_dense_seed(s, g, duration_s=10.0, step_s=0.2, radius_m=0.6,
-                               pos_min_m=[-5, -5, 0.3], pos_max_m=[5, 5, 4], vel_max_mps=3.0,
-                               acc_max_mps2=5.0, jerk_max_mps3=40.0)
+        out = solve_dense_seed(
+            s,
+            g,
+            duration_s=10.0,
+            step_s=0.2,
+            radius_m=0.6,
+            pos_min_m=[-5, -5, 0.3],
+            pos_max_m=[5, 5, 4],
+            vel_max_mps=3.0,
+            acc_max_mps2=5.0,
+            jerk_max_mps3=40.0,
+        )
         acc = out["accelerations_mps2"]
-        sep = (min_separation_at_samples(positions(s, acc, 0.2)) if acc is not None
-               else float("nan"))
-        print(f"N={n_vehicles} K=50: {out['solve_time_s']:.2f} s (qp {out['qp_time_s']:.2f} s), "
-              f"{out['iterations']} QPs, converged={out['converged']}, "
-              f"effort={out['objective_history'][-1] if out['objective_history'] else None}, "
-              f"min sample separation={sep:.4f} m, fallback rows={out['fallback_rows']}, "
-              f"reason={out['reason']}", flush=True)
+        sep = min_separation_at_samples(positions(s, acc, 0.2)) if acc is not None else float("nan")
+        print(
+            f"N={n_vehicles} K=50: {out['solve_time_s']:.2f} s (qp {out['qp_time_s']:.2f} s), "
+            f"{out['iterations']} QPs, converged={out['converged']}, "
+            f"effort={out['objective_history'][-1] if out['objective_history'] else None}, "
+            f"min sample separation={sep:.4f} m, fallback rows={out['fallback_rows']}, "
+            f"reason={out['reason']}",
+            flush=True,
+        )

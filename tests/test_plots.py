@@ -2,31 +2,20 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support.cli import gs
+from support.plans import bang_bang, obstacle_plan
 
-from groundstation.mission import Cylinder, Mission, Sphere, Vehicle
+from groundstation.mission import Mission, Vehicle
 from groundstation.plots import min_pairwise_distance, plot_plan
 from groundstation.recording import write_plan_mcap
 from groundstation.trajectory import Plan, Trajectory
 
 REPO = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-
-
-def bang_bang(vehicle_id: str, start, goal, steps: int, step_s: float) -> Trajectory:
-    """Rest to rest along a straight line: hover one step, +a for n steps, -a for n, hover one."""
-    n = (steps - 2) // 2
-    a = (np.asarray(goal, float) - np.asarray(start, float)) / (n * step_s) ** 2
-    acc = np.zeros((steps, 3))
-    acc[1:1 + n] = a
-    acc[1 + n:1 + 2 * n] = -a
-    return Trajectory.from_accelerations(vehicle_id, start, acc, step_s)
 
 
 def make_plan(vehicles, steps=40, step_s=0.1, radius_m=0.6, stats=None, **mission) -> Plan:
@@ -40,15 +29,17 @@ def three_crossing(stats=True) -> Plan:
         ang = 2 * np.pi * i / 3
         s = np.array([3 * np.cos(ang), 3 * np.sin(ang), 1.0 + 0.7 * i])
         vehicles.append(Vehicle(f"uav{i + 1}", s, np.array([-s[0], -s[1], s[2]])))
-    its = [{"iteration": k, "objective": 40.0 / (k + 1) + 10, "max_violation_m": 0.5 * 0.3 ** k if k < 4 else 0.0,
-            "trust_region_m": 2.0 * 0.6 ** k, "time_s": 0.03} for k in range(6)]
+    its = [
+        {
+            "iteration": k,
+            "objective": 40.0 / (k + 1) + 10,
+            "max_violation_m": 0.5 * 0.3**k if k < 4 else 0.0,
+            "trust_region_m": 2.0 * 0.6**k,
+            "time_s": 0.03,
+        }
+        for k in range(6)
+    ]
     return make_plan(vehicles, stats={"solver": "osqp", "iterations": its, "solve_time_s": 0.2} if stats else {})
-
-
-def gs(*args: str) -> subprocess.CompletedProcess:
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.run([sys.executable, "-m", "groundstation", *args], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=180)
 
 
 def assert_png(path: Path) -> None:
@@ -66,11 +57,7 @@ def test_gs_show_writes_a_png_next_to_the_plan_file(tmp_path):
 
 
 def test_gs_show_draws_obstacles_and_a_plan_without_solver_stats(tmp_path):
-    vehicles = (Vehicle("a", np.array([-4.0, 0.0, 1.0]), np.array([4.0, 0.5, 1.5])),
-                Vehicle("b", np.array([-4.0, 2.0, 1.0]), np.array([4.0, -2.0, 2.0])))
-    obstacles = (Sphere(np.array([0.0, 1.6, 2.6]), 0.8), Cylinder(np.array([1.5, -1.6]), 0.5, 0.0, 3.0),
-                 Cylinder(np.array([-1.5, -1.2]), 0.4))
-    plan = make_plan(vehicles, steps=30, step_s=0.2, radius_m=0.5, vertical_scale=2.0, obstacles=obstacles)
+    plan = obstacle_plan()  # two vehicles, a sphere and two cylinders, no solver stats
     write_plan_mcap(tmp_path / "obstacles.mcap", plan)
     run = gs("show", str(tmp_path / "obstacles.mcap"), "-o", str(tmp_path / "out" / "..." / "x.png"))
     assert run.returncode == 2 and "x.png" in run.stderr and "Traceback" not in run.stderr
@@ -105,9 +92,14 @@ def test_closest_distance_is_found_between_steps_in_the_mission_metric():
     acc[1:21, 0], acc[21:41, 0] = 1.0, -1.0
     a = Trajectory.from_accelerations("a", [-2.0, 0.0, 1.0], acc, h)
     b = Trajectory.from_accelerations("b", [0.05955, 0.0, 1.5], np.zeros((41, 3)), h)
-    mission = Mission("cross", 4.1, 0.2, (Vehicle("a", a.position_m[0], a.position_m[-1]),
-                                          Vehicle("b", b.position_m[0], b.position_m[-1])),
-                      step_s=h, vertical_scale=2.0)
+    mission = Mission(
+        "cross",
+        4.1,
+        0.2,
+        (Vehicle("a", a.position_m[0], a.position_m[-1]), Vehicle("b", b.position_m[0], b.position_m[-1])),
+        step_s=h,
+        vertical_scale=2.0,
+    )
     t, d, pair = min_pairwise_distance(Plan(mission, [a, b]), subsamples=10)
     k = int(np.argmin(d))
     assert t[k] == pytest.approx(2.13)

@@ -7,23 +7,21 @@ exactly: every vehicle's closest approach is 0.8 m, to its neighbour in the next
 from __future__ import annotations
 
 import json
-import os
 import socket
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from support.cli import gs
+from support.flying import HOST, free_base  # noqa: E402
 
+from groundstation.errors import FlightAborted
 from groundstation.mavlink.flight import FlightOptions, fly, resolve_links
-from groundstation.sim.fleet import SimFleet
 from groundstation.mission import Mission, Origin, Vehicle
 from groundstation.recording import FlightRecorder, read_flight
 from groundstation.replay import analyse_flight, resend
+from groundstation.sim.fleet import SimFleet
 from groundstation.trajectory import Plan, Trajectory
-
-from support.flying import HOST, free_base  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 LANE_M = 0.8
@@ -34,15 +32,21 @@ def _rest_to_rest(vehicle_id, start, goal, duration_s, step_s=0.1):
     m = (K - 2) // 2
     d = np.asarray(goal, float) - np.asarray(start, float)
     a = np.zeros((K, 3))
-    a[1:1 + m] = d / (m * step_s) ** 2
-    a[1 + m:1 + 2 * m] = -d / (m * step_s) ** 2
+    a[1 : 1 + m] = d / (m * step_s) ** 2
+    a[1 + m : 1 + 2 * m] = -d / (m * step_s) ** 2
     return Trajectory.from_accelerations(vehicle_id, start, a, step_s)
 
 
 def _plan() -> Plan:
     ys = [-1.2, -0.4, 0.4, 1.2]
-    vehicles = tuple(Vehicle(f"uav{i + 1}", np.array([-2.0 if i % 2 == 0 else 2.0, y, 1.5]),
-                             np.array([2.0 if i % 2 == 0 else -2.0, y, 1.5])) for i, y in enumerate(ys))
+    vehicles = tuple(
+        Vehicle(
+            f"uav{i + 1}",
+            np.array([-2.0 if i % 2 == 0 else 2.0, y, 1.5]),
+            np.array([2.0 if i % 2 == 0 else -2.0, y, 1.5]),
+        )
+        for i, y in enumerate(ys)
+    )
     mission = Mission("lanes-4", 4.0, 0.6, vehicles, step_s=0.1, origin=Origin(47.3977, 8.5456, 488.0))
     return Plan(mission, [_rest_to_rest(v.id, v.start_m, v.goal_m, 4.0) for v in vehicles])
 
@@ -54,21 +58,19 @@ def recorded(tmp_path_factory):
     base = free_base(210)
     with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST):
         with FlightRecorder(path, plan) as rec:
-            report = fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
-                         FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"), recorder=rec)
+            report = fly(
+                plan,
+                resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
+                FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"),
+                recorder=rec,
+            )
     report.system_ids = {base + 1, base + 2, base + 3, base + 4}
     return path, report
 
 
-def _gs(*args, **kw):
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "groundstation", *map(str, args)], capture_output=True,
-                          text=True, env=env, cwd=REPO, timeout=60, **kw)
-
-
 def test_replay_reports_goal_error_tracking_and_the_closest_approach_the_plan_implies(recorded):
     path, flown = recorded
-    r = _gs("replay", path, "--json")
+    r = gs("replay", path, "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["started"] and not doc["recovered"] and doc["aborts"] == []
@@ -91,7 +93,7 @@ def test_replay_reports_goal_error_tracking_and_the_closest_approach_the_plan_im
 def test_replay_text_summary_and_plot(recorded, tmp_path):
     path, _ = recorded
     png = tmp_path / "flight.png"
-    r = _gs("replay", path, "--plot", png)
+    r = gs("replay", path, "--plot", png)
     assert r.returncode == 0, r.stderr
     assert "closest approach flown" in r.stdout and "uav4" in r.stdout
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -102,7 +104,7 @@ def test_replay_of_a_truncated_recording_says_how_much_it_recovered(recorded, tm
     cut = tmp_path / "cut.mcap"
     data = Path(path).read_bytes()
     cut.write_bytes(data[: int(len(data) * 0.6)])
-    r = _gs("replay", cut, "--json")
+    r = gs("replay", cut, "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert doc["recovered"] and 0 < doc["bytes_read"] <= doc["bytes_total"] == int(len(data) * 0.6)
@@ -116,9 +118,13 @@ def test_replay_of_an_aborted_flight_names_the_reason(tmp_path):
     base = free_base(215)
     with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST, silence=["uav3@5.5"]):
         with FlightRecorder(path, plan) as rec:
-            with pytest.raises(Exception):
-                fly(plan, resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
-                    FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"), recorder=rec)
+            with pytest.raises(FlightAborted):
+                fly(
+                    plan,
+                    resolve_links(plan, autopilot_ports="px4", instance_base=base, host=HOST),
+                    FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"),
+                    recorder=rec,
+                )
     report = analyse_flight(read_flight(path))
     assert len(report.aborts) == 1
     assert report.aborts[0].vehicle_id == "uav3" and "silent" in report.aborts[0].reason
@@ -145,7 +151,7 @@ def test_replay_to_a_udp_viewer_resends_the_vehicle_frames(recorded):
                 for m in parser.parse_buffer(viewer.recv(65536)) or []:
                     got[0] += 1
                     systems.add(m.get_srcSystem())
-        except socket.timeout:
+        except TimeoutError:
             pass
 
     t = threading.Thread(target=watch)

@@ -1,7 +1,7 @@
 """Flight recording off the flight's critical path: a writer thread and a recorder process.
 
 ``gs upload --record`` records every MAVLink frame, decoded positions and events while it streams
-setpoints on deadlines. ``RecorderProcess`` runs the ``FlightRecorder`` (recording.py) in a child
+setpoints on deadlines. ``RecorderProcess`` runs the ``FlightRecorder`` (recording/flight_file.py) in a child
 process fed in batches, and ``QueuedRecorder`` hands the flight's recording calls to a thread
 that ships them between the I/O loop's deadlines, so neither the disk nor MCAP encoding ever
 delays a setpoint (docs/performance.md, "Streaming"; docs/recording.md). ``Recorder`` is what the

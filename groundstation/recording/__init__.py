@@ -11,5 +11,14 @@ from groundstation.recording.flight_file import Flight, FlightEvent, FlightRecor
 from groundstation.recording.plan_file import read_plan_mcap, write_plan_mcap
 from groundstation.recording.schemas import EVENT_KINDS, SCHEMAS
 
-__all__ = ["EVENT_KINDS", "SCHEMAS", "Flight", "FlightEvent", "FlightRecorder", "VehicleTrack", "read_flight",
-           "read_plan_mcap", "write_plan_mcap"]
+__all__ = [
+    "EVENT_KINDS",
+    "SCHEMAS",
+    "Flight",
+    "FlightEvent",
+    "FlightRecorder",
+    "VehicleTrack",
+    "read_flight",
+    "read_plan_mcap",
+    "write_plan_mcap",
+]

@@ -46,8 +46,14 @@ class FlightRecorder:
     ``/events/log`` (foxglove.Log, for Foxglove's Log panel).
     """
 
-    def __init__(self, path, plan: Plan | None = None, chunk_size: int = 256 * 1024,
-                 flush_interval_s: float = 1.0, start_ns: int | None = None):
+    def __init__(
+        self,
+        path,
+        plan: Plan | None = None,
+        chunk_size: int = 256 * 1024,
+        flush_interval_s: float = 1.0,
+        start_ns: int | None = None,
+    ):
         self.path = Path(path)
         self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
         self._lock = threading.Lock()
@@ -60,14 +66,19 @@ class FlightRecorder:
         except OSError as e:
             raise InputError(f"{self.path}: cannot write the flight recording: {e.strerror or e}") from None
         self._out = McapOut(self._file, chunk_size=chunk_size)
-        self._out.json("/recording", "groundstation.recording",
-                       {"format": "groundstation.flight.v1", "start_ns": self.start_ns}, self.start_ns)
+        self._out.json(
+            "/recording",
+            "groundstation.recording",
+            {"format": "groundstation.flight.v1", "start_ns": self.start_ns},
+            self.start_ns,
+        )
         if plan is not None:
             write_plan_topics(self._out, plan, self.start_ns)
         self._sync()
         self._stop = threading.Event()
-        self._flusher = threading.Thread(target=self._flush_loop, args=(float(flush_interval_s),),
-                                         name="flight-recorder-flush", daemon=True)
+        self._flusher = threading.Thread(
+            target=self._flush_loop, args=(float(flush_interval_s),), name="flight-recorder-flush", daemon=True
+        )
         self._flusher.start()
 
     # -- writing ---------------------------------------------------------------------------------
@@ -79,12 +90,16 @@ class FlightRecorder:
         with self._lock:
             if self._closed:
                 return
-            self._out.raw(f"/mavlink/{vehicle_id}/{direction}", MAVLINK_ENCODING, raw, t_ns,
-                          {"vehicle_id": str(vehicle_id), "direction": direction})
+            self._out.raw(
+                f"/mavlink/{vehicle_id}/{direction}",
+                MAVLINK_ENCODING,
+                raw,
+                t_ns,
+                {"vehicle_id": str(vehicle_id), "direction": direction},
+            )
             self._dirty = True
 
-    def position(self, vehicle_id: str, t_ns: int, position_enu_m, velocity_enu_mps=None,
-                 setpoint_enu_m=None) -> None:
+    def position(self, vehicle_id: str, t_ns: int, position_enu_m, velocity_enu_mps=None, setpoint_enu_m=None) -> None:
         """A decoded vehicle position (local ENU), optionally its velocity and current setpoint."""
         p = [float(x) for x in position_enu_m]
         v = None if velocity_enu_mps is None else [float(x) for x in velocity_enu_mps]
@@ -96,21 +111,36 @@ class FlightRecorder:
             spheres = [sphere(p, self._radius_m, rgba(i, 0.7))]
             if sp is not None:
                 spheres.append(sphere(sp, 0.1, rgba(i, 0.35)))
-            scene = {"deletions": [], "entities": [entity(f"vehicle/{vehicle_id}", t_ns, spheres=spheres,
-                                                           texts=[label(p, str(vehicle_id))])]}
-            self._out.json(f"/vehicles/{vehicle_id}/pose", "foxglove.PoseInFrame",
-                           {"timestamp": stamp(t_ns), "frame_id": FRAME_ID, "pose": pose(p)}, t_ns)
-            self._out.json(f"/vehicles/{vehicle_id}/state", "groundstation.vehicle_state",
-                           {"vehicle_id": str(vehicle_id), "position_m": p, "velocity_mps": v,
-                            "setpoint_m": sp}, t_ns)
+            scene = {
+                "deletions": [],
+                "entities": [entity(f"vehicle/{vehicle_id}", t_ns, spheres=spheres, texts=[label(p, str(vehicle_id))])],
+            }
+            self._out.json(
+                f"/vehicles/{vehicle_id}/pose",
+                "foxglove.PoseInFrame",
+                {"timestamp": stamp(t_ns), "frame_id": FRAME_ID, "pose": pose(p)},
+                t_ns,
+            )
+            self._out.json(
+                f"/vehicles/{vehicle_id}/state",
+                "groundstation.vehicle_state",
+                {"vehicle_id": str(vehicle_id), "position_m": p, "velocity_mps": v, "setpoint_m": sp},
+                t_ns,
+            )
             self._out.json("/vehicles/scene", "foxglove.SceneUpdate", scene, t_ns)
             self._dirty = True
 
     def fix(self, vehicle_id: str, t_ns: int, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         """A geodetic (WGS-84) position of a vehicle, as ``foxglove.LocationFix``."""
-        msg = {"timestamp": stamp(t_ns), "frame_id": str(vehicle_id), "latitude": float(lat_deg),
-               "longitude": float(lon_deg), "altitude": float(alt_m),
-               "position_covariance": [0.0] * 9, "position_covariance_type": 0}
+        msg = {
+            "timestamp": stamp(t_ns),
+            "frame_id": str(vehicle_id),
+            "latitude": float(lat_deg),
+            "longitude": float(lon_deg),
+            "altitude": float(alt_m),
+            "position_covariance": [0.0] * 9,
+            "position_covariance_type": 0,
+        }
         with self._lock:
             if self._closed:
                 return
@@ -125,11 +155,25 @@ class FlightRecorder:
         with self._lock:
             if self._closed:
                 return
-            self._out.json("/events", "groundstation.event",
-                           {"kind": kind, "vehicle_id": vehicle_id, "message": str(message), "data": data}, t_ns)
-            self._out.json("/events/log", "foxglove.Log",
-                           {"timestamp": stamp(t_ns), "level": level, "message": f"[{kind}] {message}",
-                            "name": str(vehicle_id or "groundstation"), "file": "", "line": 0}, t_ns)
+            self._out.json(
+                "/events",
+                "groundstation.event",
+                {"kind": kind, "vehicle_id": vehicle_id, "message": str(message), "data": data},
+                t_ns,
+            )
+            self._out.json(
+                "/events/log",
+                "foxglove.Log",
+                {
+                    "timestamp": stamp(t_ns),
+                    "level": level,
+                    "message": f"[{kind}] {message}",
+                    "name": str(vehicle_id or "groundstation"),
+                    "file": "",
+                    "line": 0,
+                },
+                t_ns,
+            )
             self._dirty = True
 
     # -- flushing and closing ---------------------------------------------------------------------
@@ -166,7 +210,7 @@ class FlightRecorder:
             os.fsync(self._file.fileno())
             self._file.close()
 
-    def __enter__(self) -> "FlightRecorder":
+    def __enter__(self) -> FlightRecorder:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -230,12 +274,15 @@ def _track(vehicle_id: str, states: list, fixes: list, start_ns: int) -> Vehicle
     t_ns = np.array([t for t, _ in states], dtype=np.int64)
     fix_t = np.array([t for t, _ in fixes], dtype=np.int64)
     return VehicleTrack(
-        vehicle_id=vehicle_id, t_ns=t_ns, t_s=(t_ns - start_ns) / 1e9,
+        vehicle_id=vehicle_id,
+        t_ns=t_ns,
+        t_s=(t_ns - start_ns) / 1e9,
         position_m=np.array([s["position_m"] for _, s in states], dtype=float).reshape(-1, 3),
         velocity_mps=np.array([s.get("velocity_mps") or nan3 for _, s in states], dtype=float).reshape(-1, 3),
         setpoint_m=np.array([s.get("setpoint_m") or nan3 for _, s in states], dtype=float).reshape(-1, 3),
         fix_t_s=(fix_t - start_ns) / 1e9,
-        fix_lat_lon_alt=np.array([f for _, f in fixes], dtype=float).reshape(-1, 3))
+        fix_lat_lon_alt=np.array([f for _, f in fixes], dtype=float).reshape(-1, 3),
+    )
 
 
 def read_flight(path) -> Flight:
@@ -269,17 +316,28 @@ def read_flight(path) -> Flight:
             fixes.setdefault(parts[1], []).append((t_ns, [m["latitude"], m["longitude"], m["altitude"]]))
         elif topic == "/events":
             m = loads(path, topic, data)
-            events.append(FlightEvent(t_ns, m.get("kind", "info"), m.get("vehicle_id"),
-                                      m.get("message", ""), m.get("data") or {}))
+            events.append(
+                FlightEvent(t_ns, m.get("kind", "info"), m.get("vehicle_id"), m.get("message", ""), m.get("data") or {})
+            )
     if start_ns is None:
         start_ns = first_t
     plan = None
     if "/plan" in plan_docs and "/mission" in plan_docs:
-        plan = plan_from_messages(path, plan_docs["/mission"], plan_docs["/plan"],
-                                   plan_docs.get("/plan/stats", {}), plan_docs.get("/show"))
+        plan = plan_from_messages(
+            path, plan_docs["/mission"], plan_docs["/plan"], plan_docs.get("/plan/stats", {}), plan_docs.get("/show")
+        )
     vehicle_ids = list(dict.fromkeys([*(plan.ids if plan else []), *states, *fixes]))
     vehicles = {v: _track(v, states.get(v, []), fixes.get(v, []), start_ns or 0) for v in vehicle_ids}
-    return Flight(path=str(path), plan=plan, start_ns=start_ns, vehicles=vehicles, mavlink=mavlink,
-                  events=events, message_counts=counts,
-                  recovered=not scan.complete or scan.damage is not None,
-                  bytes_read=scan.bytes_read, bytes_total=scan.bytes_total, damage=scan.damage)
+    return Flight(
+        path=str(path),
+        plan=plan,
+        start_ns=start_ns,
+        vehicles=vehicles,
+        mavlink=mavlink,
+        events=events,
+        message_counts=counts,
+        recovered=not scan.complete or scan.damage is not None,
+        bytes_read=scan.bytes_read,
+        bytes_total=scan.bytes_total,
+        damage=scan.damage,
+    )

@@ -42,6 +42,7 @@ def dumps(obj) -> bytes:
 def library() -> str:
     try:
         from importlib.metadata import version
+
         return f"groundstation {version('groundstation')}"
     except Exception:  # not installed (running from a checkout)
         return "groundstation"
@@ -63,7 +64,8 @@ class McapOut:
             if schema_name is not None:
                 if schema_name not in self._schema_ids:
                     self._schema_ids[schema_name] = self.writer.register_schema(
-                        schema_name, "jsonschema", dumps(SCHEMAS[schema_name]))
+                        schema_name, "jsonschema", dumps(SCHEMAS[schema_name])
+                    )
                 schema_id = self._schema_ids[schema_name]
             self._channel_ids[topic] = self.writer.register_channel(topic, encoding, schema_id, metadata)
         return self._channel_ids[topic]
@@ -84,7 +86,6 @@ class McapOut:
         self._add(self._channel(topic, encoding, None, metadata), int(t_ns), bytes(data))
 
 
-
 class JsonTemplate:
     """A JSON message written once, with the numbers that change from message to message left
     as slots, then filled with ``%`` formatting: the timeline repeats the same entities every
@@ -95,20 +96,22 @@ class JsonTemplate:
     ``TIME`` (as ``t_ns``) a timestamp's ``sec`` and ``nsec`` (``%d``), ``LIST`` raw JSON text
     (``[LIST]``: the items of a list, comma-separated)."""
 
-    NUM = 9.87654321e+299
+    NUM = 9.87654321e299
     TIME = 987654321_987654321
     LIST = "\x00list\x00"
 
     def __init__(self, message: dict):
         text = dumps(message).decode().replace("%", "%%")
         sec, nsec = (f'"{key}":{value}' for key, value in _stamp_of(self.TIME).items())
-        self.text = (text.replace(repr(self.NUM), "%.4f").replace(sec, '"sec":%d').replace(nsec, '"nsec":%d')
-                     .replace(json.dumps(self.LIST), "%s"))
+        self.text = (
+            text.replace(repr(self.NUM), "%.4f")
+            .replace(sec, '"sec":%d')
+            .replace(nsec, '"nsec":%d')
+            .replace(json.dumps(self.LIST), "%s")
+        )
 
-    def __mod__(self, values: tuple) -> str:
+    def __mod__(self, values: object) -> str:  # a tuple of slot values, or one value
         return self.text % values
-
-
 
 
 def _stamp_of(t_ns: int) -> dict:
@@ -146,8 +149,7 @@ class McapScan:
                 raise InputError(f"{self.path}: not an MCAP file (it does not start with the MCAP magic bytes)")
             f.seek(0)
             channels: dict[int, Channel] = {}
-            reader = StreamReader(f, emit_chunks=True, validate_crcs=True,
-                                  record_size_limit=max(self.bytes_total, 1))
+            reader = StreamReader(f, emit_chunks=True, validate_crcs=True, record_size_limit=max(self.bytes_total, 1))
             records = reader.records
             while True:
                 try:
@@ -157,11 +159,14 @@ class McapScan:
                     break
                 except Exception as e:  # truncated or corrupt: anything can fail; stop at the damage
                     if f.tell() >= self.bytes_total or isinstance(e, RecordLengthLimitExceeded):
-                        self.damage = (f"cut off after byte {self.bytes_read} of {self.bytes_total} "
-                                       f"(it ends early, without a footer)")
+                        self.damage = (
+                            f"cut off after byte {self.bytes_read} of {self.bytes_total} "
+                            f"(it ends early, without a footer)"
+                        )
                     else:
-                        self.damage = (f"damaged after byte {self.bytes_read} of {self.bytes_total} "
-                                       f"({type(e).__name__}: {e})")
+                        self.damage = (
+                            f"damaged after byte {self.bytes_read} of {self.bytes_total} ({type(e).__name__}: {e})"
+                        )
                     break
                 self.bytes_read = f.tell()
                 for r in inner:
@@ -179,11 +184,8 @@ class McapScan:
         return "" if self.damage is None else f"; the file is {self.damage}"
 
 
-
 def loads(path, topic: str, data: bytes):
     try:
         return json.loads(data)
     except ValueError as e:
         raise InputError(f"{path}: {topic}: message is not valid JSON ({e})") from None
-
-

@@ -40,8 +40,15 @@ def _obstacle_entity(plan: Plan, t_ns: int) -> dict:
             lo, hi = max(ob.z_min_m, z_lo), min(ob.z_max_m, z_hi)
             centre = [ob.center_m[0], ob.center_m[1], (lo + hi) / 2]
             d = 2 * float(ob.radius_m)
-            cylinders.append({"pose": pose(centre), "size": {"x": d, "y": d, "z": float(hi - lo)},
-                              "bottom_scale": 1.0, "top_scale": 1.0, "color": grey})
+            cylinders.append(
+                {
+                    "pose": pose(centre),
+                    "size": {"x": d, "y": d, "z": float(hi - lo)},
+                    "bottom_scale": 1.0,
+                    "top_scale": 1.0,
+                    "color": grey,
+                }
+            )
     return entity("obstacles", t_ns, spheres=spheres, cylinders=cylinders)
 
 
@@ -53,11 +60,26 @@ def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> str:
     point = JsonTemplate(vec3([JsonTemplate.NUM] * 3))
     for i, tr in enumerate(plan.trajectories):
         p = tr.sample(t)[0]
-        line = {"type": 0, "pose": pose([0, 0, 0]), "thickness": 0.03, "scale_invariant": False,
-                "points": [JsonTemplate.LIST], "color": rgba(i), "colors": [], "indices": []}
+        line = {
+            "type": 0,
+            "pose": pose([0, 0, 0]),
+            "thickness": 0.03,
+            "scale_invariant": False,
+            "points": [JsonTemplate.LIST],
+            "color": rgba(i),
+            "colors": [],
+            "indices": [],
+        }
         ends = [sphere(tr.position_m[0], 0.15, rgba(i)), sphere(tr.position_m[-1], 0.25, rgba(i, 0.5))]
-        path = JsonTemplate(entity(f"path/{tr.vehicle_id}", t_ns, lines=[line], spheres=ends,
-                                   texts=[label(tr.position_m[0], tr.vehicle_id)]))
+        path = JsonTemplate(
+            entity(
+                f"path/{tr.vehicle_id}",
+                t_ns,
+                lines=[line],
+                spheres=ends,
+                texts=[label(tr.position_m[0], tr.vehicle_id)],
+            )
+        )
         texts.append(path % ",".join(point % tuple(q) for q in p.tolist()))
     entities = []
     if plan.mission.obstacles:
@@ -65,10 +87,14 @@ def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> str:
     for f, formation in enumerate(getattr(plan.show, "formations", None) or ()):
         grey = {"r": 0.85, "g": 0.85, "b": 0.85, "a": 0.5}
         centre = formation.points_m.mean(axis=0)
-        entities.append(entity(f"formation/{formation.name}", t_ns,
-                                spheres=[sphere(p, 0.12, grey) for p in formation.points_m],
-                                texts=[label(centre + [0, 0, np.ptp(formation.points_m[:, 2]) / 2],
-                                              f"{f + 1}. {formation.name}", 0.5)]))
+        entities.append(
+            entity(
+                f"formation/{formation.name}",
+                t_ns,
+                spheres=[sphere(p, 0.12, grey) for p in formation.points_m],
+                texts=[label(centre + [0, 0, np.ptp(formation.points_m[:, 2]) / 2], f"{f + 1}. {formation.name}", 0.5)],
+            )
+        )
     texts += [dumps(e).decode() for e in entities]
     return JsonTemplate({"deletions": [], "entities": [JsonTemplate.LIST]}) % ",".join(texts)
 
@@ -86,7 +112,6 @@ def write_plan_topics(out: McapOut, plan: Plan, t_ns: int) -> None:
     out.raw_json("/plan/paths", "foxglove.SceneUpdate", _paths_scene(plan, t_ns), t_ns)
 
 
-
 def _write_plan_timeline(out: McapOut, plan: Plan, rate_hz: float) -> None:
     """``/plan/poses`` and ``/plan/vehicles`` every ``1 / rate_hz`` s, log time = plan time."""
     T = plan.duration_s
@@ -101,9 +126,17 @@ def _write_plan_timeline(out: McapOut, plan: Plan, rate_hz: float) -> None:
     one_pose = JsonTemplate(pose(X))
     scene = JsonTemplate({"deletions": [], "entities": [LIST]})
     dz = 0.5 * R * s + 0.15  # labels above the avoidance ellipsoids
-    entities = [JsonTemplate(entity(f"vehicle/{tr.vehicle_id}", TIME, spheres=[sphere(X, R, rgba(i, 0.6), s)],
-                                  texts=[label(X, tr.vehicle_id, 0.0)]))
-                for i, tr in enumerate(plan.trajectories)]
+    entities = [
+        JsonTemplate(
+            entity(
+                f"vehicle/{tr.vehicle_id}",
+                TIME,
+                spheres=[sphere(X, R, rgba(i, 0.6), s)],
+                texts=[label(X, tr.vehicle_id, 0.0)],
+            )
+        )
+        for i, tr in enumerate(plan.trajectories)
+    ]
     for k, tk in enumerate(t):
         t_ns = int(round(tk * 1e9))
         sec, nsec = divmod(t_ns, 1_000_000_000)
@@ -118,15 +151,27 @@ def _write_plan_timeline(out: McapOut, plan: Plan, rate_hz: float) -> None:
 def _write_formation_events(out: McapOut, plan: Plan) -> None:
     """A show's ``/plan/formations`` and ``/plan/log`` (foxglove.Log) at each formation's
     arrival and departure, log time = plan time: the formations on Foxglove's timeline."""
-    for f, span in enumerate(plan.formations or ()):
+    formations = plan.formations or []
+    for f, span in enumerate(formations):
         for event, t_s in (("arrive", span.arrive_s), ("leave", span.leave_s)):
             t_ns = int(round(t_s * 1e9))
-            out.json("/plan/formations", "groundstation.formation",
-                     {"event": event, "index": f, **span.to_json()}, t_ns)
+            out.json(
+                "/plan/formations", "groundstation.formation", {"event": event, "index": f, **span.to_json()}, t_ns
+            )
             verb = "arrive at" if event == "arrive" else "leave"
-            out.json("/plan/log", "foxglove.Log",
-                     {"timestamp": stamp(t_ns), "level": 2, "name": "plan", "file": "", "line": 0,
-                      "message": f"{verb} formation {f + 1} of {len(plan.formations)}: {span.name}"}, t_ns)
+            out.json(
+                "/plan/log",
+                "foxglove.Log",
+                {
+                    "timestamp": stamp(t_ns),
+                    "level": 2,
+                    "name": "plan",
+                    "file": "",
+                    "line": 0,
+                    "message": f"{verb} formation {f + 1} of {len(formations)}: {span.name}",
+                },
+                t_ns,
+            )
 
 
 def write_plan_mcap(path, plan: Plan, rate_hz: float = 10.0) -> None:
@@ -147,8 +192,6 @@ def write_plan_mcap(path, plan: Plan, rate_hz: float = 10.0) -> None:
     except OSError as e:
         tmp.unlink(missing_ok=True)
         raise InputError(f"{path}: cannot write the plan file: {e.strerror or e}") from None
-
-
 
 
 def plan_from_messages(path, mission_doc, plan_doc, stats, show_doc=None) -> Plan:
@@ -176,12 +219,22 @@ def plan_from_messages(path, mission_doc, plan_doc, stats, show_doc=None) -> Pla
             raise InputError(f"{path}: /show: {e}") from None
     if plan_doc.get("formations") is not None:
         try:
-            formations = [FormationSpan(str(f["name"]), float(f["arrive_s"]), float(f["leave_s"]),
-                                        tuple(int(i) for i in f["assignment"])) for f in plan_doc["formations"]]
+            formations = [
+                FormationSpan(
+                    str(f["name"]), float(f["arrive_s"]), float(f["leave_s"]), tuple(int(i) for i in f["assignment"])
+                )
+                for f in plan_doc["formations"]
+            ]
         except (KeyError, TypeError, ValueError) as e:
             raise InputError(f"{path}: /plan: bad formations ({type(e).__name__}: {e})") from None
-    return Plan(mission, trajectories, stats if isinstance(stats, dict) else {},
-                None if assignment is None else [int(i) for i in assignment], show=show, formations=formations)
+    return Plan(
+        mission,
+        trajectories,
+        stats if isinstance(stats, dict) else {},
+        None if assignment is None else [int(i) for i in assignment],
+        show=show,
+        formations=formations,
+    )
 
 
 def read_plan_mcap(path) -> Plan:
@@ -201,7 +254,4 @@ def read_plan_mcap(path) -> Plan:
     for topic in ("/plan", "/mission"):
         if topic not in found:
             raise InputError(f"{path}: no {topic} message: not a groundstation plan file{scan.where()}")
-    return plan_from_messages(path, found["/mission"], found["/plan"], found.get("/plan/stats", {}),
-                               found.get("/show"))
-
-
+    return plan_from_messages(path, found["/mission"], found["/plan"], found.get("/plan/stats", {}), found.get("/show"))

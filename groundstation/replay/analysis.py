@@ -1,29 +1,23 @@
-"""``gs replay``: what a recorded flight did, measured against the plan it flew.
+"""What a recorded flight did, measured against the plan it flew.
 
 ``analyse_flight(flight)`` compares every recorded vehicle position with the plan sampled exactly
 (``Trajectory.sample``) at the same plan time: plan time 0 is the synchronised start the flight
 recorded (the ``start`` event's ``t0_ns``). Per vehicle: RMS and max tracking error over the plan
-``[0, T]`` (up to the abort, if the flight was aborted; every LOCAL_POSITION_NED received, from
-the raw frames, see ``flown_tracks``), the final goal error (the last position at or before ``T + settle_s``, the moment the
-ground station measured it too), the closest approach flown to any other vehicle and to whom
-(in the mission's metric ``||(dx, dy, dz / s)||``, on tracks interpolated to a common time grid),
-next to what the plan itself implies; the aborts and their reasons; how much of a truncated file
-was recovered.
-
-``plot_flight`` draws planned vs flown (matplotlib, Agg); ``resend`` re-sends the recorded rx
-frames of every vehicle in real time (times ``speed``) to a MAVLink URL, like a tlog replay, so
-QGroundControl or MAVProxy can watch.
+``[0, T]`` (up to the abort, if the flight was aborted; every LOCAL_POSITION_NED received, from the
+raw frames, see ``flown_tracks``), the final goal error (the last position at or before ``T +
+settle_s``, the moment the ground station measured it too), the closest approach flown to any other
+vehicle and to whom (in the mission's metric ``||(dx, dy, dz / s)||``, on tracks interpolated to a
+common time grid), next to what the plan itself implies; the aborts and their reasons; how much of
+a truncated file was recovered.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from groundstation.errors import InputError
 from groundstation.recording import Flight, read_flight
 
 #: Interpolation grid for the flown closest approach (Hz).
@@ -68,13 +62,13 @@ class FormationReplay:
     @property
     def worst(self) -> HoldError | None:
         known = [v for v in self.vehicles if v.max_error_m is not None]
-        return max(known, key=lambda v: v.max_error_m) if known else None
+        return max(known, key=lambda v: v.max_error_m or 0.0) if known else None
 
     def rms_error_m(self) -> float | None:
-        known = [v for v in self.vehicles if v.rms_error_m is not None]
+        known = [(v.rms_error_m, v.samples) for v in self.vehicles if v.rms_error_m is not None]
         if not known:
             return None
-        return math.sqrt(sum(v.rms_error_m ** 2 * v.samples for v in known) / sum(v.samples for v in known))
+        return math.sqrt(sum(rms**2 * samples for rms, samples in known) / sum(samples for _, samples in known))
 
 
 @dataclass
@@ -110,32 +104,59 @@ class ReplayReport:
             return None if x is None or not math.isfinite(x) else round(float(x), 4)
 
         return {
-            "path": self.path, "mission": self.mission, "radius_m": self.radius_m,
-            "duration_s": self.duration_s, "started": self.started,
-            "recovered": self.recovered, "bytes_read": self.bytes_read, "bytes_total": self.bytes_total,
-            "damage": self.damage, "message_count": self.message_count, "events": self.events,
+            "path": self.path,
+            "mission": self.mission,
+            "radius_m": self.radius_m,
+            "duration_s": self.duration_s,
+            "started": self.started,
+            "recovered": self.recovered,
+            "bytes_read": self.bytes_read,
+            "bytes_total": self.bytes_total,
+            "damage": self.damage,
+            "message_count": self.message_count,
+            "events": self.events,
             "closest_approach_m": num(self.closest_approach_m),
             "closest_pair": list(self.closest_pair) if self.closest_pair else None,
             "planned_closest_approach_m": num(self.planned_closest_approach_m),
             "aborts": [{"t_s": num(a.t_s), "vehicle_id": a.vehicle_id, "reason": a.reason} for a in self.aborts],
-            "vehicles": [{
-                "id": v.id, "samples": v.samples,
-                "rms_tracking_error_m": num(v.rms_tracking_error_m),
-                "max_tracking_error_m": num(v.max_tracking_error_m),
-                "goal_error_m": num(v.goal_error_m),
-                "closest_approach_m": num(v.closest_approach_m), "closest_to": v.closest_to,
-                "planned_closest_approach_m": num(v.planned_closest_approach_m),
-                "planned_closest_to": v.planned_closest_to,
-                "rx_frames": v.rx_frames, "tx_frames": v.tx_frames} for v in self.vehicles],
+            "vehicles": [
+                {
+                    "id": v.id,
+                    "samples": v.samples,
+                    "rms_tracking_error_m": num(v.rms_tracking_error_m),
+                    "max_tracking_error_m": num(v.max_tracking_error_m),
+                    "goal_error_m": num(v.goal_error_m),
+                    "closest_approach_m": num(v.closest_approach_m),
+                    "closest_to": v.closest_to,
+                    "planned_closest_approach_m": num(v.planned_closest_approach_m),
+                    "planned_closest_to": v.planned_closest_to,
+                    "rx_frames": v.rx_frames,
+                    "tx_frames": v.tx_frames,
+                }
+                for v in self.vehicles
+            ],
             "notes": self.notes,
-            "formations": [{
-                "name": f.name, "arrive_s": f.arrive_s, "leave_s": f.leave_s,
-                "rms_error_m": num(f.rms_error_m()),
-                "max_error_m": num(f.worst.max_error_m) if f.worst else None,
-                "worst": f.worst.id if f.worst else None,
-                "vehicles": [{"id": v.id, "point_m": v.point_m, "samples": v.samples,
-                              "rms_error_m": num(v.rms_error_m), "max_error_m": num(v.max_error_m)}
-                             for v in f.vehicles]} for f in self.formations],
+            "formations": [
+                {
+                    "name": f.name,
+                    "arrive_s": f.arrive_s,
+                    "leave_s": f.leave_s,
+                    "rms_error_m": num(f.rms_error_m()),
+                    "max_error_m": num(f.worst.max_error_m) if f.worst else None,
+                    "worst": f.worst.id if f.worst else None,
+                    "vehicles": [
+                        {
+                            "id": v.id,
+                            "point_m": v.point_m,
+                            "samples": v.samples,
+                            "rms_error_m": num(v.rms_error_m),
+                            "max_error_m": num(v.max_error_m),
+                        }
+                        for v in f.vehicles
+                    ],
+                }
+                for f in self.formations
+            ],
         }
 
     def format(self) -> str:
@@ -144,21 +165,29 @@ class ReplayReport:
 
         lines = [f"flight {self.path}: mission {self.mission}, {self.message_count} messages"]
         if self.recovered:
-            lines.append(f"  recovered a truncated recording: {self.bytes_read} of {self.bytes_total} bytes "
-                         f"intact ({100.0 * self.bytes_read / max(self.bytes_total, 1):.1f} %)"
-                         + (f"; {self.damage}" if self.damage else ""))
+            lines.append(
+                f"  recovered a truncated recording: {self.bytes_read} of {self.bytes_total} bytes "
+                f"intact ({100.0 * self.bytes_read / max(self.bytes_total, 1):.1f} %)"
+                + (f"; {self.damage}" if self.damage else "")
+            )
         if not self.started:
             lines.append("  the plan was never started (no synchronised start recorded)")
-        lines.append(f"  {'vehicle':<10} {'rms track m':>11} {'max track m':>11} {'goal err m':>10} "
-                     f"{'closest m':>9} {'to':<8} {'planned m':>9} {'rx':>7} {'tx':>7}")
+        lines.append(
+            f"  {'vehicle':<10} {'rms track m':>11} {'max track m':>11} {'goal err m':>10} "
+            f"{'closest m':>9} {'to':<8} {'planned m':>9} {'rx':>7} {'tx':>7}"
+        )
         for v in self.vehicles:
-            lines.append(f"  {v.id:<10} {f(v.rms_tracking_error_m):>11} {f(v.max_tracking_error_m):>11} "
-                         f"{f(v.goal_error_m):>10} {f(v.closest_approach_m):>9} {v.closest_to or '-':<8} "
-                         f"{f(v.planned_closest_approach_m):>9} {v.rx_frames:>7} {v.tx_frames:>7}")
+            lines.append(
+                f"  {v.id:<10} {f(v.rms_tracking_error_m):>11} {f(v.max_tracking_error_m):>11} "
+                f"{f(v.goal_error_m):>10} {f(v.closest_approach_m):>9} {v.closest_to or '-':<8} "
+                f"{f(v.planned_closest_approach_m):>9} {v.rx_frames:>7} {v.tx_frames:>7}"
+            )
         if self.closest_pair:
-            lines.append(f"  closest approach flown {f(self.closest_approach_m)} m "
-                         f"({self.closest_pair[0]}-{self.closest_pair[1]}), planned "
-                         f"{f(self.planned_closest_approach_m)} m, R = {self.radius_m} m")
+            lines.append(
+                f"  closest approach flown {f(self.closest_approach_m)} m "
+                f"({self.closest_pair[0]}-{self.closest_pair[1]}), planned "
+                f"{f(self.planned_closest_approach_m)} m, R = {self.radius_m} m"
+            )
         if self.formations:
             lines += _format_formations(self.formations, f)
         for a in self.aborts:
@@ -172,12 +201,13 @@ class ReplayReport:
 def _format_formations(formations: list[FormationReplay], f) -> list[str]:
     """Per formation the hold error (rms, max, who), then each vehicle's max error per formation
     (up to eight formations side by side)."""
-    lines = [f"  {'formation':<16} {'arrive s':>8} {'leave s':>8} {'rms at point m':>14} "
-             f"{'max m':>7}  worst"]
+    lines = [f"  {'formation':<16} {'arrive s':>8} {'leave s':>8} {'rms at point m':>14} {'max m':>7}  worst"]
     for fr in formations:
         w = fr.worst
-        lines.append(f"  {fr.name[:16]:<16} {fr.arrive_s:8.2f} {fr.leave_s:8.2f} {f(fr.rms_error_m()):>14} "
-                     f"{f(w.max_error_m) if w else '-':>7}  {w.id if w else '-'}")
+        lines.append(
+            f"  {fr.name[:16]:<16} {fr.arrive_s:8.2f} {fr.leave_s:8.2f} {f(fr.rms_error_m()):>14} "
+            f"{f(w.max_error_m) if w else '-':>7}  {w.id if w else '-'}"
+        )
     shown = formations[:8]
     lines.append("  max error at the formation point while holding it (m):")
     lines.append(f"  {'vehicle':<10} " + " ".join(f"{fr.name[:9]:>9}" for fr in shown))
@@ -228,7 +258,7 @@ def _closest(tracks: np.ndarray, ids: list[str], vscale: float):
     """Per vehicle closest approach over time: tracks (N, n, 3) with NaN where unknown."""
     n_veh = tracks.shape[0]
     best = np.full(n_veh, np.inf)
-    to = [None] * n_veh
+    to: list[str | None] = [None] * n_veh
     for i in range(n_veh):
         for j in range(i + 1, n_veh):
             d = _metric(tracks[i] - tracks[j], vscale)
@@ -261,10 +291,9 @@ def flown_tracks(flight: Flight) -> dict[str, Track]:
     mission has an ``origin``. Vehicles without raw frames (``--backend mavsdk``) use the decoded
     positions the recorder wrote (``/vehicles/<id>/state``, decimated).
     """
-    from groundstation.wire import mavlink2
-
-    from groundstation.mavlink.fleet import GeoPoint
     from groundstation.mavlink.setpoints import FrameTransform
+    from groundstation.mavlink.telemetry import GeoPoint
+    from groundstation.wire import mavlink2
 
     plan = flight.plan
     mission_origin = getattr(plan.mission, "origin", None) if plan is not None else None
@@ -272,9 +301,11 @@ def flown_tracks(flight: Flight) -> dict[str, Track]:
     out: dict[str, Track] = {}
     for vid in ids:
         rx = flight.mavlink.get(vid, {}).get("rx", [])
-        origins = sorted((e.t_ns, GeoPoint(e.data["lat_deg"], e.data["lon_deg"], e.data["alt_m"]))
-                         for e in flight.events if e.vehicle_id == vid and "lat_deg" in e.data
-                         and "EKF origin" in e.message)
+        origins = sorted(
+            (e.t_ns, GeoPoint(e.data["lat_deg"], e.data["lon_deg"], e.data["alt_m"]))
+            for e in flight.events
+            if e.vehicle_id == vid and "lat_deg" in e.data and "EKF origin" in e.message
+        )
         t_list, p_list = [], []
         if rx:
             parser = mavlink2.MAVLink(None)
@@ -287,8 +318,8 @@ def flown_tracks(flight: Flight) -> dict[str, Track]:
                     while k < len(origins) and origins[k][0] <= t_ns:
                         tf = FrameTransform.between(mission_origin, origins[k][1])
                         k += 1
-                    if tf is None:
-                        continue
+                if tf is None:
+                    continue  # no EKF origin recorded yet: the frame cannot be placed
                 try:
                     msgs = parser.parse_buffer(frame) or []
                 except mavlink2.MAVError:
@@ -312,8 +343,11 @@ def analyse_flight(flight: Flight) -> ReplayReport:
     start = next((e for e in flight.events if e.kind == "start" and "t0_ns" in e.data), None)
     t0_ns = int(start.data["t0_ns"]) if start is not None else None
     settle_s = float(start.data.get("settle_s", 1.0)) if start is not None else 1.0
-    aborts = [Abort(None if t0_ns is None or e.t_ns < t0_ns else (e.t_ns - t0_ns) / 1e9, e.vehicle_id, e.message)
-              for e in flight.events if e.kind == "abort"]
+    aborts = [
+        Abort(None if t0_ns is None or e.t_ns < t0_ns else (e.t_ns - t0_ns) / 1e9, e.vehicle_id, e.message)
+        for e in flight.events
+        if e.kind == "abort"
+    ]
     # one abort per reason: the flight thread repeats the I/O thread's record of it
     seen, unique = set(), []
     for a in aborts:
@@ -327,7 +361,7 @@ def analyse_flight(flight: Flight) -> ReplayReport:
     if plan is None:
         notes.append("the recording holds no plan: tracking errors cannot be computed")
     vscale = float(plan.mission.vertical_scale) if plan is not None else 1.0
-    T = plan.duration_s if plan is not None else None
+    T = plan.duration_s if plan is not None else 0.0  # read only where there is a plan
     vehicles: list[VehicleReplay] = []
     grid = None
     if plan is not None and t0_ns is not None:
@@ -384,140 +418,27 @@ def analyse_flight(flight: Flight) -> ReplayReport:
     if plan is not None and plan.formations is not None and t0_ns is not None:
         formations = formation_errors(plan, tracks, t0_ns, t_stop)
     return ReplayReport(
-        path=flight.path, mission=getattr(plan.mission, "name", "") if plan else "",
-        radius_m=float(plan.mission.radius_m) if plan else None, duration_s=T,
-        started=t0_ns is not None, recovered=flight.recovered, bytes_read=flight.bytes_read,
-        bytes_total=flight.bytes_total, damage=flight.damage, message_count=flight.message_count,
-        vehicles=vehicles, aborts=aborts, events=len(flight.events), closest_approach_m=closest_m,
-        closest_pair=pair, planned_closest_approach_m=planned_m, notes=notes, formations=formations)
+        path=flight.path,
+        mission=getattr(plan.mission, "name", "") if plan else "",
+        radius_m=float(plan.mission.radius_m) if plan else None,
+        duration_s=T,
+        started=t0_ns is not None,
+        recovered=flight.recovered,
+        bytes_read=flight.bytes_read,
+        bytes_total=flight.bytes_total,
+        damage=flight.damage,
+        message_count=flight.message_count,
+        vehicles=vehicles,
+        aborts=aborts,
+        events=len(flight.events),
+        closest_approach_m=closest_m,
+        closest_pair=pair,
+        planned_closest_approach_m=planned_m,
+        notes=notes,
+        formations=formations,
+    )
 
 
 def replay_file(path) -> tuple[Flight, ReplayReport]:
     flight = read_flight(path)
     return flight, analyse_flight(flight)
-
-
-# =============================================================================================
-# Plot
-# =============================================================================================
-
-def plot_flight(flight: Flight, report: ReplayReport, path) -> None:
-    """Planned (dashed) vs flown (solid): top view, altitude and tracking error over plan time."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    plan = flight.plan
-    if plan is None:
-        raise InputError(f"{flight.path}: no plan in the recording: nothing to plot against")
-    start = next((e for e in flight.events if e.kind == "start" and "t0_ns" in e.data), None)
-    t0_ns = int(start.data["t0_ns"]) if start else flight.start_ns or 0
-    n = len(plan.ids)
-    cmap = matplotlib.colormaps["tab10" if n <= 10 else "turbo"]
-    colors = [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
-    tracks = flown_tracks(flight)
-    fig = Figure(figsize=(15, 5), layout="constrained")
-    ax_xy, ax_z, ax_e = fig.subplots(1, 3)
-    T = plan.duration_s
-    t_fine = np.linspace(0, T, plan.trajectories[0].num_steps * 5 + 1)
-    for i, (vid, tr) in enumerate(zip(plan.ids, plan.trajectories)):
-        c = colors[i]
-        p = tr.sample(t_fine)[0]
-        ax_xy.plot(p[:, 0], p[:, 1], "--", color=c, linewidth=1)
-        ax_z.plot(t_fine, p[:, 2], "--", color=c, linewidth=1)
-        track = tracks.get(vid)
-        if track is None or not track.t_ns.size:
-            continue
-        tp = (track.t_ns - t0_ns) / 1e9
-        ax_xy.plot(track.position_m[:, 0], track.position_m[:, 1], "-", color=c, linewidth=1.4,
-                   label=vid if n <= 10 else None)
-        ax_z.plot(tp, track.position_m[:, 2], "-", color=c, linewidth=1.4)
-        inside = (tp >= 0) & (tp <= T)
-        if inside.any():
-            err = np.linalg.norm(track.position_m[inside] - tr.sample(tp[inside])[0], axis=1)
-            ax_e.plot(tp[inside], err, "-", color=c, linewidth=1.2)
-    ax_xy.set(title="top view: planned (dashed) vs flown", xlabel="x east (m)", ylabel="y north (m)")
-    ax_xy.set_aspect("equal", adjustable="datalim")
-    if n <= 10:
-        ax_xy.legend(fontsize=8)
-    ax_z.set(title="altitude", xlabel="plan time (s)", ylabel="z up (m)")
-    ax_e.set(title="tracking error vs plan", xlabel="plan time (s)", ylabel="m")
-    for f, span in enumerate(plan.formations or []):  # a show: its holds, named
-        for ax in (ax_z, ax_e):
-            ax.axvspan(span.arrive_s, max(span.leave_s, span.arrive_s + 0.05), color="0.5", alpha=0.12,
-                       linewidth=0)
-        ax_z.text((span.arrive_s + span.leave_s) / 2, 1.0, f"{f + 1}. {span.name}", fontsize=8, ha="center",
-                  va="bottom", color="0.3", transform=ax_z.get_xaxis_transform())
-    for a in report.aborts:
-        if a.t_s is not None:
-            for ax in (ax_z, ax_e):
-                ax.axvline(a.t_s, color="#c0392b", linestyle=":", linewidth=1.2)
-    fig.suptitle(f"{report.mission}: flown vs planned" + (" (ABORTED)" if report.aborts else ""))
-    fig.savefig(path, dpi=110)
-
-
-# =============================================================================================
-# Re-sending
-# =============================================================================================
-
-def resend(flight: Flight, url: str, speed: float = 1.0, progress=None) -> int:
-    """Re-send every recorded rx frame (all vehicles, in recorded order) to ``url`` in real time
-    divided by ``speed``. Returns how many frames were sent."""
-    from groundstation.mavlink.link import Link
-
-    if speed <= 0:
-        raise InputError(f"--speed must be > 0, got {speed}")
-    frames = sorted((t, data) for per in flight.mavlink.values() for t, data in per.get("rx", []))
-    if not frames:
-        return 0
-    try:
-        link = Link(url)
-    except ConnectionError as e:
-        raise InputError(f"--to {url}: {e}") from None
-    if link.endpoint.scheme == "udpin":
-        link.close()
-        raise InputError(f"--to {url}: replay sends, so use udpout:HOST:PORT or tcp:HOST:PORT")
-    sent = 0
-    t_first = frames[0][0]
-    wall0 = time.monotonic()
-    last_report = wall0
-    try:
-        for t_ns, data in frames:
-            due = wall0 + (t_ns - t_first) / 1e9 / speed
-            delay = due - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            if link.send_bytes(data):
-                sent += 1
-            link.read()  # drain whatever the viewer sends back
-            if progress is not None and time.monotonic() - last_report > 2.0:
-                last_report = time.monotonic()
-                progress(f"replayed {sent}/{len(frames)} frames ({(t_ns - t_first) / 1e9:.1f} s)")
-    finally:
-        link.close()
-    return sent
-
-
-def replay_command(flight_file: str, as_json: bool = False, plot_file: str | None = None,
-                   to_url: str | None = None, speed: float = 1.0) -> int:
-    """``gs replay``: summary on stdout (text or JSON), optional plot and re-send. Exit 0."""
-    import json
-    import sys
-
-    flight, report = replay_file(flight_file)
-    if flight.recovered:
-        print(f"[gs] {flight_file}: recovered {flight.bytes_read} of {flight.bytes_total} bytes "
-              f"({flight.message_count} messages)" + (f": {flight.damage}" if flight.damage else ""),
-              file=sys.stderr)
-    if plot_file:
-        try:
-            plot_flight(flight, report, plot_file)
-        except OSError as e:
-            raise InputError(f"{plot_file}: cannot write: {e.strerror or e}") from None
-        print(f"[gs] wrote {plot_file}", file=sys.stderr)
-    print(json.dumps(report.to_json(), indent=2) if as_json else report.format(), flush=True)
-    if to_url:
-        n = resend(flight, to_url, speed, progress=lambda s: print(f"[gs] {s}", file=sys.stderr, flush=True))
-        print(f"[gs] re-sent {n} frames to {to_url}", file=sys.stderr)
-    return 0

@@ -22,12 +22,16 @@ MISSIONS = sorted(p for p in (REPO / "missions").glob("*.yaml") if not p.name.st
 # Round trip through the plan file's mission dict
 # ---------------------------------------------------------------------------------------------
 
+
 def test_round_trip_keeps_every_field(tmp_path):
     text = variant("assign_goals: false", "assign_goals: true")
     text = variant("  vertical_scale: 1.0", "  vertical_scale: 1.5", text)
-    text = variant("  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}",
-                   "  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}\n"
-                   "  - cylinder: {center_m: [-3, 3], radius_m: 0.4}", text)
+    text = variant(
+        "  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}",
+        "  - cylinder: {center_m: [3, 3], radius_m: 0.5, z_min_m: 0, z_max_m: 3}\n"
+        "  - cylinder: {center_m: [-3, 3], radius_m: 0.4}",
+        text,
+    )
     m = load_mission(write(tmp_path, text))
     assert m.assign_goals and m.vertical_scale == 1.5 and m.obstacles[2].z_max_m == math.inf
     d = mission_to_dict(m)
@@ -37,10 +41,14 @@ def test_round_trip_keeps_every_field(tmp_path):
 
 
 def test_round_trip_of_an_unbounded_mission():
-    m = mission_from_dict({"name": "open", "duration_s": 3.0, "avoidance": {"radius_m": 0.5},
-                           "vehicles": [{"id": "a", "start_m": [0, 0, 0], "goal_m": [1, 2, 3]}]})
+    m = mission_from_dict(
+        {
+            "name": "open",
+            "duration_s": 3.0,
+            "avoidance": {"radius_m": 0.5},
+            "vehicles": [{"id": "a", "start_m": [0, 0, 0], "goal_m": [1, 2, 3]}],
+        }
+    )
     back = mission_from_dict(mission_to_dict(m))
     assert_same_mission(back, m)
     assert not back.limits.has_workspace
-
-

@@ -72,14 +72,23 @@ BAD_CASES = [
     # unknown keys, at every level, with a suggestion when misspelt
     ("duration_s: 8.0", "durration_s: 8.0", "durration_s", "durration_s", "did you mean 'duration_s'"),
     ("step_s: 0.1", "step_s: 0.1\ncolour: red", "colour", "colour", "allowed keys: name, duration_s"),
-    ("  vertical_scale: 1.0", "  vertical_scal: 1.0", "avoidance.vertical_scal", "vertical_scal",
-     "did you mean 'vertical_scale'"),
+    (
+        "  vertical_scale: 1.0",
+        "  vertical_scal: 1.0",
+        "avoidance.vertical_scal",
+        "vertical_scal",
+        "did you mean 'vertical_scale'",
+    ),
     ("  jerk_max_mps3: 40.0", "  jerk_max: 40.0", "limits.jerk_max", "jerk_max", "jerk_max_mps3"),
-    ("{center_m: [0, 3, 2], radius_m: 0.8}", "{centre_m: [0, 3, 2], radius_m: 0.8}",
-     "obstacles[0].sphere.centre_m", "sphere:", "did you mean 'center_m'"),
+    (
+        "{center_m: [0, 3, 2], radius_m: 0.8}",
+        "{centre_m: [0, 3, 2], radius_m: 0.8}",
+        "obstacles[0].sphere.centre_m",
+        "sphere:",
+        "did you mean 'center_m'",
+    ),
     ("alt_m: 488.0}", "altitude_m: 488.0}", "origin.altitude_m", "origin:", "alt_m"),
-    ("    goal_m: [0, -2, 2.5]", "    gaol_m: [0, -2, 2.5]", "vehicles[1].gaol_m", "gaol_m",
-     "did you mean 'goal_m'"),
+    ("    goal_m: [0, -2, 2.5]", "    gaol_m: [0, -2, 2.5]", "vehicles[1].gaol_m", "gaol_m", "did you mean 'goal_m'"),
     # missing required keys: the line is that of the enclosing mapping
     ("name: base\n", "", "name", "duration_s: 8.0", "required key is missing"),
     ("  radius_m: 0.5\n", "", "avoidance.radius_m", "avoidance:", "required key is missing"),
@@ -91,94 +100,191 @@ BAD_CASES = [
     ("name: base", 'name: "  "', "name", "name:", "must not be empty"),
     ("  radius_m: 0.5", "  radius_m: big", "avoidance.radius_m", "radius_m: big", "expected a number"),
     ("  radius_m: 0.5", "  radius_m: 1e3", "avoidance.radius_m", "radius_m: 1e3", "1.0e+3"),
-    ("    start_m: [-3, 0, 1.5]", "    start_m: [-3, no, 1.5]", "vehicles[0].start_m[1]", "start_m",
-     "got a boolean"),
+    ("    start_m: [-3, 0, 1.5]", "    start_m: [-3, no, 1.5]", "vehicles[0].start_m[1]", "start_m", "got a boolean"),
     ("    start_m: [-3, 0, 1.5]", "    start_m: 3", "vehicles[0].start_m", "start_m", "expected 3 numbers"),
-    ("    goal_m: [0, -2, 2.5]", "    goal_m: [0, -2]", "vehicles[1].goal_m", "goal_m: [0, -2]",
-     "expected 3 numbers, got 2"),
+    (
+        "    goal_m: [0, -2, 2.5]",
+        "    goal_m: [0, -2]",
+        "vehicles[1].goal_m",
+        "goal_m: [0, -2]",
+        "expected 3 numbers, got 2",
+    ),
     ("assign_goals: false", "assign_goals: 1", "assign_goals", "assign_goals", "expected true or false"),
-    ("    connection: udpin:127.0.0.1:14540", '    connection: ""', "vehicles[0].connection", "connection",
-     "must not be empty"),
-    ("    connection: udpin:127.0.0.1:14540", "    connection: 14540", "vehicles[0].connection",
-     "connection", "expected a string"),
-    ("avoidance:\n  radius_m: 0.5\n  vertical_scale: 1.0", "avoidance: 0.5", "avoidance", "avoidance:",
-     "expected a mapping"),
+    (
+        "    connection: udpin:127.0.0.1:14540",
+        '    connection: ""',
+        "vehicles[0].connection",
+        "connection",
+        "must not be empty",
+    ),
+    (
+        "    connection: udpin:127.0.0.1:14540",
+        "    connection: 14540",
+        "vehicles[0].connection",
+        "connection",
+        "expected a string",
+    ),
+    (
+        "avoidance:\n  radius_m: 0.5\n  vertical_scale: 1.0",
+        "avoidance: 0.5",
+        "avoidance",
+        "avoidance:",
+        "expected a mapping",
+    ),
     # ids
     ("  - id: uav2", "  - id: uav1", "vehicles[1].id", ("- id: uav1", 2), "vehicles[0] and vehicles[1]"),
     ("  - id: uav2", '  - id: ""', "vehicles[1].id", 'id: ""', "must not be empty"),
     ("  - id: uav2", "  - id: 2", "vehicles[1].id", "id: 2", "expected a string"),
     # NaN / inf anywhere
-    ("    start_m: [-3, 0, 1.5]", "    start_m: [.nan, 0, 1.5]", "vehicles[0].start_m[0]", "start_m",
-     "must be finite"),
+    ("    start_m: [-3, 0, 1.5]", "    start_m: [.nan, 0, 1.5]", "vehicles[0].start_m[0]", "start_m", "must be finite"),
     ("duration_s: 8.0", "duration_s: .inf", "duration_s", "duration_s", "must be finite"),
-    ("  velocity_max_mps: 3.0", "  velocity_max_mps: .inf", "limits.velocity_max_mps", "velocity_max",
-     "must be finite"),
+    (
+        "  velocity_max_mps: 3.0",
+        "  velocity_max_mps: .inf",
+        "limits.velocity_max_mps",
+        "velocity_max",
+        "must be finite",
+    ),
     ("alt_m: 488.0}", "alt_m: .nan}", "origin.alt_m", "origin:", "must be finite"),
     ("z_max_m: 3}", "z_max_m: -.inf}", "obstacles[1].cylinder.z_max_m", "cylinder:", "must be finite"),
     # positive durations, steps, radii; vertical scale; K
     ("duration_s: 8.0", "duration_s: 0", "duration_s", "duration_s", "must be > 0"),
     ("step_s: 0.1", "step_s: -0.1", "step_s", "step_s", "must be > 0"),
     ("  radius_m: 0.5", "  radius_m: 0.0", "avoidance.radius_m", "radius_m: 0.0", "must be > 0"),
-    ("  vertical_scale: 1.0", "  vertical_scale: 0.5", "avoidance.vertical_scale", "vertical_scale",
-     "must be >= 1"),
+    ("  vertical_scale: 1.0", "  vertical_scale: 0.5", "avoidance.vertical_scale", "vertical_scale", "must be >= 1"),
     ("duration_s: 8.0", "duration_s: 8.05", "duration_s", "duration_s", "would not be whole"),
     ("duration_s: 8.0", "duration_s: 0.2", "duration_s", "duration_s", "at least 3"),
     # limits
-    ("  velocity_max_mps: 3.0", "  velocity_max_mps: -3.0", "limits.velocity_max_mps", "velocity_max",
-     "must be > 0"),
-    ("  acceleration_max_mps2: [5, 5, 4]", "  acceleration_max_mps2: [5, 0, 4]",
-     "limits.acceleration_max_mps2[1]", "acceleration_max", "must be > 0"),
-    ("  acceleration_max_mps2: [5, 5, 4]", "  acceleration_max_mps2: [5, 5]",
-     "limits.acceleration_max_mps2", "acceleration_max", "expected 3 numbers, got 2"),
-    ("  jerk_max_mps3: 40.0", "  jerk_max_mps3: fast", "limits.jerk_max_mps3", "jerk_max",
-     "expected a number or [x, y, z]"),
-    ("  position_max_m: [5, 5, 4]", "  position_max_m: [5, 5, 0.3]", "limits.position_max_m",
-     "position_max_m", "on z"),
-    ("  position_min_m: [-5, -5, 0.3]", "  position_min_m: [-5, -5]", "limits.position_min_m",
-     "position_min_m", "expected 3 numbers, got 2"),
+    ("  velocity_max_mps: 3.0", "  velocity_max_mps: -3.0", "limits.velocity_max_mps", "velocity_max", "must be > 0"),
+    (
+        "  acceleration_max_mps2: [5, 5, 4]",
+        "  acceleration_max_mps2: [5, 0, 4]",
+        "limits.acceleration_max_mps2[1]",
+        "acceleration_max",
+        "must be > 0",
+    ),
+    (
+        "  acceleration_max_mps2: [5, 5, 4]",
+        "  acceleration_max_mps2: [5, 5]",
+        "limits.acceleration_max_mps2",
+        "acceleration_max",
+        "expected 3 numbers, got 2",
+    ),
+    (
+        "  jerk_max_mps3: 40.0",
+        "  jerk_max_mps3: fast",
+        "limits.jerk_max_mps3",
+        "jerk_max",
+        "expected a number or [x, y, z]",
+    ),
+    ("  position_max_m: [5, 5, 4]", "  position_max_m: [5, 5, 0.3]", "limits.position_max_m", "position_max_m", "on z"),
+    (
+        "  position_min_m: [-5, -5, 0.3]",
+        "  position_min_m: [-5, -5]",
+        "limits.position_min_m",
+        "position_min_m",
+        "expected 3 numbers, got 2",
+    ),
     # obstacles
-    ("  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}",
-     "  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}\n    cylinder: {center_m: [1, 1], radius_m: 1}",
-     "obstacles[0]", "- sphere:", "exactly one of 'sphere' or 'cylinder'"),
-    ("  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}", "  - box: {center_m: [0, 3, 2]}",
-     "obstacles[0].box", "- box:", "allowed keys: sphere, cylinder"),
-    ("{center_m: [0, 3, 2], radius_m: 0.8}", "{center_m: [0, 3], radius_m: 0.8}",
-     "obstacles[0].sphere.center_m", "sphere:", "expected 3 numbers, got 2"),
-    ("{center_m: [3, 3], radius_m: 0.5,", "{center_m: [3, 3, 0], radius_m: 0.5,",
-     "obstacles[1].cylinder.center_m", "cylinder:", "expected 2 numbers, got 3"),
+    (
+        "  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}",
+        "  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}\n    cylinder: {center_m: [1, 1], radius_m: 1}",
+        "obstacles[0]",
+        "- sphere:",
+        "exactly one of 'sphere' or 'cylinder'",
+    ),
+    (
+        "  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}",
+        "  - box: {center_m: [0, 3, 2]}",
+        "obstacles[0].box",
+        "- box:",
+        "allowed keys: sphere, cylinder",
+    ),
+    (
+        "{center_m: [0, 3, 2], radius_m: 0.8}",
+        "{center_m: [0, 3], radius_m: 0.8}",
+        "obstacles[0].sphere.center_m",
+        "sphere:",
+        "expected 3 numbers, got 2",
+    ),
+    (
+        "{center_m: [3, 3], radius_m: 0.5,",
+        "{center_m: [3, 3, 0], radius_m: 0.5,",
+        "obstacles[1].cylinder.center_m",
+        "cylinder:",
+        "expected 2 numbers, got 3",
+    ),
     ("radius_m: 0.8}", "radius_m: -0.8}", "obstacles[0].sphere.radius_m", "sphere:", "must be > 0"),
-    ("z_min_m: 0, z_max_m: 3}", "z_min_m: 3, z_max_m: 3}", "obstacles[1].cylinder.z_max_m", "cylinder:",
-     "z_min_m must be < z_max_m"),
-    ("  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}", "  - [0, 3, 2]", "obstacles[0]", "- [0, 3, 2]",
-     "exactly one of"),
+    (
+        "z_min_m: 0, z_max_m: 3}",
+        "z_min_m: 3, z_max_m: 3}",
+        "obstacles[1].cylinder.z_max_m",
+        "cylinder:",
+        "z_min_m must be < z_max_m",
+    ),
+    (
+        "  - sphere: {center_m: [0, 3, 2], radius_m: 0.8}",
+        "  - [0, 3, 2]",
+        "obstacles[0]",
+        "- [0, 3, 2]",
+        "exactly one of",
+    ),
     # origin
     ("lat_deg: 47.3977", "lat_deg: 91", "origin.lat_deg", "origin:", "[-90, 90]"),
     ("lon_deg: 8.5456", "lon_deg: -180.5", "origin.lon_deg", "origin:", "[-180, 180]"),
     # starts / goals: box and obstacles
-    ("    start_m: [-3, 0, 1.5]", "    start_m: [-3, 0, 4.5]", "vehicles[0].start_m", "start_m: [-3, 0, 4.5]",
-     "outside the position box: z 4.5 > limits.position_max_m 4"),
-    ("    goal_m: [3, 0, 1.5]", "    goal_m: [-6, 0, 1.5]", "vehicles[0].goal_m", "goal_m: [-6, 0, 1.5]",
-     "x -6 < limits.position_min_m -5"),
-    ("    goal_m: [3, 0, 1.5]", "    goal_m: [0.2, 3, 2.3]", "vehicles[0].goal_m", "goal_m: [0.2, 3",
-     "inside obstacles[0] (sphere"),
-    ("    start_m: [0, -3, 1.5]", "    start_m: [3.2, 3.2, 1.0]", "vehicles[1].start_m", "start_m: [3.2",
-     "inside obstacles[1] (cylinder"),
+    (
+        "    start_m: [-3, 0, 1.5]",
+        "    start_m: [-3, 0, 4.5]",
+        "vehicles[0].start_m",
+        "start_m: [-3, 0, 4.5]",
+        "outside the position box: z 4.5 > limits.position_max_m 4",
+    ),
+    (
+        "    goal_m: [3, 0, 1.5]",
+        "    goal_m: [-6, 0, 1.5]",
+        "vehicles[0].goal_m",
+        "goal_m: [-6, 0, 1.5]",
+        "x -6 < limits.position_min_m -5",
+    ),
+    (
+        "    goal_m: [3, 0, 1.5]",
+        "    goal_m: [0.2, 3, 2.3]",
+        "vehicles[0].goal_m",
+        "goal_m: [0.2, 3",
+        "inside obstacles[0] (sphere",
+    ),
+    (
+        "    start_m: [0, -3, 1.5]",
+        "    start_m: [3.2, 3.2, 1.0]",
+        "vehicles[1].start_m",
+        "start_m: [3.2",
+        "inside obstacles[1] (cylinder",
+    ),
     # starts / goals closer than R
-    ("    start_m: [0, -3, 1.5]", "    start_m: [-3, 0.3, 1.7]", "vehicles[1].start_m", "start_m: [-3, 0.3",
-     "starts of uav1 (vehicles[0]) and uav2 (vehicles[1]) are 0.360555 m apart"),
-    ("    goal_m: [0, -2, 2.5]", "    goal_m: [3, 0.1, 1.5]", "vehicles[1].goal_m", "goal_m: [3, 0.1",
-     "goals of uav1 (vehicles[0]) and uav2 (vehicles[1])"),
+    (
+        "    start_m: [0, -3, 1.5]",
+        "    start_m: [-3, 0.3, 1.7]",
+        "vehicles[1].start_m",
+        "start_m: [-3, 0.3",
+        "starts of uav1 (vehicles[0]) and uav2 (vehicles[1]) are 0.360555 m apart",
+    ),
+    (
+        "    goal_m: [0, -2, 2.5]",
+        "    goal_m: [3, 0.1, 1.5]",
+        "vehicles[1].goal_m",
+        "goal_m: [3, 0.1",
+        "goals of uav1 (vehicles[0]) and uav2 (vehicles[1])",
+    ),
     # vehicles list
-    ("vehicles:\n  - id: uav1", "vehicles: []\nold:\n  - id: uav1", "vehicles", "vehicles: []",
-     "at least one vehicle"),
+    ("vehicles:\n  - id: uav1", "vehicles: []\nold:\n  - id: uav1", "vehicles", "vehicles: []", "at least one vehicle"),
 ]
 
 
-@pytest.mark.parametrize("old,new,field,line_snippet,phrase", BAD_CASES,
-                         ids=[f"{c[2]}:{c[4][:24]}" for c in BAD_CASES])
+@pytest.mark.parametrize("old,new,field,line_snippet,phrase", BAD_CASES, ids=[f"{c[2]}:{c[4][:24]}" for c in BAD_CASES])
 def test_bad_mission_names_field_and_line(tmp_path, old, new, field, line_snippet, phrase):
     if field == "vehicles" and "at least one" in phrase:
-        text = BASE[:BASE.index("vehicles:")] + "vehicles: []\n"
+        text = BASE[: BASE.index("vehicles:")] + "vehicles: []\n"
     else:
         text = variant(old, new)
     err = load_error(tmp_path, text)
@@ -190,7 +296,7 @@ def test_bad_mission_names_field_and_line(tmp_path, old, new, field, line_snippe
 
 
 def test_missing_vehicles_is_reported(tmp_path):
-    text = BASE[:BASE.index("vehicles:")]
+    text = BASE[: BASE.index("vehicles:")]
     err = load_error(tmp_path, text)
     assert err.field == "vehicles" and "required key is missing" in err.message
     assert err.line == line_of(text, "name: base")
@@ -242,8 +348,9 @@ def test_yaml_syntax_error_gives_file_and_line(tmp_path):
     assert info.value.line is not None and info.value.line >= line_of(text, "goal_m: [3, 0, 1.5")
 
 
-@pytest.mark.parametrize("text,phrase", [("", "empty file"), ("- a\n- b\n", "expected a mapping"),
-                                         ("just words\n", "expected a mapping")])
+@pytest.mark.parametrize(
+    "text,phrase", [("", "empty file"), ("- a\n- b\n", "expected a mapping"), ("just words\n", "expected a mapping")]
+)
 def test_not_a_mission_mapping(tmp_path, text, phrase):
     path = write(tmp_path, text)
     with pytest.raises(MissionError) as info:
@@ -260,9 +367,16 @@ def test_binary_file_is_rejected(tmp_path):
 
 
 def test_mission_from_dict_without_lines_reports_the_field():
-    d = mission_to_dict(mission_from_dict({"name": "x", "duration_s": 1.0, "avoidance": {"radius_m": 1},
-                                           "vehicles": [{"id": "a", "start_m": [0, 0, 0],
-                                                         "goal_m": [1, 0, 0]}]}))
+    d = mission_to_dict(
+        mission_from_dict(
+            {
+                "name": "x",
+                "duration_s": 1.0,
+                "avoidance": {"radius_m": 1},
+                "vehicles": [{"id": "a", "start_m": [0, 0, 0], "goal_m": [1, 0, 0]}],
+            }
+        )
+    )
     d["vehicles"][0]["goal_m"] = [1, 0]
     with pytest.raises(MissionError) as info:
         mission_from_dict(d)
@@ -274,8 +388,15 @@ def test_mission_from_dict_without_lines_reports_the_field():
 @given(k=st.integers(3, 5000), h=st.sampled_from([0.01, 0.02, 0.05, 0.1, 0.2, 0.25, 0.3, 0.7]))
 def test_any_whole_number_of_steps_is_accepted(k, h):
     """``duration_s = K * step_s`` computed in floating point (0.1 * 3 = 0.30000000000000004) is whole."""
-    m = mission_from_dict({"name": "k", "duration_s": k * h, "step_s": h, "avoidance": {"radius_m": 1},
-                           "vehicles": [{"id": "a", "start_m": [0, 0, 0], "goal_m": [0, 0, 0]}]})
+    m = mission_from_dict(
+        {
+            "name": "k",
+            "duration_s": k * h,
+            "step_s": h,
+            "avoidance": {"radius_m": 1},
+            "vehicles": [{"id": "a", "start_m": [0, 0, 0], "goal_m": [0, 0, 0]}],
+        }
+    )
     assert m.num_steps == k
 
 
@@ -283,12 +404,17 @@ def test_any_whole_number_of_steps_is_accepted(k, h):
 # CLI: exit code 2, the field in one message, no traceback
 # ---------------------------------------------------------------------------------------------
 
+
 def test_gs_plan_bad_mission_exits_2_with_field_and_no_traceback(tmp_path):
     path = write(tmp_path, variant("    goal_m: [0, -2, 2.5]", "    goal_m: [0, -2]"))
-    proc = subprocess.run([sys.executable, "-m", "groundstation", "plan", str(path),
-                           "-o", str(tmp_path / "out.mcap")],
-                          capture_output=True, text=True, cwd=tmp_path, timeout=120,
-                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation", "plan", str(path), "-o", str(tmp_path / "out.mcap")],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
     assert proc.returncode == 2, proc.stderr
     assert "vehicles[1].goal_m" in proc.stderr and "line" in proc.stderr
     assert "Traceback" not in proc.stderr + proc.stdout
@@ -324,5 +450,3 @@ def test_every_bad_input_class_exits_2_naming_the_field(tmp_path, capsys, label,
     assert field in err, err
     assert "Traceback" not in err
     assert not (tmp_path / "out.mcap").exists()
-
-

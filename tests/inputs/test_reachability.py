@@ -18,19 +18,30 @@ MISSIONS = sorted(p for p in (REPO / "missions").glob("*.yaml") if not p.name.st
 # Reachability
 # ---------------------------------------------------------------------------------------------
 
+
 def _one_vehicle(move_m, duration_s, step_s=0.1, vmax=3.0, amax=5.0, vid="uav2"):
-    return mission_from_dict({
-        "name": "reach", "duration_s": duration_s, "step_s": step_s, "avoidance": {"radius_m": 0.5},
-        "limits": {"velocity_max_mps": vmax, "acceleration_max_mps2": amax},
-        "vehicles": [{"id": "uav1", "start_m": [0, 0, 0], "goal_m": [0, 0, 0]},
-                     {"id": vid, "start_m": [5, 0, 0], "goal_m": [5 + move_m[0], move_m[1], move_m[2]]}]})
+    return mission_from_dict(
+        {
+            "name": "reach",
+            "duration_s": duration_s,
+            "step_s": step_s,
+            "avoidance": {"radius_m": 0.5},
+            "limits": {"velocity_max_mps": vmax, "acceleration_max_mps2": amax},
+            "vehicles": [
+                {"id": "uav1", "start_m": [0, 0, 0], "goal_m": [0, 0, 0]},
+                {"id": vid, "start_m": [5, 0, 0], "goal_m": [5 + move_m[0], move_m[1], move_m[2]]},
+            ],
+        }
+    )
 
 
 def test_a_20_m_move_in_2_s_is_reported_with_vehicle_distance_and_bound():
     problems = reachability_problems(_one_vehicle((20, 0, 0), 2.0))
     # T' = 2 - 0.1 = 1.9 s > 2 vmax / amax = 1.2 s, so the bound is vmax (T' - vmax/amax) = 3.9 m
-    assert problems == ["vehicle uav2 must travel 20.0 m along x in 2.0 s but can cover at most 3.9 m "
-                        "(velocity_max_mps 3.0, acceleration_max_mps2 5.0)"]
+    assert problems == [
+        "vehicle uav2 must travel 20.0 m along x in 2.0 s but can cover at most 3.9 m "
+        "(velocity_max_mps 3.0, acceleration_max_mps2 5.0)"
+    ]
 
 
 def test_a_feasible_mission_has_no_reachability_problems():

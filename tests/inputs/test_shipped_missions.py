@@ -27,12 +27,24 @@ MISSIONS = sorted(p for p in (REPO / "missions").glob("*.yaml") if not p.name.st
 # The shipped missions
 # ---------------------------------------------------------------------------------------------
 
+
 def test_the_missions_folder_has_every_experiment():
     names = {p.name for p in MISSIONS}
-    expected = {"exp1_perpendicular_3.yaml", "exp2_perpendicular_diagonal_4.yaml",
-                "exp3_plane_crossing_4.yaml", "exp4_planar_crossing_4.yaml", "exp5_formation.yaml",
-                "radius_0.5.yaml", "radius_1.5.yaml", "radius_2.5.yaml", "non_intersecting.yaml",
-                "swap_16.yaml", "swap_64.yaml", "random_32.yaml", "demo.yaml"}
+    expected = {
+        "exp1_perpendicular_3.yaml",
+        "exp2_perpendicular_diagonal_4.yaml",
+        "exp3_plane_crossing_4.yaml",
+        "exp4_planar_crossing_4.yaml",
+        "exp5_formation.yaml",
+        "radius_0.5.yaml",
+        "radius_1.5.yaml",
+        "radius_2.5.yaml",
+        "non_intersecting.yaml",
+        "swap_16.yaml",
+        "swap_64.yaml",
+        "random_32.yaml",
+        "demo.yaml",
+    }
     assert expected <= names
 
 
@@ -96,5 +108,3 @@ def test_generator_script_reproduces_the_generated_missions():
     spec.loader.exec_module(module)
     for filename, text in module.generate().items():
         assert (REPO / "missions" / filename).read_text(encoding="utf-8") == text, filename
-
-

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from planning.helpers import DEMO_SHOW
+from support.shows import DEMO_SHOW
 
 from groundstation.executors import InProcess
 from groundstation.planning.batch import PlanOptions, plan_one

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import json
 
-from planning.helpers import DEMO_SHOW, REPO, gs
+from support.cli import gs
+from support.shows import DEMO_SHOW, REPO
 
 
 def test_a_batch_writes_one_plan_per_input_and_a_summary_row_each(tmp_path):

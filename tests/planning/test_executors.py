@@ -14,7 +14,8 @@ import time
 
 import numpy as np
 import pytest
-from planning.helpers import DEMO_SHOW, gs, small_show
+from support.cli import gs
+from support.shows import DEMO_SHOW, small_show
 
 from groundstation.executors import InProcess, LocalPool
 from groundstation.planning.batch import PlanOptions, plan_one

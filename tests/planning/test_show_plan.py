@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from planning.helpers import DEMO_SHOW, gs, small_show
+from support.cli import gs
+from support.shows import DEMO_SHOW, small_show
 
 from groundstation.errors import InfeasibleError
 from groundstation.executors import InProcess

@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from support.plans import assert_same_bits, crossing_plan, gs, obstacle_plan
+from support.cli import gs
+from support.plans import assert_same_bits, crossing_plan, obstacle_plan
 
 from groundstation.recording import write_plan_mcap
 from groundstation.trajectory import trajectories_from_json
@@ -19,6 +20,7 @@ REPO = Path(__file__).resolve().parents[2]
 # ---------------------------------------------------------------------------------------------
 # gs export
 # ---------------------------------------------------------------------------------------------
+
 
 def test_gs_export_json_is_the_plan_v1_document_and_rebuilds_the_trajectories_exactly(tmp_path):
     plan = crossing_plan()
@@ -44,8 +46,19 @@ def test_gs_export_csv_parses_back_to_the_same_numbers(tmp_path):
     assert run.returncode == 0, run.stderr
     assert run.stdout == ""
     rows = list(csv.reader(io.StringIO((tmp_path / "plan.csv").read_text())))
-    assert rows[0] == ["vehicle_id", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
-                       "ax_mps2", "ay_mps2", "az_mps2"]
+    assert rows[0] == [
+        "vehicle_id",
+        "t_s",
+        "x_m",
+        "y_m",
+        "z_m",
+        "vx_mps",
+        "vy_mps",
+        "vz_mps",
+        "ax_mps2",
+        "ay_mps2",
+        "az_mps2",
+    ]
     body = rows[1:]
     assert len(body) == sum(tr.num_steps + 1 for tr in plan.trajectories)
     for tr in plan.trajectories:
@@ -72,5 +85,3 @@ def test_gs_export_of_a_truncated_plan_file_exits_2(tmp_path):
     run = gs("export", str(tmp_path / "cut.mcap"))
     assert run.returncode == 2
     assert "cut.mcap" in run.stderr and "Traceback" not in run.stderr
-
-

@@ -24,6 +24,7 @@ REPO = Path(__file__).resolve().parents[2]
 # Flight recordings
 # ---------------------------------------------------------------------------------------------
 
+
 def test_a_cleanly_closed_recording_reads_back_completely(tmp_path):
     plan = crossing_plan()
     path = tmp_path / "flight.mcap"
@@ -35,8 +36,9 @@ def test_a_cleanly_closed_recording_reads_back_completely(tmp_path):
             for i, vid in enumerate(plan.ids):
                 rec.mavlink(vid, "rx", bytes([0xFD, k, i]) + b"\x00" * 9, t)
                 rec.mavlink(vid, "tx", bytes([0xFD, k, i, 1]), t + 1)
-                rec.position(vid, t + 2, [k * 0.1, i, 1.5], velocity_enu_mps=[5.0, 0, 0],
-                             setpoint_enu_m=[k * 0.1 + 0.05, i, 1.5])
+                rec.position(
+                    vid, t + 2, [k * 0.1, i, 1.5], velocity_enu_mps=[5.0, 0, 0], setpoint_enu_m=[k * 0.1 + 0.05, i, 1.5]
+                )
             rec.fix("uav1", t + 3, 47.0 + k * 1e-6, 8.5, 500.0)
         rec.event(t0 + 10**9, "land", None, "all landed")
 
@@ -58,7 +60,9 @@ def test_a_cleanly_closed_recording_reads_back_completely(tmp_path):
     assert rx[7][0] == t0 + 7 * 20_000_000
     assert flight.mavlink["uav3"]["tx"][49] == (t0 + 49 * 20_000_000 + 1, bytes([0xFD, 49, 2, 1]))
     assert [(e.kind, e.vehicle_id, e.message) for e in flight.events] == [
-        ("arm", "uav1", "armed"), ("land", None, "all landed")]
+        ("arm", "uav1", "armed"),
+        ("land", None, "all landed"),
+    ]
     assert flight.events[0].data == {"mode": "GUIDED"}
     assert flight.message_counts["/mavlink/uav1/rx"] == 50
     assert flight.message_counts["/vehicles/uav1/pose"] == 50
@@ -69,10 +73,14 @@ def test_mavlink_channels_are_raw_mavlink2_without_schema(tmp_path):
         rec.mavlink("uav1", "rx", b"\xfd\x01", 5)
         rec.mavlink("uav1", "tx", b"\xfd\x02", 6)
     with open(tmp_path / "flight.mcap", "rb") as f:
-        got = [(c.topic, c.message_encoding, c.schema_id, m.log_time, m.data)
-               for s, c, m in make_reader(f).iter_messages(topics=["/mavlink/uav1/rx", "/mavlink/uav1/tx"])]
-    assert got == [("/mavlink/uav1/rx", "mavlink2", 0, 5, b"\xfd\x01"),
-                   ("/mavlink/uav1/tx", "mavlink2", 0, 6, b"\xfd\x02")]
+        got = [
+            (c.topic, c.message_encoding, c.schema_id, m.log_time, m.data)
+            for s, c, m in make_reader(f).iter_messages(topics=["/mavlink/uav1/rx", "/mavlink/uav1/tx"])
+        ]
+    assert got == [
+        ("/mavlink/uav1/rx", "mavlink2", 0, 5, b"\xfd\x01"),
+        ("/mavlink/uav1/tx", "mavlink2", 0, 6, b"\xfd\x02"),
+    ]
 
 
 def test_an_open_recording_is_on_disk_within_a_second(tmp_path):
@@ -104,7 +112,7 @@ def test_a_recording_cut_anywhere_reads_back_a_prefix(tmp_path):
         frames = [f for _, f in flight.mavlink.get("uav1", {}).get("rx", [])]
         assert flight.recovered is True
         assert flight.bytes_read <= cut and flight.bytes_total == cut
-        assert frames == full[:len(frames)]
+        assert frames == full[: len(frames)]
     # Cut just before the summary: every message is still there.
     assert len(frames) == 400
 
@@ -112,6 +120,7 @@ def test_a_recording_cut_anywhere_reads_back_a_prefix(tmp_path):
 def test_concurrent_writers_lose_nothing(tmp_path):
     path = tmp_path / "flight.mcap"
     with FlightRecorder(path, chunk_size=4096, flush_interval_s=0.05) as rec:
+
         def run(vid):
             for k in range(300):
                 rec.mavlink(vid, "rx", k.to_bytes(2, "little"), k)
@@ -149,8 +158,13 @@ def test_kill_9_mid_recording_loses_at_most_about_the_last_second(tmp_path):
     write_plan_mcap(tmp_path / "plan.mcap", crossing_plan())
     path = tmp_path / "flight.mcap"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    child = subprocess.Popen([sys.executable, "-c", RECORDER_CHILD, str(path), str(tmp_path / "plan.mcap")],
-                             cwd=REPO, env=env, stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-c", RECORDER_CHILD, str(path), str(tmp_path / "plan.mcap")],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert child.stdout.readline().strip() == "recording"
         time.sleep(3.3)

@@ -19,6 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 # Plan files
 # ---------------------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("make_plan", [crossing_plan, obstacle_plan])
 def test_a_plan_file_reads_back_bit_for_bit(tmp_path, make_plan):
     plan = make_plan()
@@ -48,8 +49,7 @@ def test_a_plan_file_holds_foxglove_viewable_content(tmp_path):
         for _schema, channel, message in reader.iter_messages():
             messages.setdefault(channel.topic, []).append((message.log_time, json.loads(message.data)))
 
-    assert set(channels) == {"/mission", "/plan", "/plan/stats", "/plan/paths", "/plan/poses",
-                             "/plan/vehicles"}
+    assert set(channels) == {"/mission", "/plan", "/plan/stats", "/plan/paths", "/plan/poses", "/plan/vehicles"}
     assert all(c.message_encoding == "json" for c in channels.values())
     assert all(s.encoding == "jsonschema" for s in schemas.values())
     assert schemas["/plan/paths"].name == "foxglove.SceneUpdate"
@@ -58,12 +58,12 @@ def test_a_plan_file_holds_foxglove_viewable_content(tmp_path):
     assert json.loads(schemas["/plan/paths"].data)["title"] == "foxglove.SceneUpdate"
 
     # The plan document is groundstation.plan.v1 plus the goal assignment.
-    (_, doc), = messages["/plan"]
+    ((_, doc),) = messages["/plan"]
     assert doc == {**plan.to_json(), "assignment": [0, 1, 2]}
 
     # One entity per vehicle: its path as a LINE_STRIP in the world frame, from start to goal
     # (drawings are written to 0.1 mm: recording._Template).
-    (_, scene), = messages["/plan/paths"]
+    ((_, scene),) = messages["/plan/paths"]
     paths = {e["id"]: e for e in scene["entities"]}
     assert set(paths) == {"path/uav1", "path/uav2", "path/uav3"}
     for tr in plan.trajectories:
@@ -116,11 +116,14 @@ def test_every_message_validates_against_its_schema(tmp_path):
     assert checked == set(SCHEMAS)
 
 
-@pytest.mark.parametrize("content, complaint", [
-    (None, "no such file"),
-    (b"hello, not mcap", "not an MCAP file"),
-    (b"", "not an MCAP file"),
-])
+@pytest.mark.parametrize(
+    "content, complaint",
+    [
+        (None, "no such file"),
+        (b"hello, not mcap", "not an MCAP file"),
+        (b"", "not an MCAP file"),
+    ],
+)
 def test_reading_a_bad_plan_file_names_the_file_and_the_problem(tmp_path, content, complaint):
     from groundstation.errors import InputError
 
@@ -140,5 +143,3 @@ def test_a_flight_recording_without_a_plan_is_not_a_plan_file(tmp_path):
         rec.mavlink("uav1", "rx", b"\xfd", 1)
     with pytest.raises(InputError, match="no /plan message"):
         read_plan_mcap(tmp_path / "flight.mcap")
-
-

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 import pytest
-from sim.helpers import ML, POSITION_ONLY, Gcs, Sim, indices, mission, near
+from support.sim_station import ML, POSITION_ONLY, Gcs, Sim, indices, mission, near
 
 from groundstation.sim.ardupilot import AC_GUIDED
 

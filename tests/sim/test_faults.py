@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 
-from sim.helpers import ML, Gcs, Sim, indices, mission
+from support.sim_station import ML, Gcs, Sim, indices, mission
 
 from groundstation.sim.ardupilot import AC_GUIDED, AC_LAND
 

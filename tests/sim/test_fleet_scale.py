@@ -6,7 +6,7 @@ import socket
 import time
 
 import pytest
-from sim.helpers import bindable, mission
+from support.sim_station import bindable, mission
 
 from groundstation.sim.fleet import SimFleet
 

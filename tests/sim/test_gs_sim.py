@@ -6,7 +6,7 @@ import json
 import subprocess
 import sys
 
-from sim.helpers import HOST, REPO, indices
+from support.sim_station import HOST, REPO, indices
 
 from groundstation.mission import load_mission
 from groundstation.wire import mavutil

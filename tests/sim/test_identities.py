@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from sim.helpers import HOST, ML, Gcs, Sim, indices, mission
+from support.sim_station import HOST, ML, Gcs, Sim, indices, mission
 
 from groundstation.sim.ardupilot import AC_GUIDED, AC_STABILIZE
 from groundstation.sim.px4 import PX4_AUTO, PX4_AUTO_LOITER, px4_custom_mode

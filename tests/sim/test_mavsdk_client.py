@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from sim.helpers import Sim, indices, mission
+from support.sim_station import Sim, indices, mission
 
 from groundstation import geo
 from groundstation.sim.layout import DEFAULT_ORIGIN

@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from sim.helpers import ML, Gcs, Sim, indices, mission
+from support.sim_station import ML, Gcs, Sim, indices, mission
 
 from groundstation.signing_key import load_signing_key
 from groundstation.sim.ardupilot import AC_GUIDED

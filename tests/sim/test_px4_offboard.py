@@ -5,7 +5,7 @@ from __future__ import annotations
 import time
 
 import pytest
-from sim.helpers import ML, POSITION_ONLY, Gcs, Sim, indices, mission, px4_mode
+from support.sim_station import ML, POSITION_ONLY, Gcs, Sim, indices, mission, px4_mode
 
 from groundstation.sim.px4 import PX4_AUTO, PX4_AUTO_LAND, PX4_AUTO_LOITER, PX4_OFFBOARD
 

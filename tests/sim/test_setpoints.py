@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from sim.helpers import ML, NAN, POSITION_ONLY, PVA, VELOCITY_ONLY, Gcs, Sim, indices, mission, near
+from support.sim_station import ML, NAN, POSITION_ONLY, PVA, VELOCITY_ONLY, Gcs, Sim, indices, mission, near
 
 from groundstation import geo
 from groundstation.mission import Origin

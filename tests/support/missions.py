@@ -66,10 +66,15 @@ def load_error(tmp_path: Path, text: str) -> MissionError:
     return info.value
 
 
-
 def assert_same_mission(a: Mission, b: Mission) -> None:
-    assert (a.name, a.duration_s, a.step_s, a.radius_m, a.vertical_scale, a.assign_goals) == \
-           (b.name, b.duration_s, b.step_s, b.radius_m, b.vertical_scale, b.assign_goals)
+    assert (a.name, a.duration_s, a.step_s, a.radius_m, a.vertical_scale, a.assign_goals) == (
+        b.name,
+        b.duration_s,
+        b.step_s,
+        b.radius_m,
+        b.vertical_scale,
+        b.assign_goals,
+    )
     for f in ("position_min_m", "position_max_m", "velocity_max_mps", "acceleration_max_mps2", "jerk_max_mps3"):
         np.testing.assert_array_equal(getattr(a.limits, f), getattr(b.limits, f))
     assert a.origin == b.origin

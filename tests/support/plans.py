@@ -3,9 +3,6 @@ symmetric bang-bang acceleration profile, hovering for one step at each end."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,13 +17,14 @@ REPO = Path(__file__).resolve().parents[2]
 # Test plans
 # ---------------------------------------------------------------------------------------------
 
+
 def bang_bang(vehicle_id: str, start, goal, steps: int, step_s: float) -> Trajectory:
     """Rest to rest along a straight line: hover one step, +a for n steps, -a for n, hover one."""
     n = (steps - 2) // 2
     a = (np.asarray(goal, float) - np.asarray(start, float)) / (n * step_s) ** 2
     acc = np.zeros((steps, 3))
-    acc[1:1 + n] = a
-    acc[1 + n:1 + 2 * n] = -a
+    acc[1 : 1 + n] = a
+    acc[1 + n : 1 + 2 * n] = -a
     return Trajectory.from_accelerations(vehicle_id, start, acc, step_s)
 
 
@@ -38,30 +36,40 @@ def crossing_plan(steps: int = 40, step_s: float = 0.1) -> Plan:
         start = np.array([3 * np.cos(ang), 3 * np.sin(ang), 1.0 + 0.7 * i])
         vehicles.append(Vehicle(f"uav{i + 1}", start, np.array([-start[0], -start[1], start[2]])))
     mission = Mission("crossing-3", steps * step_s, 0.6, tuple(vehicles), step_s=step_s)
-    stats = {"solver": "osqp", "solve_time_s": 0.21,
-             "iterations": [{"iteration": k, "objective": 40.0 / (k + 1) + 10, "max_violation_m": 0.5 * 0.3 ** k,
-                             "trust_region_m": 2.0 * 0.6 ** k, "time_s": 0.03} for k in range(6)]}
+    stats = {
+        "solver": "osqp",
+        "solve_time_s": 0.21,
+        "iterations": [
+            {
+                "iteration": k,
+                "objective": 40.0 / (k + 1) + 10,
+                "max_violation_m": 0.5 * 0.3**k,
+                "trust_region_m": 2.0 * 0.6**k,
+                "time_s": 0.03,
+            }
+            for k in range(6)
+        ],
+    }
     trajectories = [bang_bang(v.id, v.start_m, v.goal_m, steps, step_s) for v in vehicles]
     return Plan(mission, trajectories, stats, assignment=[0, 1, 2])
 
 
 def obstacle_plan(steps: int = 30, step_s: float = 0.2) -> Plan:
     """Two vehicles passing a sphere and two cylinders (one unbounded in z); no solver stats."""
-    vehicles = (Vehicle("a", np.array([-4.0, 0.0, 1.0]), np.array([4.0, 0.5, 1.5])),
-                Vehicle("b", np.array([-4.0, 2.0, 1.0]), np.array([4.0, -2.0, 2.0])))
-    obstacles = (Sphere(np.array([0.0, 1.6, 2.6]), 0.8), Cylinder(np.array([1.5, -1.6]), 0.5, 0.0, 3.0),
-                 Cylinder(np.array([-1.5, -1.2]), 0.4))
-    mission = Mission("obstacles", steps * step_s, 0.5, vehicles, step_s=step_s, vertical_scale=2.0,
-                      obstacles=obstacles)
+    vehicles = (
+        Vehicle("a", np.array([-4.0, 0.0, 1.0]), np.array([4.0, 0.5, 1.5])),
+        Vehicle("b", np.array([-4.0, 2.0, 1.0]), np.array([4.0, -2.0, 2.0])),
+    )
+    obstacles = (
+        Sphere(np.array([0.0, 1.6, 2.6]), 0.8),
+        Cylinder(np.array([1.5, -1.6]), 0.5, 0.0, 3.0),
+        Cylinder(np.array([-1.5, -1.2]), 0.4),
+    )
+    mission = Mission(
+        "obstacles", steps * step_s, 0.5, vehicles, step_s=step_s, vertical_scale=2.0, obstacles=obstacles
+    )
     return Plan(mission, [bang_bang(v.id, v.start_m, v.goal_m, steps, step_s) for v in vehicles])
 
 
 def assert_same_bits(a: np.ndarray, b: np.ndarray) -> None:
     assert a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
-
-
-def gs(*args: str) -> subprocess.CompletedProcess:
-    """Run the real CLI in a fresh interpreter."""
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    return subprocess.run([sys.executable, "-m", "groundstation", *args], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=120)

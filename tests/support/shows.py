@@ -3,9 +3,6 @@ fresh interpreter (the fixtures ``demo_show`` and ``demo_plan`` are in conftest.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,18 +12,6 @@ from groundstation.show import Formation, Show, ShowVehicle
 
 REPO = Path(__file__).resolve().parents[2]
 DEMO_SHOW = REPO / "missions" / "show_demo.yaml"
-
-
-def gs(*args, timeout=300, **kwargs):
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.run(
-        [sys.executable, "-m", "groundstation", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=timeout,
-        **kwargs,
-    )
 
 
 def small_show(
