@@ -17,6 +17,8 @@ def _progress_printer():
         rho = entry.get("trust_region_m")
         rho_txt = f"{rho:8.3f} m" if rho is not None else "       -  "
         stage = entry.get("stage") or ("accepted" if entry.get("accepted") else "rejected")
+        if entry.get("start") == "closed form":
+            stage = "each vehicle's own optimum, in closed form: no limit binds, no QP"
         if entry.get("start") == "coarse":
             stage = (
                 f"start: the plan on {entry['coarse_steps']} coarse steps "

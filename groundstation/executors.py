@@ -17,10 +17,7 @@ pure (``planning/batch.run_job``), so the executor changes when a plan is ready,
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
-import socket
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
 from typing import Any
 
@@ -58,6 +55,9 @@ class LocalPool:
     def run(self, fn, jobs, progress=None):
         jobs = list(jobs)
         running = min(self.workers, len(jobs))
+        if running > 1:  # imported here: a one-job run never pays for multiprocessing
+            import multiprocessing as mp
+            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
         if running <= 1 or "fork" not in mp.get_all_start_methods():
             yield from InProcess(self.workers).run(fn, jobs, progress)
             return
@@ -79,6 +79,8 @@ class LocalPool:
 def _reachable(address: str, timeout_s: float = 3.0) -> str | None:
     """Why nothing answers at ``HOST:PORT`` or ``ray://HOST:PORT`` (None: something does; other
     forms, ``auto`` and ``local``, are left to Ray)."""
+    import socket
+
     rest = address[len("ray://") :] if address.startswith("ray://") else address
     host, sep, port = rest.rpartition(":")
     if not sep or not port.isdigit():

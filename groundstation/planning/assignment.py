@@ -14,7 +14,6 @@ to repair what the limits and tighter spacings leave.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from groundstation.arrays import FloatArray, IntArray
 
@@ -26,6 +25,8 @@ def assign_goals(starts_m: FloatArray, goals_m: FloatArray, scale: FloatArray | 
     s = np.asarray(starts_m, float) * e
     g = np.asarray(goals_m, float) * e
     cost = np.sum(s * s, axis=1)[:, None] + np.sum(g * g, axis=1)[None, :] - 2.0 * s @ g.T
+    from scipy.optimize import linear_sum_assignment  # 0.1 s to import: only where goals are assigned
+
     rows, cols = linear_sum_assignment(cost)
     out = np.empty(len(s), dtype=int)
     out[rows] = cols

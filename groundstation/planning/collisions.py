@@ -15,10 +15,19 @@ whole path, not about samples.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
-from scipy.spatial import cKDTree
 
 from groundstation.arrays import FloatArray, IntArray
+
+
+def _kd_tree(points_m: FloatArray) -> Any:
+    """``scipy.spatial.cKDTree(points_m)``, imported when first needed: scipy.spatial costs
+    0.2-0.3 s to import, and a plan whose vehicles never come near each other needs no tree."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(points_m)
 
 
 def metric_scale(vertical_scale: float) -> FloatArray:
@@ -178,7 +187,7 @@ def candidate_pair_segments(
     out_i, out_j, out_k = [], [], []
     for k in range(K):
         r = radius_m + 2.0 * float(motion[:, k].max())
-        pairs = cKDTree(ps[:, k, :]).query_pairs(r, output_type="ndarray")
+        pairs = _kd_tree(ps[:, k, :]).query_pairs(r, output_type="ndarray")
         if pairs.size == 0:
             continue
         ii, jj = pairs[:, 0], pairs[:, 1]

@@ -37,12 +37,14 @@ h = 0``, so the two objectives differ by a constant and have the same minimiser.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TypeAlias
+from typing import TYPE_CHECKING, TypeAlias
 
 import numpy as np
-import scipy.sparse as sp
 
 from groundstation.arrays import BoolArray, FloatArray, IntArray
+
+if TYPE_CHECKING:  # at run time scipy.sparse is imported by the functions that build matrices:
+    import scipy.sparse as sp  # a plan that needs no QP (own_optimum.py) never loads it
 
 #: Vehicle, step or axis indices: one, or an array of them.
 Index: TypeAlias = IntArray | int
@@ -103,6 +105,8 @@ def _steps(layout: Layout, first_k: int, last_k: int) -> tuple[IntArray, IntArra
 def dynamics_rows(layout: Layout) -> sp.csr_matrix:
     """Equality rows ``D x = 0``: ``p[k+1] - p[k] - h/2 (v[k] + v[k+1])`` for ``k = 0..K-1``
     (eqs. 1-2 with ``a_k = (v[k+1] - v[k]) / h``)."""
+    import scipy.sparse as sp
+
     h = float(layout.step_s)
     i, k, d = _steps(layout, 0, layout.num_steps - 1)
     m = i.size
@@ -117,6 +121,8 @@ def dynamics_rows(layout: Layout) -> sp.csr_matrix:
 def acceleration_rows(layout: Layout) -> sp.csr_matrix:
     """Rows ``a_k = (v[k+1] - v[k]) / h`` for ``k = 0..K-1``, times ``ROW_SCALE`` (bounds from
     ``acceleration_bounds``)."""
+    import scipy.sparse as sp
+
     h = float(layout.step_s)
     i, k, d = _steps(layout, 0, layout.num_steps - 1)
     m = i.size
@@ -129,6 +135,8 @@ def acceleration_rows(layout: Layout) -> sp.csr_matrix:
 def jerk_rows(layout: Layout) -> sp.csr_matrix:
     """Rows ``a_k - a_{k-1} = (v[k+1] - 2 v[k] + v[k-1]) / h`` for ``k = 1..K-1``, times
     ``ROW_SCALE`` (eq. 25; bounds ``+-h j_max`` from ``jerk_bounds``)."""
+    import scipy.sparse as sp
+
     h = float(layout.step_s)
     i, k, d = _steps(layout, 1, layout.num_steps - 1)
     m = i.size
@@ -211,6 +219,8 @@ def acceleration_bounds(layout: Layout, acceleration_max_mps2: PerAxis, jerk_max
 def effort_hessian(layout: Layout) -> sp.csc_matrix:
     """``P`` with ``x^T P x / 2 = h sum ||a||^2 = (1/h) sum ||v[k+1] - v[k]||^2``: ``(2/h) G^T G``
     with ``G = h a`` the velocity differences."""
+    import scipy.sparse as sp
+
     G = acceleration_rows(layout) * layout.step_s / ROW_SCALE
     return sp.csc_matrix((2.0 / layout.step_s) * (G.T @ G))
 

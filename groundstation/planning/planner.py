@@ -10,7 +10,6 @@ from groundstation.arrays import IntArray
 from groundstation.errors import InfeasibleError, InputError, LimitsInfeasibleError
 from groundstation.mission import Cylinder, Mission, Sphere
 from groundstation.planning.problem import FleetTrajectories, OnIteration, PlanningProblem, SCPResult, SCPSettings
-from groundstation.planning.scp import solve_scp
 from groundstation.trajectory import Plan, Trajectory
 
 #: The QPs are solved to a tolerance, so the planner works with limits tightened by this
@@ -85,6 +84,7 @@ def _run(
     from dataclasses import replace
 
     from groundstation.planning.decoupled import solve_decoupled, solve_sweeps
+    from groundstation.planning.scp import solve_scp
 
     if method == "scp":
         return solve_scp(pb, replace(settings, coupling="joint"), progress=progress)
@@ -156,7 +156,6 @@ def plan_mission(
     from dataclasses import replace
 
     from groundstation.planning.feasibility import reachability_problems
-    from groundstation.planning.verify import verify_plan
 
     t0 = time.perf_counter()
     settings = replace(settings or SCPSettings(), solver=solver)
@@ -177,6 +176,13 @@ def plan_mission(
         raise InfeasibleError("; ".join(problems))
     errors: list[tuple[str, InfeasibleError]] = []
     crowd, optima = False, None
+    shortcut = _safe_own_optima(pb, progress)
+    if shortcut is not None:  # the optimum of every method, found without a QP
+        plan = _verified_plan(
+            mission, method_chain(method, len(mission.vehicles))[0], shortcut, solver, t0, errors, assignment
+        )
+        if plan is not None:
+            return plan
     if method == "auto" and len(mission.vehicles) > AUTO_JOINT_MAX_VEHICLES:
         from groundstation.planning.decoupled import own_trajectories
         from groundstation.planning.warmstart import meets_in_a_crowd
@@ -191,33 +197,81 @@ def plan_mission(
         except InfeasibleError as e:
             errors.append((name, e))
             continue
-        trajectories = [
-            Trajectory.from_accelerations(v.id, v.start_m, result.accelerations_mps2[n], mission.step_s)
-            for n, v in enumerate(mission.vehicles)
-        ]
-        plan = Plan(
-            mission,
-            trajectories,
-            stats={
-                "solver": solver,
-                "method": name,
-                "iterations": result.iterations,
-                "converged": result.converged,
-                "qp_solves": result.qp_solves,
-                "solve_time_s": time.perf_counter() - t0,
-                "fallbacks": [f"{n}: {e}" for n, e in errors],
-            },
-            assignment=None if assignment is None else [int(g) for g in assignment],
-        )
-        report = verify_plan(plan)
-        if not report.ok:  # never hand out an unverified plan
-            errors.append(
-                (name, InfeasibleError("failed independent verification: " + "; ".join(report.violations[:3])))
-            )
-            continue
-        plan.stats["min_separation_m"] = report.min_separation_m
-        return plan
+        plan = _verified_plan(mission, name, result, solver, t0, errors, assignment)
+        if plan is not None:
+            return plan
     name, err = errors[0]
     if len(errors) == 1:
         raise err
     raise InfeasibleError(f"{err} (also tried: " + "; ".join(f"{n}: {e}" for n, e in errors[1:]) + ")")
+
+
+def _verified_plan(
+    mission: Mission,
+    name: str,
+    result: SCPResult,
+    solver: str,
+    t0: float,
+    errors: list[tuple[str, InfeasibleError]],
+    assignment: IntArray | None,
+) -> Plan | None:
+    """The plan of ``result`` (method ``name``) if it passes the independent verification, else
+    None with the failure added to ``errors``: a plan is never handed out unverified."""
+    from groundstation.planning.verify import verify_plan
+
+    trajectories = [
+        Trajectory.from_accelerations(v.id, v.start_m, result.accelerations_mps2[n], mission.step_s)
+        for n, v in enumerate(mission.vehicles)
+    ]
+    plan = Plan(
+        mission,
+        trajectories,
+        stats={
+            "solver": solver,
+            "method": name,
+            "iterations": result.iterations,
+            "converged": result.converged,
+            "qp_solves": result.qp_solves,
+            "solve_time_s": time.perf_counter() - t0,
+            "fallbacks": [f"{n}: {e}" for n, e in errors],
+        },
+        assignment=None if assignment is None else [int(g) for g in assignment],
+    )
+    report = verify_plan(plan)
+    if not report.ok:
+        errors.append((name, InfeasibleError("failed independent verification: " + "; ".join(report.violations[:3]))))
+        return None
+    plan.stats["min_separation_m"] = report.min_separation_m
+    return plan
+
+
+def _safe_own_optima(pb: PlanningProblem, progress: OnIteration | None) -> SCPResult | None:
+    """Step 1 of every method, each vehicle's own optimum, in closed form (``own_optimum.py``):
+    the result when no box binds and the own optima keep every separation and obstacle in
+    continuous time (the SCP would stop there, at iteration 0), else None."""
+    from groundstation.planning.iterate import make_iterate
+    from groundstation.planning.own_optimum import own_optima_if_unconstrained
+
+    t0 = time.perf_counter()
+    optima = own_optima_if_unconstrained(pb)
+    if optima is None:
+        return None
+    it = make_iterate(pb, *optima)
+    if it.max_violation_m > 0.0:
+        return None
+    elapsed_s = time.perf_counter() - t0
+    entry = dict(
+        iteration=0,
+        objective=it.effort,
+        max_violation_m=0.0,
+        trust_region_m=None,
+        time_s=elapsed_s,
+        accepted=True,
+        rows=0,
+        qp_iterations=0,
+        eps=0.0,
+        start="closed form",
+    )
+    if progress is not None:
+        progress(entry)
+    return SCPResult(it.a, it.p, it.v, [entry], converged=True, solve_time_s=elapsed_s, qp_solves=0)
