@@ -27,6 +27,10 @@ from groundstation.errors import MissionError
 #: Vehicle ids become MCAP topic names (``/mavlink/<id>/rx``) and table columns, so they are
 #: kept to ASCII letters, digits, ``_``, ``-`` and ``.``, starting with a letter or digit
 #: (docs/missions.md).
+#: The YAML parser for user files: libyaml's (``yaml.CSafeLoader``, with the same node marks,
+#: hence the same line numbers) where PyYAML was built with it, else PyYAML's own.
+FAST_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
 ID_RULE = "1 to 64 characters: ASCII letters, digits, '_', '-' and '.', starting with a letter or digit"
 
@@ -53,7 +57,10 @@ def read_yaml(path: str | Path, what: str = "mission") -> tuple[dict[str, object
     except OSError as e:
         raise MissionError(where, f"cannot read file: {e.strerror or e}") from None
     try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
+        try:  # libyaml's parser where installed: 5-10x faster on a 100-vehicle show
+            root = yaml.compose(text, Loader=FAST_LOADER)
+        except yaml.YAMLError:  # a bad file: parsed again by PyYAML, for its messages
+            root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         problem = e.problem or e.context or "syntax error"

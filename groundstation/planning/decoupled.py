@@ -38,6 +38,7 @@ from groundstation.planning import collisions as col
 from groundstation.planning.dynamics import Layout
 from groundstation.planning.fleet_qp import FleetQP
 from groundstation.planning.iterate import Iterate, make_iterate, other_segments, pair_segments, reintegrate
+from groundstation.planning.own_optimum import unconstrained_own_optima, within_boxes
 from groundstation.planning.parallel import Pair
 from groundstation.planning.problem import (
     FleetTrajectories,
@@ -63,11 +64,15 @@ def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> FleetTraject
     One small QP per vehicle, solved by ``qp.exact_solver``, rather than one block-diagonal QP
     for the fleet: the same optima, but with OSQP at 1e-6 the fleet QP's ADMM and polish cost grew
     with the whole fleet (7 s for 100 vehicles at K = 100); with PIQP the 1000 small QPs of the
-    1000-vehicle formation change take 2.5 s (OSQP 2.9 s)."""
+    1000-vehicle formation change take 2.5 s (OSQP 2.9 s). A vehicle whose boxes do not bind at
+    its closed-form optimum (``own_optimum.py``: the QP's exact answer there) needs no QP at all."""
     N, K = pb.num_vehicles, pb.num_steps
+    closed_p, closed_v, closed_a = unconstrained_own_optima(pb)
+    free = within_boxes(pb, closed_p, closed_v, closed_a)
     a = np.zeros((N, K, 3))
+    a[free] = closed_a[free]
     zero = Iterate(np.zeros((1, K + 1, 3)), np.zeros((1, K + 1, 3)), np.zeros((1, K, 3)), 0.0, 0.0, 0.0, ())
-    for n in range(N):
+    for n in np.flatnonzero(~free):
         fq = FleetQP(
             replace(pb, starts_m=pb.starts_m[n : n + 1], goals_m=pb.goals_m[n : n + 1], ids=(), others=(), other_ids=())
         )

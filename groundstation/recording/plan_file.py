@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -22,6 +23,14 @@ from groundstation.recording.foxglove import FRAME_ID, entity, label, pose, rgba
 from groundstation.recording.mcap_io import JsonTemplate, McapOut, McapScan, dumps, loads
 from groundstation.show import show_from_dict, show_to_dict
 from groundstation.trajectory import PLAN_FORMAT, FormationSpan, Plan, trajectories_from_json
+
+
+class TopicWriter(Protocol):
+    """Where ``write_plan_topics`` writes: an ``McapOut``, or the live view (``live.py``)."""
+
+    def json(self, topic: str, schema_name: str, message: dict, t_ns: int) -> None: ...
+
+    def raw_json(self, topic: str, schema_name: str, text: str, t_ns: int) -> None: ...
 
 
 def _obstacle_entity(plan: Plan, t_ns: int) -> dict:
@@ -80,7 +89,8 @@ def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> str:
                 texts=[label(tr.position_m[0], tr.vehicle_id)],
             )
         )
-        texts.append(path % ",".join(point % tuple(q) for q in p.tolist()))
+        points = ",".join([point.text] * len(p)) % tuple(p.ravel().tolist())  # one format call per path
+        texts.append(path % points)
     entities = []
     if plan.mission.obstacles:
         entities.append(_obstacle_entity(plan, t_ns))
@@ -99,7 +109,7 @@ def _paths_scene(plan: Plan, t_ns: int, subsamples: int = 4) -> str:
     return JsonTemplate({"deletions": [], "entities": [JsonTemplate.LIST]}) % ",".join(texts)
 
 
-def write_plan_topics(out: McapOut, plan: Plan, t_ns: int) -> None:
+def write_plan_topics(out: TopicWriter, plan: Plan, t_ns: int) -> None:
     """``/mission``, ``/show`` (a show's plan), ``/plan``, ``/plan/stats`` and ``/plan/paths``,
     all at log time ``t_ns``, in this order (``read_plan_mcap`` stops after ``/plan/stats``)."""
     doc = plan.to_json()
@@ -137,14 +147,19 @@ def _write_plan_timeline(out: McapOut, plan: Plan, rate_hz: float) -> None:
         )
         for i, tr in enumerate(plan.trajectories)
     ]
+    # each frame's whole text is one template, filled by one format call (not one per vehicle):
+    # the same bytes, a third of the time at 100 vehicles
+    poses_frame = poses.text.replace("%s", ",".join([one_pose.text] * len(entities)))
+    scene_frame = scene.text.replace("%s", ",".join(e.text for e in entities))
+    slots = np.empty((len(entities), 8))  # per vehicle: sec, nsec, x, y, z (sphere), x, y, z + dz (label)
     for k, tk in enumerate(t):
         t_ns = int(round(tk * 1e9))
         sec, nsec = divmod(t_ns, 1_000_000_000)
-        here = p[:, k].tolist()
-        text = poses % (sec, nsec, ",".join(one_pose % tuple(q) for q in here))
-        out.raw_json("/plan/poses", "foxglove.PosesInFrame", text, t_ns)
-        text = scene % ",".join(e % (sec, nsec, x, y, z, x, y, z + dz) for e, (x, y, z) in zip(entities, here))
-        out.raw_json("/plan/vehicles", "foxglove.SceneUpdate", text, t_ns)
+        here = p[:, k]
+        out.raw_json("/plan/poses", "foxglove.PosesInFrame", poses_frame % (sec, nsec, *here.ravel().tolist()), t_ns)
+        slots[:, 0], slots[:, 1], slots[:, 2:5], slots[:, 5:8] = sec, nsec, here, here
+        slots[:, 7] += dz
+        out.raw_json("/plan/vehicles", "foxglove.SceneUpdate", scene_frame % tuple(slots.ravel().tolist()), t_ns)
     _write_formation_events(out, plan)
 
 
