@@ -14,6 +14,7 @@ accepts in continuous time.
     python scripts/bench_transitions.py --n 20 --baseline    # and the joint SCP without a working set
     python scripts/bench_transitions.py --n 20 --baseline own-optima   # ... without the coarse start
     python scripts/bench_transitions.py --scaling --n 100 --reference 10   # effort vs centralised SCP
+    python scripts/bench_transitions.py --n 20 --whole-process      # a fresh `gs plan` per instance
 
 ``--baseline`` also plans every instance with a baseline of the joint SCP (``BASELINES``: by
 default without the working sets and the coarse start), in the same worker (odd seeds first,
@@ -23,7 +24,12 @@ effort ratios.
 Each trial runs in a fresh process of its own (so a peak-memory figure is per instance, and a
 ``--time-limit`` can stop a trial that runs away); the planner may start one worker process of
 its own there (the second core, ``groundstation/planning/parallel.py``); the peak memory is the
-sum of the two processes' peaks. Prints one row per N.
+sum of the two processes' peaks. Prints one row per N, with the median, p90 and max time.
+
+``--whole-process`` times what a user meets instead: each instance is written as a mission file
+and planned by a fresh ``gs plan FILE -o PLAN.mcap`` process, timed from outside (interpreter
+start-up, imports, loading, planning, verifying, writing the plan file and the summary); the
+plan file is then read back and verified (not timed); the peak memory is that process tree's.
 """
 
 from __future__ import annotations
@@ -32,7 +38,9 @@ import argparse
 import multiprocessing as mp
 import resource
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -151,6 +159,48 @@ def _trial(args):
     )
 
 
+def _whole_process_trial(args, limit_s: float) -> dict:
+    """``args`` as ``_trial`` takes them, planned by a fresh ``gs plan`` process timed from outside."""
+    import yaml
+
+    from groundstation.mission import mission_to_dict
+    from groundstation.planning.verify import verify_plan
+    from groundstation.recording import read_plan_mcap
+    from groundstation.scenarios import transition_mission
+
+    n, seed, scaling, assign, method = args[:5]
+    m = transition_mission(n, seed, duration_s=20.0 if scaling else None, density_per_m3=1.0 if scaling else None)
+    if assign:
+        m = replace(m, assign_goals=True)
+    with tempfile.TemporaryDirectory(prefix="bench-transitions-") as tmp:
+        mission_file, plan_file = Path(tmp) / "mission.yaml", Path(tmp) / "plan.mcap"
+        mission_file.write_text(yaml.safe_dump(mission_to_dict(m), sort_keys=False))
+        gs = str(Path(sys.executable).with_name("gs"))
+        cmd = [gs, "plan", str(mission_file), "-o", str(plan_file), "--method", method]
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            _, err = proc.communicate(timeout=limit_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            raise
+        dt = time.perf_counter() - t0
+        peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0  # the largest child so far
+        row = dict(n=n, seed=seed, time_s=dt, peak_mb=peak_mb, reason="")
+        if proc.returncode != 0:
+            last = (err.strip().splitlines() or [f"exit {proc.returncode}"])[-1]
+            return dict(row, ok=False, distance_m=float("nan"), effort=float("nan"), method="-", reason=last[:80])
+        plan = read_plan_mcap(plan_file)
+        return dict(
+            row,
+            ok=verify_plan(plan).ok,
+            distance_m=_total_distance_m(plan),
+            effort=plan.effort(),
+            method=plan.stats.get("method", "-"),
+        )
+
+
 def _to_queue(args, queue) -> None:
     queue.put(_trial(args))
 
@@ -172,14 +222,21 @@ def _in_process(ctx, args, limit_s: float):
         proc.join()
 
 
-def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False, reference=0):
+def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False, reference=0, whole=False):
     rows = []
     ctx = mp.get_context("spawn")
     for n in ns:
         results = []
         for seed in range(trials):
             limit_s = time_limit_s + REFERENCE_TIME_LIMIT_S * (seed < reference)
-            result = _in_process(ctx, (n, seed, scaling, assign, method, baseline, seed < reference), limit_s)
+            args = (n, seed, scaling, assign, method, baseline, seed < reference)
+            if whole:
+                try:
+                    result = _whole_process_trial(args, limit_s)
+                except subprocess.TimeoutExpired:
+                    result = None
+            else:
+                result = _in_process(ctx, args, limit_s)
             results.append(
                 result
                 if result is not None
@@ -222,6 +279,7 @@ def run(ns, trials, scaling, assign, method, time_limit_s, baseline=False, refer
                 success=len(good) / len(results),
                 median_s=statistics.median(times),
                 p90_s=p90,
+                max_s=times[-1],
                 distance_m=statistics.mean(r["distance_m"] for r in good) if good else float("nan"),
                 effort=statistics.mean(r["effort"] for r in good) if good else float("nan"),
                 peak_mb=max(r["peak_mb"] for r in results if r["peak_mb"] == r["peak_mb"])
@@ -338,6 +396,11 @@ def main() -> None:
         "issue's effort and distance reference); print ratios",
     )
     ap.add_argument(
+        "--whole-process",
+        action="store_true",
+        help="time a fresh `gs plan MISSION.yaml` process per instance from outside (what users meet)",
+    )
+    ap.add_argument(
         "--formation",
         type=int,
         nargs="+",
@@ -349,17 +412,20 @@ def main() -> None:
         formation_benchmark(a.formation)
         return
     ns = a.n or ([50, 100, 200] if a.scaling else [4, 8, 12, 16, 20])
-    rows = run(ns, a.trials, a.scaling, a.assign, a.method, a.time_limit, a.baseline, a.reference)
+    if a.whole_process and (a.baseline or a.reference):
+        ap.error("--whole-process times gs plan alone: no --baseline or --reference")
+    rows = run(ns, a.trials, a.scaling, a.assign, a.method, a.time_limit, a.baseline, a.reference, a.whole_process)
     label = "1 agent/m^3, T = 20 s" if a.scaling else "4 m^3 cube, DMPC's durations"
+    label += "; whole process: a fresh gs plan per instance, timed from outside" if a.whole_process else ""
     print(
         f"\nTransition benchmark ({label}; method {a.method}{', assign_goals' if a.assign else ''}; "
         f"{a.trials} seeded trials per N; time limit {a.time_limit:g} s per trial)\n"
     )
-    print("| N | success | median s | p90 s | mean total distance m | mean effort | peak MB | methods |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| N | success | median s | p90 s | max s | mean total distance m | mean effort | peak MB | methods |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['n']} | {100 * r['success']:.0f}% | {r['median_s']:.2f} | {r['p90_s']:.2f} | "
+            f"| {r['n']} | {100 * r['success']:.0f}% | {r['median_s']:.2f} | {r['p90_s']:.2f} | {r['max_s']:.2f} | "
             f"{r['distance_m']:.2f} | {r['effort']:.3f} | {r['peak_mb']:.0f} | {r['methods']} |"
         )
     if a.baseline:
