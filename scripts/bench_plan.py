@@ -20,6 +20,12 @@ exact continuous-time minimum for both.
 
     python3 scripts/bench_plan.py            # full table (minutes: the dense baseline is slow)
     python3 scripts/bench_plan.py --quick    # a small subset
+    python3 scripts/bench_plan.py --only swap:64,swap~:16 --whole-process   # and as users run it
+
+``--whole-process`` adds, per case, what a user meets: the mission written to a file and planned
+by a fresh ``gs plan FILE -o PLAN.mcap`` process, timed from outside (start-up, imports,
+loading, planning, verifying, writing the plan file, the summary), best of ``--repeat`` runs;
+the effort is read back from the plan file.
 """
 
 from __future__ import annotations
@@ -157,6 +163,38 @@ def run_dense(case: dict) -> dict:
     )
 
 
+def run_whole(case: dict, timeout_s: float, repeat: int) -> dict:
+    """``gs plan`` of the case's mission in a fresh process, timed from outside: the best of
+    ``repeat`` runs, and the plan file's effort."""
+    import tempfile
+
+    import yaml
+
+    from groundstation.recording import read_plan_mcap
+
+    times = []
+    with tempfile.TemporaryDirectory(prefix="bench-plan-") as tmp:
+        mission_file, plan_file = Path(tmp) / "mission.yaml", Path(tmp) / "plan.mcap"
+        mission_file.write_text(yaml.safe_dump(mission_dict(case["kind"], case["n"], case.get("seed", 0))))
+        gs = str(Path(sys.executable).with_name("gs"))
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            try:
+                proc = subprocess.run(
+                    [gs, "plan", str(mission_file), "-o", str(plan_file), "--method", case.get("method", "auto")],
+                    capture_output=True,
+                    text=True,
+                    timeout=timeout_s,
+                )
+            except subprocess.TimeoutExpired:
+                return dict(ok=False, reason=f"timed out after {timeout_s:g} s")
+            times.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                return dict(ok=False, reason=(proc.stderr.strip().splitlines() or ["?"])[-1][:80])
+        plan = read_plan_mcap(plan_file)
+    return dict(ok=True, seconds=min(times), effort=plan.effort())
+
+
 def child(case_json: str) -> None:
     case = json.loads(case_json)
     try:
@@ -188,6 +226,8 @@ def main() -> int:
     ap.add_argument("--dense-cap-s", type=float, default=900.0)
     ap.add_argument("--timeout-s", type=float, default=900.0, help="cap per product case")
     ap.add_argument("--only", default=None, help="comma list of kind:N, e.g. swap:16,box:16")
+    ap.add_argument("--whole-process", action="store_true", help="also time a fresh `gs plan` per case")
+    ap.add_argument("--repeat", type=int, default=3, help="whole-process runs per case (the best is shown)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
@@ -211,6 +251,7 @@ def main() -> int:
         f"| {'mission':9} | {'N':>3} | {'K':>3} | {'method':7} | {'iters':>5} | {'seconds':>8} | "
         f"{'effort':>9} | {'min sep m':>9} | {'peak MB':>7} | {'dense s':>8} | {'dense effort':>12} | "
         f"{'dense min sep':>13} | {'speed-up':>8} | {'effort diff':>11} |"
+        + (f" {'whole-process s':>15} | {'whole effort':>12} |" if args.whole_process else "")
     )
     print(head)
     print("|" + "|".join("-" * (len(c)) for c in head.split("|")[1:-1]) + "|")
@@ -239,7 +280,15 @@ def main() -> int:
                 f"{ratio:>7.0f}x | {diff:>+10.2f}% "
             )
         K = prod.get("K", int(round(T_S / H_S)))
-        print(f"| {kind:9} | {n:>3} | {K:>3} | {pcols} | {dcols}|", flush=True)
+        wcols = ""
+        if args.whole_process:
+            whole = run_whole(dict(kind=kind, n=n, seed=seed, method=args.method), args.timeout_s, args.repeat)
+            wcols = (
+                f" {whole['seconds']:>15.2f} | {whole['effort']:>12.3f} |"
+                if whole["ok"]
+                else f" {'failed':>15} | {whole['reason'][:12]:>12} |"
+            )
+        print(f"| {kind:9} | {n:>3} | {K:>3} | {pcols} | {dcols}|{wcols}", flush=True)
     return 0
 
 
