@@ -51,12 +51,24 @@ TRACKING_WEIGHT = 50.0
 
 
 def _components(n: int, i: IntArray, j: IntArray) -> IntArray:
-    """Connected components (labels) of the graph with edges (i, j) on n nodes."""
-    g = sp.coo_matrix((np.ones(i.size), (i, j)), shape=(n, n))
-    from scipy.sparse.csgraph import connected_components
+    """Connected components of the graph with edges (i, j) on n nodes: each node's label, the
+    components numbered in the order of their lowest node (as scipy's ``connected_components``
+    numbers them; a union-find here, because importing scipy.sparse.csgraph costs 0.1 s)."""
+    parent = list(range(n))
 
-    labels: IntArray = connected_components(g, directed=False)[1]
-    return labels
+    def root(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for a, b in zip(i.tolist(), j.tolist()):
+        ra, rb = root(a), root(b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)  # the root is the component's lowest node
+    roots = np.array([root(x) for x in range(n)], dtype=np.int64)
+    _, labels = np.unique(roots, return_inverse=True)  # roots in increasing order: lowest node first
+    return np.asarray(labels, dtype=np.int64)
 
 
 def roundabout_targets(
