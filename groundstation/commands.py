@@ -51,6 +51,7 @@ def plan_command(
     input is validated first (exit 2 before anything is planned), the plans that succeed are
     written, and the summary table says what became of each (exit 3 if any has no safe plan)."""
     import sys
+    import time
     from pathlib import Path
 
     from groundstation.errors import InputError, MissionError
@@ -59,6 +60,7 @@ def plan_command(
     from groundstation.recording import write_plan_mcap
     from groundstation.show import load_mission_or_show
 
+    t_start = time.perf_counter()
     files = [mission_files] if isinstance(mission_files, str) else list(mission_files)
     if not files:
         raise InputError("gs plan: give at least one MISSION.yaml or SHOW.yaml")
@@ -87,6 +89,7 @@ def plan_command(
         targets = [Path(output) if output else Path(f"{items[0].name}.mcap")]
 
     options = PlanOptions(method=method, solver=solver, auto_duration=auto_duration)
+    t_loaded = time.perf_counter()
     executor = open_executor(workers, ray_address)
     try:
         for f, item in zip(files, items):
@@ -101,15 +104,26 @@ def plan_command(
         print(
             f"shortest safe duration: {m.duration_s:.1f} s (step {m.step_s:.4g} s, K = {m.num_steps})", file=sys.stderr
         )
+    t_planned = time.perf_counter()
     for outcome, target in zip(outcomes, targets):
         if outcome.plan is not None:
             write_plan_mcap(target, outcome.plan)
+    t_written = time.perf_counter()
     if not batch:
         outcome = outcomes[0]
         if outcome.error is not None:
             raise outcome.error
-        return _print_one(outcome.plan, targets[0], solver, as_json)
-    return _print_batch(outcomes, targets, as_json)
+        code = _print_one(outcome.plan, targets[0], solver, as_json)
+    else:
+        code = _print_batch(outcomes, targets, as_json)
+    # where this process's time went after start-up (docs/performance.md, "Whole process")
+    verify_s = sum(o.plan.stats.get("verify_time_s", 0.0) for o in outcomes if o.plan is not None)
+    print(
+        f"times: loading {t_loaded - t_start:.2f} s, planning {t_planned - t_loaded:.2f} s (of which verifying "
+        f"{verify_s:.2f} s), writing {t_written - t_planned:.2f} s, summary {time.perf_counter() - t_written:.2f} s",
+        file=sys.stderr,
+    )
+    return code
 
 
 def _probe_printer():

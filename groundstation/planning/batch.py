@@ -172,7 +172,9 @@ def plan_all(
             outcome.error = _error(item, failed[0], legs[index])
         elif isinstance(item, Show):
             plan = stitch_show(item, legs[index], [_planned(r) for r in mine], _show_stats(options, legs[index], mine))
+            t_verify = time.perf_counter()
             report = verify_plan(plan)
+            plan.stats["verify_time_s"] = time.perf_counter() - t_verify  # the whole show, as gs check does
             if report.ok:
                 plan.stats["min_separation_m"] = report.min_separation_m
                 outcome.plan = plan

@@ -237,7 +237,9 @@ def _verified_plan(
         },
         assignment=None if assignment is None else [int(g) for g in assignment],
     )
+    t_verify = time.perf_counter()
     report = verify_plan(plan)
+    plan.stats["verify_time_s"] = time.perf_counter() - t_verify
     if not report.ok:
         errors.append((name, InfeasibleError("failed independent verification: " + "; ".join(report.violations[:3]))))
         return None
