@@ -5,7 +5,8 @@ pentagon), or on the mission or show given (``gs demo missions/show_demo.yaml``:
 three formations, one take-off and one landing), ``write_plan_mcap`` to ``DIR/plan.mcap``, the
 loopback simulator started in-process (``SimFleet``, PX4 dialect unless ``--autopilot ardupilot``),
 ``fly`` recording to ``DIR/flight.mcap`` exactly as ``gs upload --record`` does, then the ``gs
-replay`` summary of that recording. Takes about 25 s.
+replay`` summary of that recording. Takes about 25 s. ``--live HOST:PORT`` also serves the flight
+to Foxglove as it happens (``recording/live.py``, from the recorder process).
 """
 
 from __future__ import annotations
@@ -28,13 +29,16 @@ def demo_command(
     host: str = "127.0.0.1",
     as_json: bool = False,
     out=None,
+    live: str | None = None,
 ) -> int:
-    """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4)."""
+    """Plan, simulate, fly, record, replay. Exit 0 when the flight completed (else raises, exit 4).
+    ``live``: ``HOST:PORT`` of a live Foxglove view of the flight (as ``gs upload --live``)."""
     from groundstation.executors import open_executor
     from groundstation.mavlink.flight import FlightOptions, fly, resolve_links
     from groundstation.mavlink.recorder_process import RecorderProcess
     from groundstation.planning.batch import PlanOptions, plan_one
     from groundstation.recording import write_plan_mcap
+    from groundstation.recording.live import parse_live
     from groundstation.replay import replay_file
     from groundstation.show import Show, load_mission_or_show
     from groundstation.sim.fleet import SimFleet
@@ -44,6 +48,7 @@ def demo_command(
     def say(text: str) -> None:
         print(f"[gs demo] {text}", file=err, flush=True)
 
+    live_at = parse_live(live) if live is not None else None  # a bad value fails before planning
     mission_path = Path(mission_file) if mission_file else DEMO_MISSION
     if not mission_path.is_file():
         raise InputError(f"{mission_path}: no such mission file (pass --mission FILE)")
@@ -71,7 +76,9 @@ def demo_command(
     write_plan_mcap(plan_path, plan)
     say(f"planned in {time.monotonic() - t_start:.1f} s -> {plan_path}")
 
-    recorder = RecorderProcess(flight_path, plan)  # as gs upload --record does
+    recorder = RecorderProcess(flight_path, plan, live=live_at)  # as gs upload --record [--live] does
+    if recorder.live_url:
+        say(f"live view on {recorder.live_url} (Foxglove: open connection, Foxglove WebSocket)")
     say(f"starting the loopback simulator ({autopilot}, {len(plan.ids)} vehicles)")
     sim = SimFleet(mission, autopilot=autopilot, instance_base=instance_base, host=host)
     sim.start()

@@ -20,7 +20,13 @@ plan, when every vehicle is streamed to):
 - machine load: the 1-minute load average (os.getloadavg) around the row: the benchmark shares
   the machine with whatever else runs, and the sim alone keeps one core partly busy.
 
-Usage: ``python scripts/bench_stream.py [--vehicles 10,50,100,200] [--rates 20,50] [--duration 15]``
+``--live``: every row is flown twice in the same run, without and then with ``gs upload --live``
+(the live Foxglove view served from the recorder process, ``recording/live.py``), with a Foxglove
+WebSocket client in a separate process subscribed to every channel the server advertises (so the
+server encodes everything; the client's own CPU is not counted). The table then also gives the
+messages per second the client received.
+
+Usage: ``python scripts/bench_stream.py [--vehicles 10,50,100,200] [--rates 20,50] [--duration 15] [--live]``
 Prints a Markdown table. Takes about 40 s per row.
 """
 
@@ -89,8 +95,87 @@ class _Measured(Fleet):
         b["rx1"] = self.stats.rx_frames
 
 
+def subscribe_all(host: str, port: int, out_file: str) -> None:
+    """A Foxglove WebSocket client (raw socket, RFC 6455; the protocol's serverInfo / advertise /
+    subscribe / messageData): subscribes to every channel and counts the data messages until the
+    server goes away, then writes ``count first_s last_s`` to ``out_file``."""
+    import base64
+    import json
+    import socket
+    import struct
+
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            sock = socket.create_connection((host, port), timeout=5)
+            break
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.2)
+    key = base64.b64encode(os.urandom(16)).decode()
+    sock.sendall(
+        (
+            f"GET / HTTP/1.1\r\nHost: {host}:{port}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+            f"Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n"
+            "Sec-WebSocket-Protocol: foxglove.websocket.v1, foxglove.sdk.v1\r\n\r\n"
+        ).encode()
+    )
+    buf = b""
+    while b"\r\n\r\n" not in buf:
+        buf += sock.recv(4096)
+    buf = buf.split(b"\r\n\r\n", 1)[1]
+    sock.settimeout(None)
+    count, first, last, subs = 0, 0.0, 0.0, 0
+
+    def read(n: int) -> bytes:
+        nonlocal buf
+        while len(buf) < n:
+            chunk = sock.recv(1 << 20)
+            if not chunk:
+                raise ConnectionError
+            buf += chunk
+        out, buf = buf[:n], buf[n:]
+        return out
+
+    try:
+        while True:
+            b0, b1 = read(2)
+            n = b1 & 0x7F
+            if n == 126:
+                n = struct.unpack(">H", read(2))[0]
+            elif n == 127:
+                n = struct.unpack(">Q", read(8))[0]
+            payload = read(n)
+            if b0 & 0x0F == 0x8:
+                break
+            if b0 & 0x0F == 0x1:
+                m = json.loads(payload)
+                if m.get("op") == "advertise":
+                    batch = [{"id": subs + k + 1, "channelId": c["id"]} for k, c in enumerate(m["channels"])]
+                    subs += len(batch)
+                    text = json.dumps({"op": "subscribe", "subscriptions": batch}).encode()
+                    mask = os.urandom(4)
+                    head = bytes([0x81, 0xFF]) + struct.pack(">Q", len(text))
+                    sock.sendall(head + mask + bytes(c ^ mask[i % 4] for i, c in enumerate(text)))
+            elif payload[:1] == b"\x01":
+                count += 1
+                last = time.monotonic()
+                first = first or last
+    except (ConnectionError, OSError):
+        pass
+    Path(out_file).write_text(f"{count} {first} {last}")
+
+
 def run(
-    n: int, rate_hz: float, duration_s: float, base: int, tmp: Path, record: bool = True, realtime: bool = False
+    n: int,
+    rate_hz: float,
+    duration_s: float,
+    base: int,
+    tmp: Path,
+    record: bool = True,
+    realtime: bool = False,
+    live_port: int | None = None,
 ) -> dict:
     import yaml
 
@@ -134,7 +219,21 @@ def run(
             ready_timeout_s=60,
             realtime=realtime,
         )
-        if record:  # as gs upload --record does: the recorder in its own process
+        client = None
+        if live_port is not None:  # gs upload --record --live: the server in the recorder process
+            path = tmp / f"flight-{n}-{rate_hz:g}-live.mcap" if record else None
+            (tmp / "client.txt").unlink(missing_ok=True)
+            try:
+                with RecorderProcess(path, plan, live=("127.0.0.1", live_port)) as rec:
+                    client = subprocess.Popen(
+                        [sys.executable, __file__, "--subscribe", f"127.0.0.1:{live_port}", str(tmp / "client.txt")],
+                        env=env,
+                    )
+                    report = fly(plan, links, options, recorder=rec, fleet_class=Fleet_)
+            finally:
+                if client is not None:
+                    client.wait(30)  # the server stopped with the recorder: the client is done
+        elif record:  # as gs upload --record does: the recorder in its own process
             with RecorderProcess(tmp / f"flight-{n}-{rate_hz:g}.mcap", plan) as rec:
                 report = fly(plan, links, options, recorder=rec, fleet_class=Fleet_)
         else:
@@ -143,6 +242,10 @@ def run(
     finally:
         sim.terminate()
         sim.wait(10)
+    live_msgs = None
+    if live_port is not None:
+        count, first, last = (tmp / "client.txt").read_text().split()
+        live_msgs = int(count) / max(float(last) - float(first), 1e-9)
     b = fleet.bench
     wall = b["wall1"] - b["wall0"]
     s = report.stream
@@ -175,6 +278,8 @@ def run(
         "rx_per_s": (b["rx1"] - b["rx0"]) / wall,
         "aborted": report.aborted,
         "load": max(load0, os.getloadavg()[0]),
+        "live": live_port is not None,
+        "live_msgs_per_s": live_msgs,
     }
 
 
@@ -186,26 +291,35 @@ def main() -> None:
     ap.add_argument("--instance-base", type=int, default=50)
     ap.add_argument("--no-record", action="store_true", help="fly without a flight recording")
     ap.add_argument("--realtime", action="store_true", help="gs upload --realtime (I/O thread SCHED_RR)")
+    ap.add_argument("--live", action="store_true", help="each row without and with --live (a client subscribed)")
+    ap.add_argument("--live-port", type=int, default=8765)
+    ap.add_argument("--subscribe", nargs=2, metavar=("HOST:PORT", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.subscribe:  # the benchmark's own Foxglove client process (--live)
+        host, _, port = args.subscribe[0].rpartition(":")
+        subscribe_all(host, int(port), args.subscribe[1])
+        return
     rows = []
     with tempfile.TemporaryDirectory() as d:
         for rate in [float(r) for r in args.rates.split(",")]:
             for n in [int(v) for v in args.vehicles.split(",")]:
-                try:
-                    r = run(
-                        n,
-                        rate,
-                        args.duration,
-                        args.instance_base,
-                        Path(d),
-                        record=not args.no_record,
-                        realtime=args.realtime,
-                    )
-                except Exception as e:  # noqa: BLE001 - one failed row must not hide the others
-                    print(f"# {n} vehicles at {rate:g} Hz FAILED: {e}", file=sys.stderr, flush=True)
-                    continue
-                rows.append(r)
-                print(f"# {n} vehicles at {rate:g} Hz: {r}", file=sys.stderr, flush=True)
+                for live_port in [None, args.live_port] if args.live else [None]:
+                    try:
+                        r = run(
+                            n,
+                            rate,
+                            args.duration,
+                            args.instance_base,
+                            Path(d),
+                            record=not args.no_record,
+                            realtime=args.realtime,
+                            live_port=live_port,
+                        )
+                    except Exception as e:  # noqa: BLE001 - one failed row must not hide the others
+                        print(f"# {n} vehicles at {rate:g} Hz FAILED: {e}", file=sys.stderr, flush=True)
+                        continue
+                    rows.append(r)
+                    print(f"# {n} vehicles at {rate:g} Hz: {r}", file=sys.stderr, flush=True)
     cpu = _cpu_model()
     print(
         f"Machine: {os.cpu_count()} cores, {cpu}, Python {platform.python_version()}; "
@@ -213,18 +327,25 @@ def main() -> None:
         f"recording {'off' if args.no_record else 'on'}"
         f"{', I/O thread at real-time priority (--realtime)' if args.realtime else ''}.\n"
     )
+    live_col = "| --live | " if args.live else "| "
     print(
-        "| vehicles | rate Hz | achieved Hz/vehicle | send error p50 ms | p99 ms | max ms | "
+        f"{live_col}vehicles | rate Hz | achieved Hz/vehicle | send error p50 ms | p99 ms | max ms | "
         "dropped setpoints | CPU s/s flight + recorder | telemetry rx+recorded msg/s | machine load |"
+        + (" live msgs/s received |" if args.live else "")
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:" * (10 + 2 * args.live) + "|")
     for r in rows:
         cpu = r["cpu_per_s"] + r["recorder_cpu_per_s"]
+        live = ""
+        if args.live:
+            live = ("| on " if r["live"] else "| off ") + "| "
         print(
-            f"| {r['vehicles']} | {r['rate_hz']:g} | {r['achieved_hz']:.2f} | {r['p50_ms']:.2f} | "
+            f"{live or '| '}{r['vehicles']} | {r['rate_hz']:g} | {r['achieved_hz']:.2f} | {r['p50_ms']:.2f} | "
             f"{r['p99_ms']:.2f} | {r['max_ms']:.2f} | {r['dropped']} | {cpu:.2f} = "
             f"{r['cpu_per_s']:.2f} + {r['recorder_cpu_per_s']:.2f} | "
-            f"{r['rx_per_s']:.0f} | {r['load']:.1f} |" + (f" aborted: {r['aborted']}" if r["aborted"] else "")
+            f"{r['rx_per_s']:.0f} | {r['load']:.1f} |"
+            + (f" {r['live_msgs_per_s']:.0f} |" if r["live"] else (" - |" if args.live else ""))
+            + (f" aborted: {r['aborted']}" if r["aborted"] else "")
         )
 
 

@@ -51,11 +51,10 @@ def _plan() -> Plan:
     return Plan(mission, [_rest_to_rest(v.id, v.start_m, v.goal_m, 4.0) for v in vehicles])
 
 
-@pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
-    path = tmp_path_factory.mktemp("replay") / "flight.mcap"
-    plan = _plan()
-    base = free_base(210)
+def _fly_recorded(plan: Plan, path: Path, preferred_base: int):
+    """Fly ``plan`` on loopback PX4 vehicles, recording to ``path``: the flight's report, and the
+    instance base the vehicles stood on."""
+    base = free_base(preferred_base)
     with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST):
         with FlightRecorder(path, plan) as rec:
             report = fly(
@@ -64,6 +63,13 @@ def recorded(tmp_path_factory):
                 FlightOptions(start_lead_s=1.5, settle_s=0.5, status="off"),
                 recorder=rec,
             )
+    return report, base
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    path = tmp_path_factory.mktemp("replay") / "flight.mcap"
+    report, base = _fly_recorded(_plan(), path, 210)
     report.system_ids = {base + 1, base + 2, base + 3, base + 4}
     return path, report
 
@@ -163,3 +169,95 @@ def test_replay_to_a_udp_viewer_resends_the_vehicle_frames(recorded):
     assert sent == expected
     assert got[0] >= 0.95 * expected  # loopback UDP: essentially nothing lost
     assert systems == flown.system_ids
+
+
+def _record_flown(path, plan, flown_position, rate_hz=20.0):
+    """A recording of ``plan`` in which vehicle i was at ``flown_position(i, t)`` at plan time t."""
+    t0 = 1_700_000_000_000_000_000
+    with FlightRecorder(path, plan, start_ns=t0) as rec:
+        rec.event(t0, "start", None, "synchronised start", t0_ns=t0, settle_s=0.5)
+        for k in range(int(plan.duration_s * rate_hz) + 1):
+            t = k / rate_hz
+            for i, vid in enumerate(plan.ids):
+                rec.position(vid, t0 + int(round(t * 1e9)), flown_position(i, t))
+
+
+def _crossing_at_one_height():
+    """Three vehicles planned to cross at three heights (0.7 m apart, R = 0.6 m)."""
+    from support.plans import crossing_plan
+
+    plan = crossing_plan()
+    return plan, (lambda i, t: plan.trajectories[i].sample(np.array([t]))[0][0] * [1, 1, 0] + [0, 0, 1.0])
+
+
+def test_replay_says_below_r_when_the_flown_closest_approach_was_below_r(tmp_path):
+    plan, at_one_height = _crossing_at_one_height()  # flown all at 1 m: they meet in the centre
+    path = tmp_path / "close.mcap"
+    _record_flown(path, plan, at_one_height)
+    doc = json.loads(gs("replay", path, "--json").stdout)
+    assert doc["closest_approach_below_r"] is True
+    assert doc["closest_approach_m"] < 0.1 < 0.6 == doc["radius_m"]
+    pairs = {tuple(b["pair"]) for b in doc["below_r"]}
+    assert pairs == {("uav1", "uav2"), ("uav1", "uav3"), ("uav2", "uav3")}
+    for b in doc["below_r"]:
+        assert b["closest_m"] < 0.6 and 1.0 < b["t_s"] < 3.0  # they meet mid-plan
+        assert b["planned_m"] >= 0.7 - 1e-6
+    r = gs("replay", path, "--plot", tmp_path / "close.png")
+    assert r.returncode == 0, r.stderr
+    below = [line.strip() for line in r.stdout.splitlines() if line.strip().startswith("BELOW R:")]
+    assert len(below) == 3 and all("m apart" in line and "(R = 0.6 m" in line for line in below), r.stdout
+    assert "(BELOW R)" in r.stdout  # on the closest-approach line too
+    assert (tmp_path / "close.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_replay_says_nothing_below_r_when_separation_was_kept(tmp_path):
+    plan, _ = _crossing_at_one_height()
+    path = tmp_path / "kept.mcap"
+    _record_flown(path, plan, lambda i, t: plan.trajectories[i].sample(np.array([t]))[0][0])
+    doc = json.loads(gs("replay", path, "--json").stdout)
+    assert doc["closest_approach_below_r"] is False and doc["below_r"] == []
+    assert doc["closest_approach_m"] == pytest.approx(0.7, abs=0.02)
+    assert "BELOW R" not in gs("replay", path).stdout
+
+
+def test_the_plot_draws_flown_and_planned_separation_against_r(tmp_path):
+    plan, at_one_height = _crossing_at_one_height()
+    path = tmp_path / "close.mcap"
+    _record_flown(path, plan, at_one_height)
+    report = analyse_flight(read_flight(path))
+    # what the separation panel draws: the closest pair at each instant, flown and planned
+    assert report.flown_separation_m is not None and report.separation_t_s is not None
+    assert report.flown_separation_m.shape == report.separation_t_s.shape
+    assert np.nanmin(report.flown_separation_m) < 0.1 and np.nanmax(report.flown_separation_m) > 3.0
+    assert np.nanmin(report.planned_separation_m) == pytest.approx(0.7, abs=0.01)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from groundstation.replay.plot import _separation_panel
+
+    ax = Figure().subplots()
+    _separation_panel(ax, report)
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert {"planned", "flown", "R = 0.6 m"} <= set(labels)
+    flown_line = next(line for line in ax.get_lines() if line.get_label() == "flown")
+    assert np.nanmin(flown_line.get_ydata()) < 0.1
+
+
+def test_a_flight_closer_than_r_says_below_r_in_the_upload_report_and_the_replay(tmp_path):
+    """The lanes plan flown with R = 1.0 m: the neighbours pass 0.8 m apart, below R."""
+    lanes = _plan()
+    m = lanes.mission
+    mission = Mission(m.name, m.duration_s, 1.0, m.vehicles, step_s=m.step_s, origin=m.origin)
+    plan = Plan(mission, lanes.trajectories)
+    path = tmp_path / "below.mcap"
+    report, _ = _fly_recorded(plan, path, 220)
+    text, doc = report.format(), report.to_json()
+    assert doc["closest_approach_below_r"] is True
+    assert {tuple(b["pair"]) for b in doc["below_r"]} >= {("uav1", "uav2"), ("uav3", "uav4")}
+    assert all(0.6 < b["closest_m"] < 1.0 for b in doc["below_r"])
+    assert "BELOW R: uav1-uav2 flew 0." in text and "m apart (R = 1.0 m)" in text
+    replayed = json.loads(gs("replay", path, "--json").stdout)
+    assert replayed["closest_approach_below_r"] is True
+    assert {tuple(b["pair"]) for b in replayed["below_r"]} >= {("uav1", "uav2"), ("uav3", "uav4")}

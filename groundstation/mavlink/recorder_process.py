@@ -6,6 +6,9 @@ process fed in batches, and ``QueuedRecorder`` hands the flight's recording call
 that ships them between the I/O loop's deadlines, so neither the disk nor MCAP encoding ever
 delays a setpoint (docs/performance.md, "Streaming"; docs/recording.md). ``Recorder`` is what the
 flight code calls on any of them (``NullRecorder`` when nothing is recorded).
+
+The live view (``--live HOST:PORT``, ``recording/live.py``) runs in the same child, fed by the
+same batches: a Foxglove client never costs the flight's process anything but the shipping.
 """
 
 from __future__ import annotations
@@ -118,11 +121,15 @@ class RecorderProcess:
     then has its summary and footer too (minus the last batch in flight).
     """
 
-    def __init__(self, path, plan, batch_s: float = 0.02):
+    def __init__(self, path, plan, batch_s: float = 0.02, live: tuple[str, int] | None = None):
+        """``path``: the flight MCAP to write (None: none, e.g. ``--live`` alone); ``live``:
+        ``(host, port)`` of a live Foxglove view to serve from the child (``LiveServer``).
+        ``InputError`` when either cannot be opened (the child's one-line reason)."""
         import pickle
         import subprocess
 
-        self.path = str(path)
+        self.path = None if path is None else str(path)
+        self.live_url: str | None = None
         self._pickle = pickle
         env = dict(os.environ)
         root = str(__import__("pathlib").Path(__file__).resolve().parents[2])
@@ -139,11 +146,12 @@ class RecorderProcess:
         )
         assert self._proc.stdin is not None and self._proc.stdout is not None  # both are pipes
         self._stdin: IO[bytes] = self._proc.stdin
-        self._send(("open", self.path, plan))
+        self._send(("open", self.path, plan, live))
         answer = self._proc.stdout.readline().decode("utf-8", "replace").strip()
-        if answer != "ok":
+        if answer.split(" ")[0] != "ok":
             self._proc.wait(5)
             raise InputError(answer or f"{self.path}: the recorder process did not start")
+        self.live_url = answer.partition(" ")[2] or None
         self._buf: deque = deque()
         self._stop = threading.Event()
         self._batch_s = float(batch_s)
@@ -157,7 +165,8 @@ class RecorderProcess:
         self._stdin.flush()
 
     def mavlink(self, vehicle_id, direction, raw, t_ns):
-        self._buf.append((0, vehicle_id, direction, raw, t_ns))
+        if self.path is not None:  # only a file takes raw frames (the live view does not)
+            self._buf.append((0, vehicle_id, direction, raw, t_ns))
 
     def position(self, vehicle_id, t_ns, position_enu_m, velocity_enu_mps=None, setpoint_enu_m=None):
         self._buf.append(
@@ -223,7 +232,8 @@ class RecorderProcess:
 
 
 def _recorder_child() -> None:
-    """The child of ``RecorderProcess``: length-prefixed pickles on stdin -> ``FlightRecorder``."""
+    """The child of ``RecorderProcess``: length-prefixed pickles on stdin -> ``FlightRecorder``
+    and/or ``LiveServer``."""
     import pickle
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -241,15 +251,26 @@ def _recorder_child() -> None:
         return pickle.loads(data) if data else None
 
     first = read()
+    path, plan, live = first[1], first[2], (first[3] if len(first) > 3 else None)
+    sinks: list[Any] = []
+    start_ns = time.time_ns()  # one clock for the file and the live view
     try:
-        rec = FlightRecorder(first[1], first[2])
+        if live is not None:  # first: a live address that cannot be served leaves no file behind
+            from groundstation.recording.live import LiveServer
+
+            sinks.append(LiveServer(live[0], live[1], plan, start_ns=start_ns))
+        if path is not None:
+            sinks.append(FlightRecorder(path, plan, start_ns=start_ns))
     except (GroundstationError, OSError) as e:
+        for sink in sinks:
+            sink.close()
         stdout.write(f"{e}\n".encode())
         stdout.flush()
         return
-    stdout.write(b"ok\n")
+    url = getattr(sinks[0], "url", "") if live is not None else ""
+    stdout.write(f"ok {url}".strip().encode() + b"\n")
     stdout.flush()
-    calls = (rec.mavlink, rec.position, rec.fix)
+    calls = [(s.mavlink, s.position, s.fix, s.event) for s in sinks]
     try:
         while True:
             try:
@@ -259,15 +280,17 @@ def _recorder_child() -> None:
             if msg is None:
                 break
             for item in msg[1]:
-                try:
-                    if item[0] == 3:
-                        rec.event(item[1], item[2], item[3], item[4], **item[5])
-                    else:
-                        calls[item[0]](*item[1:])
-                except Exception:  # noqa: BLE001 - one bad record must not lose the rest
-                    pass
+                for call in calls:
+                    try:
+                        if item[0] == 3:
+                            call[3](item[1], item[2], item[3], item[4], **item[5])
+                        else:
+                            call[item[0]](*item[1:])
+                    except Exception:  # noqa: BLE001 - one bad record must not lose the rest
+                        pass
     finally:
-        rec.close()
+        for sink in sinks:
+            sink.close()
 
 
 class NullRecorder:

@@ -34,13 +34,16 @@ def upload_command(
     instance_base: int = 0,
     host: str = "127.0.0.1",
     record: str | None = None,
+    live: str | None = None,
     backend: str = "pymavlink",
     signing_key_file: str | None = None,
     as_json: bool = False,
     options: FlightOptions | None = None,
 ) -> int:
-    """``gs upload``: fly a plan file; print the report on stdout. Exit 0, or raise (exit 2/4)."""
+    """``gs upload``: fly a plan file; print the report on stdout. Exit 0, or raise (exit 2/4).
+    ``live``: ``HOST:PORT`` of a live Foxglove view, served from the recorder process."""
     import json
+    import sys
 
     from groundstation.recording import read_plan_mcap
 
@@ -64,7 +67,14 @@ def upload_command(
         from groundstation.signing_key import load_signing_key
 
         key = load_signing_key(signing_key_file)
-    recorder = RecorderProcess(record, plan) if record else None
+    live_at = None
+    if live is not None:
+        from groundstation.recording.live import parse_live
+
+        live_at = parse_live(live)
+    recorder = RecorderProcess(record, plan, live=live_at) if record or live_at else None
+    if recorder is not None and recorder.live_url:
+        print(f"[gs] live view on {recorder.live_url} (Foxglove: open connection, Foxglove WebSocket)", file=sys.stderr)
     report = None
     try:
         if backend == "mavsdk":

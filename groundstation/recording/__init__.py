@@ -4,7 +4,9 @@
 - ``flight_file``: ``FlightRecorder`` (crash-safe) / ``read_flight`` (tolerates a cut-off end);
 - ``foxglove``: the Foxglove messages both build (and anything streaming the same topics);
 - ``schemas``: the JSON schemas embedded in the files;
-- ``mcap_io``: the one place the ``mcap`` library is used.
+- ``mcap_io``: the one place the ``mcap`` library is used;
+- ``live``: ``LiveServer``, the same topics served live to Foxglove (imported on its own, so
+  loading a recording never loads foxglove-sdk).
 """
 
 from groundstation.recording.flight_file import Flight, FlightEvent, FlightRecorder, VehicleTrack, read_flight

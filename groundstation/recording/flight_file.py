@@ -20,7 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from groundstation.errors import InputError
-from groundstation.recording.foxglove import FRAME_ID, entity, label, pose, rgba, sphere, stamp
+from groundstation.recording.foxglove import (
+    event_message,
+    location_fix,
+    log_message,
+    pose_in_frame,
+    vehicle_entity,
+    vehicle_state,
+)
 from groundstation.recording.mcap_io import McapOut, McapScan, loads
 from groundstation.recording.plan_file import plan_from_messages, write_plan_topics
 from groundstation.recording.schemas import EVENT_KINDS
@@ -108,39 +115,17 @@ class FlightRecorder:
             if self._closed:
                 return
             i = self._index.setdefault(vehicle_id, len(self._index))  # colour of vehicle i
-            spheres = [sphere(p, self._radius_m, rgba(i, 0.7))]
-            if sp is not None:
-                spheres.append(sphere(sp, 0.1, rgba(i, 0.35)))
-            scene = {
-                "deletions": [],
-                "entities": [entity(f"vehicle/{vehicle_id}", t_ns, spheres=spheres, texts=[label(p, str(vehicle_id))])],
-            }
-            self._out.json(
-                f"/vehicles/{vehicle_id}/pose",
-                "foxglove.PoseInFrame",
-                {"timestamp": stamp(t_ns), "frame_id": FRAME_ID, "pose": pose(p)},
-                t_ns,
-            )
-            self._out.json(
-                f"/vehicles/{vehicle_id}/state",
-                "groundstation.vehicle_state",
-                {"vehicle_id": str(vehicle_id), "position_m": p, "velocity_mps": v, "setpoint_m": sp},
-                t_ns,
-            )
+            ent = vehicle_entity(vehicle_id, i, t_ns, p, sp, self._radius_m)
+            scene = {"deletions": [], "entities": [ent]}
+            self._out.json(f"/vehicles/{vehicle_id}/pose", "foxglove.PoseInFrame", pose_in_frame(t_ns, p), t_ns)
+            state = vehicle_state(vehicle_id, p, v, sp)
+            self._out.json(f"/vehicles/{vehicle_id}/state", "groundstation.vehicle_state", state, t_ns)
             self._out.json("/vehicles/scene", "foxglove.SceneUpdate", scene, t_ns)
             self._dirty = True
 
     def fix(self, vehicle_id: str, t_ns: int, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         """A geodetic (WGS-84) position of a vehicle, as ``foxglove.LocationFix``."""
-        msg = {
-            "timestamp": stamp(t_ns),
-            "frame_id": str(vehicle_id),
-            "latitude": float(lat_deg),
-            "longitude": float(lon_deg),
-            "altitude": float(alt_m),
-            "position_covariance": [0.0] * 9,
-            "position_covariance_type": 0,
-        }
+        msg = location_fix(vehicle_id, t_ns, lat_deg, lon_deg, alt_m)
         with self._lock:
             if self._closed:
                 return
@@ -151,29 +136,11 @@ class FlightRecorder:
         """A ground-station event; ``kind`` is one of ``EVENT_KINDS``."""
         if kind not in EVENT_KINDS:
             raise ValueError(f"event kind must be one of {', '.join(EVENT_KINDS)}; got {kind!r}")
-        level = {"error": 4, "abort": 4}.get(kind, 2)
         with self._lock:
             if self._closed:
                 return
-            self._out.json(
-                "/events",
-                "groundstation.event",
-                {"kind": kind, "vehicle_id": vehicle_id, "message": str(message), "data": data},
-                t_ns,
-            )
-            self._out.json(
-                "/events/log",
-                "foxglove.Log",
-                {
-                    "timestamp": stamp(t_ns),
-                    "level": level,
-                    "message": f"[{kind}] {message}",
-                    "name": str(vehicle_id or "groundstation"),
-                    "file": "",
-                    "line": 0,
-                },
-                t_ns,
-            )
+            self._out.json("/events", "groundstation.event", event_message(kind, vehicle_id, message, data), t_ns)
+            self._out.json("/events/log", "foxglove.Log", log_message(t_ns, kind, vehicle_id, message), t_ns)
             self._dirty = True
 
     # -- flushing and closing ---------------------------------------------------------------------

@@ -67,3 +67,58 @@ def label(p, text: str, dz_m: float = 0.25) -> dict:
         "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
         "text": text,
     }
+
+
+# -- the flight's messages: what a recording writes and the live server streams alike ----------
+
+#: ``foxglove.Log`` level of an event kind (abort and error at ERROR, the rest INFO).
+LOG_LEVELS = {"error": 4, "abort": 4}
+
+
+def pose_in_frame(t_ns: int, p) -> dict:
+    """``/vehicles/<id>/pose``: a ``foxglove.PoseInFrame``."""
+    return {"timestamp": stamp(t_ns), "frame_id": FRAME_ID, "pose": pose(p)}
+
+
+def vehicle_state(vehicle_id: str, p, v, sp) -> dict:
+    """``/vehicles/<id>/state``: ``groundstation.vehicle_state`` (lists of floats or None)."""
+    return {"vehicle_id": str(vehicle_id), "position_m": p, "velocity_mps": v, "setpoint_m": sp}
+
+
+def vehicle_entity(vehicle_id: str, index: int, t_ns: int, p, sp, radius_m: float) -> dict:
+    """Entity ``vehicle/<id>`` of ``/vehicles/scene``: a sphere of diameter R in vehicle ``index``'s
+    colour, the setpoint as a small sphere, a label."""
+    spheres = [sphere(p, radius_m, rgba(index, 0.7))]
+    if sp is not None:
+        spheres.append(sphere(sp, 0.1, rgba(index, 0.35)))
+    return entity(f"vehicle/{vehicle_id}", t_ns, spheres=spheres, texts=[label(p, str(vehicle_id))])
+
+
+def location_fix(vehicle_id: str, t_ns: int, lat_deg: float, lon_deg: float, alt_m: float) -> dict:
+    """``/vehicles/<id>/fix``: a ``foxglove.LocationFix`` (WGS-84)."""
+    return {
+        "timestamp": stamp(t_ns),
+        "frame_id": str(vehicle_id),
+        "latitude": float(lat_deg),
+        "longitude": float(lon_deg),
+        "altitude": float(alt_m),
+        "position_covariance": [0.0] * 9,
+        "position_covariance_type": 0,
+    }
+
+
+def event_message(kind: str, vehicle_id: str | None, message: str, data: dict) -> dict:
+    """``/events``: a ``groundstation.event``."""
+    return {"kind": kind, "vehicle_id": vehicle_id, "message": str(message), "data": data}
+
+
+def log_message(t_ns: int, kind: str, vehicle_id: str | None, message: str) -> dict:
+    """``/events/log``: the event as a ``foxglove.Log`` for Foxglove's Log panel."""
+    return {
+        "timestamp": stamp(t_ns),
+        "level": LOG_LEVELS.get(kind, 2),
+        "message": f"[{kind}] {message}",
+        "name": str(vehicle_id or "groundstation"),
+        "file": "",
+        "line": 0,
+    }

@@ -2,7 +2,8 @@
 
 ``analysis`` compares the flown tracks with the plan (``analyse_flight``, ``ReplayReport``),
 ``plot`` draws planned against flown (``--plot``), ``resend`` re-sends the recorded frames to a
-MAVLink URL (``--to``); ``replay_command`` is the command itself.
+MAVLink URL (``--to``), ``live`` plays the recording into a live Foxglove view (``--live``);
+``replay_command`` is the command itself.
 """
 
 from __future__ import annotations
@@ -16,13 +17,29 @@ __all__ = ["ReplayReport", "analyse_flight", "flown_tracks", "plot_flight", "rep
 
 
 def replay_command(
-    flight_file: str, as_json: bool = False, plot_file: str | None = None, to_url: str | None = None, speed: float = 1.0
+    flight_file: str,
+    as_json: bool = False,
+    plot_file: str | None = None,
+    to_url: str | None = None,
+    speed: float = 1.0,
+    live: str | None = None,
 ) -> int:
-    """``gs replay``: summary on stdout (text or JSON), optional plot and re-send. Exit 0."""
+    """``gs replay``: summary on stdout (text or JSON), optional plot, re-send and live view. Exit 0."""
     import json
     import sys
 
+    server = None
+    if live is not None:
+        from groundstation.recording.live import parse_live
+
+        live_at = parse_live(live)  # a bad value fails before the file is read
+        if not speed > 0:
+            raise InputError(f"--speed: expected a factor > 0, got {speed}")
     flight, report = replay_file(flight_file)
+    if live is not None:
+        from groundstation.replay.live import open_live
+
+        server = open_live(live_at, flight)
     if flight.recovered:
         print(
             f"[gs] {flight_file}: recovered {flight.bytes_read} of {flight.bytes_total} bytes "
@@ -39,4 +56,12 @@ def replay_command(
     if to_url:
         n = resend(flight, to_url, speed, progress=lambda s: print(f"[gs] {s}", file=sys.stderr, flush=True))
         print(f"[gs] re-sent {n} frames to {to_url}", file=sys.stderr)
+    if server is not None:
+        from groundstation.replay.live import play_live
+
+        try:
+            n = play_live(flight, server, speed, progress=lambda s: print(f"[gs] {s}", file=sys.stderr, flush=True))
+        finally:
+            server.close()
+        print(f"[gs] played {n} messages into the live view", file=sys.stderr)
     return 0

@@ -7,8 +7,10 @@ recorded (the ``start`` event's ``t0_ns``). Per vehicle: RMS and max tracking er
 raw frames, see ``flown_tracks``), the final goal error (the last position at or before ``T +
 settle_s``, the moment the ground station measured it too), the closest approach flown to any other
 vehicle and to whom (in the mission's metric ``||(dx, dy, dz / s)||``, on tracks interpolated to a
-common time grid), next to what the plan itself implies; the aborts and their reasons; how much of
-a truncated file was recovered.
+common time grid), next to what the plan itself implies; every pair that flew closer than R
+(``below_r``: said as ``BELOW R`` in the text), and the closest pair over time, flown and planned
+(the plot's separation panel); the aborts and their reasons; how much of a truncated file was
+recovered.
 """
 
 from __future__ import annotations
@@ -98,6 +100,13 @@ class ReplayReport:
     planned_closest_approach_m: float | None = None
     notes: list[str] = field(default_factory=list)
     formations: list[FormationReplay] = field(default_factory=list)
+    #: every pair that flew closer than R, closest first (empty: separation kept)
+    below_r: list[BelowR] = field(default_factory=list)
+    #: the closest pair over plan time: flown (``SEPARATION_GRID_HZ``) and planned (not in the JSON)
+    separation_t_s: np.ndarray | None = None
+    flown_separation_m: np.ndarray | None = None
+    planned_separation_t_s: np.ndarray | None = None
+    planned_separation_m: np.ndarray | None = None
 
     def to_json(self) -> dict:
         def num(x):
@@ -118,6 +127,11 @@ class ReplayReport:
             "closest_approach_m": num(self.closest_approach_m),
             "closest_pair": list(self.closest_pair) if self.closest_pair else None,
             "planned_closest_approach_m": num(self.planned_closest_approach_m),
+            "closest_approach_below_r": bool(self.below_r),
+            "below_r": [
+                {"pair": list(b.pair), "closest_m": num(b.closest_m), "t_s": num(b.t_s), "planned_m": num(b.planned_m)}
+                for b in self.below_r
+            ],
             "aborts": [{"t_s": num(a.t_s), "vehicle_id": a.vehicle_id, "reason": a.reason} for a in self.aborts],
             "vehicles": [
                 {
@@ -187,6 +201,12 @@ class ReplayReport:
                 f"  closest approach flown {f(self.closest_approach_m)} m "
                 f"({self.closest_pair[0]}-{self.closest_pair[1]}), planned "
                 f"{f(self.planned_closest_approach_m)} m, R = {self.radius_m} m"
+                + (" (BELOW R)" if self.below_r else "")
+            )
+        for b in self.below_r:
+            lines.append(
+                f"  BELOW R: {b.pair[0]}-{b.pair[1]} flew {b.closest_m:.3f} m apart at plan time {b.t_s:.2f} s "
+                f"(R = {self.radius_m} m; planned {f(b.planned_m)} m)"
             )
         if self.formations:
             lines += _format_formations(self.formations, f)
@@ -254,23 +274,42 @@ def _metric(d: np.ndarray, vscale: float) -> np.ndarray:
     return np.sqrt(np.sum(d * d, axis=-1))
 
 
-def _closest(tracks: np.ndarray, ids: list[str], vscale: float):
-    """Per vehicle closest approach over time: tracks (N, n, 3) with NaN where unknown."""
+def _closest(tracks: np.ndarray, ids: list[str], vscale: float, radius_m: float | None = None):
+    """Per vehicle closest approach over time: tracks (N, n, 3) with NaN where unknown.
+
+    Also the closest pair at each of the n samples (NaN where fewer than two are known) and
+    every pair that came closer than ``radius_m``: ``(a, b, closest_m, sample index)``."""
     n_veh = tracks.shape[0]
     best = np.full(n_veh, np.inf)
     to: list[str | None] = [None] * n_veh
+    over_time = np.full(tracks.shape[1], np.nan)
+    below: list[tuple[str, str, float, int]] = []
     for i in range(n_veh):
         for j in range(i + 1, n_veh):
-            d = _metric(tracks[i] - tracks[j], vscale)
-            d = d[np.isfinite(d)]
+            d_t = _metric(tracks[i] - tracks[j], vscale)
+            over_time = np.fmin(over_time, d_t)
+            d = d_t[np.isfinite(d_t)]
             if d.size == 0:
                 continue
             m = float(d.min())
+            if radius_m is not None and m < radius_m:
+                below.append((ids[i], ids[j], m, int(np.nanargmin(d_t))))
             if m < best[i]:
                 best[i], to[i] = m, ids[j]
             if m < best[j]:
                 best[j], to[j] = m, ids[i]
-    return best, to
+    below.sort(key=lambda b: b[2])
+    return best, to, over_time, below
+
+
+@dataclass
+class BelowR:
+    """Two vehicles that flew closer than R (mission metric): how close, and when (plan time)."""
+
+    pair: tuple[str, str]
+    closest_m: float
+    t_s: float
+    planned_m: float | None  # what the plan itself implies for this pair
 
 
 @dataclass
@@ -400,15 +439,22 @@ def analyse_flight(flight: Flight) -> ReplayReport:
         flown.append(on_grid)
         vehicles.append(VehicleReplay(vid, n, rms, mx, goal, None, None, None, None, rx, tx))
     closest_m = pair = planned_m = None
+    radius_m = float(plan.mission.radius_m) if plan is not None else None
+    below_r: list[BelowR] = []
+    t_fine = planned_sep = flown_sep = None
     if plan is not None and len(ids) >= 2:
         t_fine = np.linspace(0.0, T, plan.trajectories[0].num_steps * 10 + 1)
         planned = np.stack([tr.sample(t_fine)[0] for tr in plan.trajectories])
-        pbest, pto = _closest(planned, ids, vscale)
+        pbest, pto, planned_sep, _ = _closest(planned, ids, vscale)
         for v, b, o in zip(vehicles, pbest, pto):
             v.planned_closest_approach_m, v.planned_closest_to = (float(b), o) if math.isfinite(b) else (None, None)
         planned_m = float(np.min(pbest))
         if grid is not None:
-            fbest, fto = _closest(np.stack(flown), ids, vscale)
+            fbest, fto, flown_sep, below = _closest(np.stack(flown), ids, vscale, radius_m)
+            for a, b, m, k in below:
+                ia, ib = ids.index(a), ids.index(b)
+                pm = float(np.min(_metric(planned[ia] - planned[ib], vscale)))
+                below_r.append(BelowR((a, b), m, float(grid[k]), pm))
             for v, b, o in zip(vehicles, fbest, fto):
                 v.closest_approach_m, v.closest_to = (float(b), o) if math.isfinite(b) else (None, None)
             if np.isfinite(fbest).any():
@@ -436,6 +482,11 @@ def analyse_flight(flight: Flight) -> ReplayReport:
         planned_closest_approach_m=planned_m,
         notes=notes,
         formations=formations,
+        below_r=below_r,
+        separation_t_s=grid if flown_sep is not None else None,
+        flown_separation_m=flown_sep,
+        planned_separation_t_s=t_fine,
+        planned_separation_m=planned_sep,
     )
 
 

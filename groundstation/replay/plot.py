@@ -1,6 +1,7 @@
 """``gs replay --plot``: planned (dashed) against flown (solid), as one PNG (matplotlib, Agg):
-top view, altitude and tracking error over plan time, a show's holds shaded and named, aborts
-marked."""
+top view, altitude and tracking error over plan time, and the separation (the closest pair at
+each instant, mission metric) flown and planned against R, with the pairs that flew below R
+named; a show's holds shaded and named, aborts marked."""
 
 from __future__ import annotations
 
@@ -27,8 +28,8 @@ def plot_flight(flight: Flight, report: ReplayReport, path) -> None:
     cmap = matplotlib.colormaps["tab10" if n <= 10 else "turbo"]
     colors = [cmap(i if n <= 10 else i / max(n - 1, 1)) for i in range(n)]
     tracks = flown_tracks(flight)
-    fig = Figure(figsize=(15, 5), layout="constrained")
-    ax_xy, ax_z, ax_e = fig.subplots(1, 3)
+    fig = Figure(figsize=(20, 5), layout="constrained")
+    ax_xy, ax_z, ax_e, ax_s = fig.subplots(1, 4)
     T = plan.duration_s
     t_fine = np.linspace(0, T, plan.trajectories[0].num_steps * 5 + 1)
     for i, (vid, tr) in enumerate(zip(plan.ids, plan.trajectories)):
@@ -54,8 +55,9 @@ def plot_flight(flight: Flight, report: ReplayReport, path) -> None:
         ax_xy.legend(fontsize=8)
     ax_z.set(title="altitude", xlabel="plan time (s)", ylabel="z up (m)")
     ax_e.set(title="tracking error vs plan", xlabel="plan time (s)", ylabel="m")
+    _separation_panel(ax_s, report)
     for f, span in enumerate(plan.formations or []):  # a show: its holds, named
-        for ax in (ax_z, ax_e):
+        for ax in (ax_z, ax_e, ax_s):
             ax.axvspan(span.arrive_s, max(span.leave_s, span.arrive_s + 0.05), color="0.5", alpha=0.12, linewidth=0)
         ax_z.text(
             (span.arrive_s + span.leave_s) / 2,
@@ -69,7 +71,24 @@ def plot_flight(flight: Flight, report: ReplayReport, path) -> None:
         )
     for a in report.aborts:
         if a.t_s is not None:
-            for ax in (ax_z, ax_e):
+            for ax in (ax_z, ax_e, ax_s):
                 ax.axvline(a.t_s, color="#c0392b", linestyle=":", linewidth=1.2)
-    fig.suptitle(f"{report.mission}: flown vs planned" + (" (ABORTED)" if report.aborts else ""))
+    flags = [" (ABORTED)" if report.aborts else "", " (BELOW R)" if report.below_r else ""]
+    fig.suptitle(f"{report.mission}: flown vs planned" + "".join(flags))
     fig.savefig(path, dpi=110)
+
+
+def _separation_panel(ax, report: ReplayReport) -> None:
+    """The closest pair at each instant, flown (solid) and planned (dashed), against R (red)."""
+    if report.planned_separation_m is not None and report.planned_separation_t_s is not None:
+        ax.plot(report.planned_separation_t_s, report.planned_separation_m, "--", color="0.35", label="planned")
+    if report.flown_separation_m is not None and report.separation_t_s is not None:
+        ax.plot(report.separation_t_s, report.flown_separation_m, "-", color="#1f77b4", linewidth=1.4, label="flown")
+    if report.radius_m is not None:
+        ax.axhline(report.radius_m, color="#c0392b", linewidth=1.2, label=f"R = {report.radius_m:g} m")
+    for b in report.below_r[:5]:
+        ax.plot([b.t_s], [b.closest_m], "v", color="#c0392b")
+        ax.annotate(f"{b.pair[0]}-{b.pair[1]} {b.closest_m:.2f} m", (b.t_s, b.closest_m), fontsize=8, color="#c0392b")
+    ax.set(title="separation (closest pair) vs R", xlabel="plan time (s)", ylabel="m (mission metric)")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
