@@ -144,6 +144,31 @@ class Autopilot:
     def is_offboard(self, mode: str) -> bool:
         return mode == self.offboard_mode
 
+    # --- backstops: geofence and ground-station-loss failsafe (backstops.py) ---------------------
+    #: INT32 parameters travel as their bit pattern in PARAM_VALUE/PARAM_SET (PX4,
+    #: MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) or cast to float (ArduPilot, C_CAST).
+    param_bytewise = False
+    #: Parameters read to say what the vehicle does without the ground station (set or not).
+    report_params: tuple[str, ...] = ()
+
+    def backstop_params(self, action: str, gcs_timeout_s: float, alt_max_m: float | None) -> dict[str, float]:
+        """The parameters that make the vehicle ``action`` ("land" | "rtl") on losing the ground
+        station after ``gcs_timeout_s`` and, with ``alt_max_m`` (m above home; None: ``--no-fence``),
+        enable the uploaded fence with the same action on a breach."""
+        raise NotImplementedError
+
+    def gcs_loss_text(self, p: dict[str, float]) -> str:
+        """What the vehicle does when the ground station disappears, from its parameters ``p``."""
+        raise NotImplementedError
+
+    def fence_text(self, p: dict[str, float]) -> tuple[bool, str]:
+        """(whether the fence acts, what the vehicle does on a breach), from its parameters ``p``."""
+        raise NotImplementedError
+
+    def failsafe_delay_s(self, p: dict[str, float]) -> float:
+        """Seconds from the ground station's last message to the land/RTL of its failsafe."""
+        raise NotImplementedError
+
     # --- setpoints --------------------------------------------------------------------------
     def setpoint(
         self,
@@ -224,6 +249,50 @@ class ArduCopter(Autopilot):
     def hold(self) -> Command | None:
         return None  # GUIDED keeps flying to the last position target (the brake point) for ever
 
+    # ArduCopter parameters (https://ardupilot.org/copter/docs/parameters.html): FS_GCS_ENABLE
+    # 0 off, 1 RTL, 3 SmartRTL or RTL, 4 SmartRTL or land, 5 land; FENCE_TYPE bits 1 max
+    # altitude, 2 circle, 4 polygon, 8 min altitude; FENCE_ACTION 0 report only, 1 RTL or land,
+    # 2 always land, 3 SmartRTL or RTL, 4 brake or land, 5 SmartRTL or land; FENCE_ALT_MAX m
+    # above home; RTL_ALT cm above home.
+    report_params = ("FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FENCE_ENABLE", "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX")
+
+    def backstop_params(self, action: str, gcs_timeout_s: float, alt_max_m: float | None) -> dict[str, float]:
+        rtl = action == "rtl"
+        p = {"FS_GCS_ENABLE": 1.0 if rtl else 5.0, "FS_GCS_TIMEOUT": float(gcs_timeout_s)}
+        if alt_max_m is not None:
+            p.update(
+                FENCE_ENABLE=1.0, FENCE_TYPE=5.0, FENCE_ALT_MAX=round(alt_max_m, 1), FENCE_ACTION=1.0 if rtl else 2.0
+            )
+            if rtl:  # return below the fence's ceiling, or the climb itself breaches it
+                p["RTL_ALT"] = float(max(200, int(100 * (alt_max_m - 1.0))))
+        return p
+
+    def gcs_loss_text(self, p: dict[str, float]) -> str:
+        how = {1: "RTL", 3: "SmartRTL (else RTL)", 4: "SmartRTL (else LAND)", 5: "LAND", 6: "RTL"}
+        enable = int(p.get("FS_GCS_ENABLE", 0))
+        if not enable:
+            return "nothing: FS_GCS_ENABLE 0, it keeps its last GUIDED target, armed, until the battery runs out"
+        return (
+            f"keeps its last GUIDED target (a hold), then {how.get(enable, f'action {enable}')} "
+            f"{p.get('FS_GCS_TIMEOUT', 5.0):g} s after the last GCS heartbeat (FS_GCS_ENABLE {enable})"
+        )
+
+    def fence_text(self, p: dict[str, float]) -> tuple[bool, str]:
+        if not int(p.get("FENCE_ENABLE", 0)):
+            return False, "no fence: FENCE_ENABLE 0"
+        action = int(p.get("FENCE_ACTION", 0))
+        how = {0: "reports only", 1: "RTL (else LAND)", 2: "LAND", 3: "SmartRTL or RTL", 4: "BRAKE, then LAND"}
+        kinds = int(p.get("FENCE_TYPE", 0))
+        parts = [f"max altitude {p.get('FENCE_ALT_MAX', 0):g} m" if kinds & 1 else "", "polygon" if kinds & 4 else ""]
+        return (
+            action != 0,
+            f"{how.get(action, f'SmartRTL or LAND ({action})')} (FENCE_ACTION {action}) on leaving the "
+            + (" and ".join(x for x in parts if x) or f"fence (FENCE_TYPE {kinds})"),
+        )
+
+    def failsafe_delay_s(self, p: dict[str, float]) -> float:
+        return float(p.get("FS_GCS_TIMEOUT", 5.0))
+
 
 class PX4(Autopilot):
     """PX4 multicopter: AUTO.TAKEOFF to an AMSL altitude, OFFBOARD for setpoints, AUTO.LAND."""
@@ -268,6 +337,66 @@ class PX4(Autopilot):
 
     def hold(self) -> Command | None:
         return self.set_mode("AUTO.LOITER")  # PX4 "Hold"; OFFBOARD would fail-safe once we stop
+
+    # PX4 parameters (https://docs.px4.io/main/en/advanced_config/parameter_reference.html):
+    # COM_OF_LOSS_T s without setpoints before the offboard-loss failsafe, which holds for
+    # COM_FAIL_ACT_T s and then does COM_OBL_RC_ACT (0-2 position/altitude/manual, without RC:
+    # land; 3 return, 4 land, 5 hold); NAV_DLL_ACT after COM_DL_LOSS_T s without a GCS heartbeat
+    # (0 off, 1 hold, 2 return, 3 land); GF_ACTION on a geofence breach (0 none, 1 warning,
+    # 2 hold, 3 return, 4 terminate, 5 land); GF_MAX_VER_DIST m above home; RTL_RETURN_ALT m.
+    param_bytewise = True
+    report_params = (
+        "COM_OF_LOSS_T",
+        "COM_OBL_RC_ACT",
+        "COM_FAIL_ACT_T",
+        "NAV_DLL_ACT",
+        "COM_DL_LOSS_T",
+        "GF_ACTION",
+        "GF_MAX_VER_DIST",
+    )
+
+    def backstop_params(self, action: str, gcs_timeout_s: float, alt_max_m: float | None) -> dict[str, float]:
+        rtl = action == "rtl"
+        p = {
+            "COM_OF_LOSS_T": 1.0,
+            "COM_OBL_RC_ACT": 3.0 if rtl else 4.0,
+            "NAV_DLL_ACT": 2.0 if rtl else 3.0,
+            "COM_DL_LOSS_T": float(gcs_timeout_s),
+        }
+        if alt_max_m is not None:
+            p.update(GF_ACTION=3.0 if rtl else 5.0, GF_MAX_VER_DIST=round(alt_max_m, 1))
+            if rtl:
+                p["RTL_RETURN_ALT"] = round(max(2.0, alt_max_m - 1.0), 1)
+        return p
+
+    def gcs_loss_text(self, p: dict[str, float]) -> str:
+        obl = int(p.get("COM_OBL_RC_ACT", 0))
+        obl_how = {3: "Return", 5: "keeps holding"}.get(obl, "Land")
+        dll = int(p.get("NAV_DLL_ACT", 0))
+        dll_how = {0: "", 1: "Hold", 2: "Return", 3: "Land"}.get(dll, f"action {dll}")
+        text = (
+            f"Hold {p.get('COM_OF_LOSS_T', 1.0):g} s after the last setpoint, then {obl_how} "
+            f"{p.get('COM_FAIL_ACT_T', 5.0):g} s later (COM_OBL_RC_ACT {obl})"
+        )
+        if dll_how:
+            text += f"; {dll_how} {p.get('COM_DL_LOSS_T', 10.0):g} s after the last GCS heartbeat (NAV_DLL_ACT {dll})"
+        else:
+            text += "; no datalink-loss action (NAV_DLL_ACT 0): a vehicle in Hold stays there"
+        return text
+
+    def fence_text(self, p: dict[str, float]) -> tuple[bool, str]:
+        action = int(p.get("GF_ACTION", 0))
+        how = {0: "nothing", 1: "a warning only", 2: "Hold", 3: "Return", 4: "flight termination", 5: "Land"}
+        alt = p.get("GF_MAX_VER_DIST", 0.0)
+        where = "the polygon" + (f" or {alt:g} m above home" if alt else "")
+        return action >= 2, f"{how.get(action, str(action))} (GF_ACTION {action}) on leaving {where}"
+
+    def failsafe_delay_s(self, p: dict[str, float]) -> float:
+        offboard = p.get("COM_OF_LOSS_T", 1.0) + p.get("COM_FAIL_ACT_T", 5.0)
+        if int(p.get("COM_OBL_RC_ACT", 0)) == 5:
+            offboard = float("inf")
+        dll = p.get("COM_DL_LOSS_T", 10.0) if int(p.get("NAV_DLL_ACT", 0)) in (2, 3) else float("inf")
+        return float(min(offboard, dll))
 
 
 _ACM_MODES: dict[int, str] = {

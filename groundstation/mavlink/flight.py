@@ -41,8 +41,9 @@ import numpy as np
 from groundstation.errors import FlightAborted
 from groundstation.mavlink import preflight
 from groundstation.mavlink.autopilots import Command
+from groundstation.mavlink.backstops import set_backstops
 from groundstation.mavlink.fleet import Fleet
-from groundstation.mavlink.landing import hold_in_place, land_in_order
+from groundstation.mavlink.landing import hold_in_place, land_in_order, restore_after_landing
 from groundstation.mavlink.options import FlightOptions, VehicleLink, resolve_links
 from groundstation.mavlink.pymavlink_backend import PymavlinkTransport
 from groundstation.mavlink.report import FlightReport
@@ -182,11 +183,14 @@ class Flight(Fleet):
 
     def readiness(self, v: VehicleState) -> list[str]:
         """What keeps ``v`` from being ready to arm (empty: ready): its telemetry, then the backend's."""
-        return preflight.readiness(v, self.origin) + self.transport.readiness(v)
+        need_origin = self.origin is not None or (self.opt.fence and not self.opt.dry_run)
+        return preflight.readiness(v, need_origin) + self.transport.readiness(v)
 
     def preflight(self) -> None:
         """Phase 3: the preflight checks (``preflight.preflight_checks``: ready, battery, landed
-        and disarmed below its plan start, separation, landing in place), kept for the report.
+        and disarmed below its plan start, separation, landing in place), kept for the report;
+        then the backstops (``backstops.set_backstops``: the geofence and the GCS-loss failsafe,
+        set and read back; the vehicles' own values come back after a normal landing).
 
         Waits for nothing. Failure: ``FlightAborted`` "preflight failed: ..." with the failing
         checks (each also recorded as an error event)."""
@@ -198,6 +202,7 @@ class Flight(Fleet):
             self.event("error", None, f"preflight: {c}")
         if failed:
             raise FlightAborted("preflight failed: " + "; ".join(str(c)[5:] for c in failed))
+        self.backstops = set_backstops(self)  # the geofence and the GCS-loss failsafe (backstops.py)
 
     def arm_and_take_off(self) -> None:
         """Phase 4: per vehicle, without idling (ArduPilot disarms a vehicle left armed on the
@@ -343,6 +348,7 @@ class Flight(Fleet):
         did not land or hold."""
         if self.opt.on_finish == "land":
             land_in_order(self, self.vehicles)
+            restore_after_landing(self)  # the vehicles' own parameters and fence again
         else:
             hold_in_place(self, self.vehicles, at_setpoint=True)
 

@@ -103,3 +103,13 @@ def land_in_order(fleet: Fleet, vehicles: Sequence[VehicleState]) -> None:
                 hold_in_place(fleet, left)
             raise FlightAborted(f"not landed after {fleet.opt.land_timeout_s:.0f} s: {text}")
         fleet.pause(0.1)
+
+
+def restore_after_landing(fleet: Fleet) -> None:
+    """After a normal landing (``--on-finish land``, every vehicle down): put back the parameter
+    values and the fence each vehicle had before preflight set its backstops
+    (``backstops.Backstops.restore``). After an abort, or with ``--on-finish hold``, the vehicles
+    keep the backstops: they may still need them."""
+    backstops = getattr(fleet, "backstops", None)
+    if backstops is not None:
+        backstops.restore()

@@ -41,6 +41,15 @@ class FlightOptions:
     position_record_budget_hz: float = 250.0
     status: str = "auto"  # "auto" | "live" | "lines" | "off"
     realtime: bool = False  # the I/O thread at a real-time priority (Linux, CAP_SYS_NICE)
+    #: Backstops set in preflight (backstops.py, docs/flying.md): a geofence around the plan's box
+    #: plus ``fence_margin_m`` (``--no-fence``: none), the ground-station-loss failsafe after
+    #: ``gcs_timeout_s``, both with ``failsafe_action`` ("auto" picks land or rtl from the plan's
+    #: geometry); ``keep_vehicle_params`` only reads and reports the vehicles' own values.
+    fence: bool = True
+    fence_margin_m: float = 2.0
+    failsafe_action: str = "auto"  # "auto" | "land" | "rtl"
+    gcs_timeout_s: float = 5.0
+    keep_vehicle_params: bool = False
 
     def record_period_s(self, fleet_size: int) -> float:
         """Time between two decoded positions (or fixes) of one vehicle in the recording."""

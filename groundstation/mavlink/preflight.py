@@ -5,13 +5,16 @@ flight waits until it is empty for every vehicle; a backend may add problems of 
 ``preflight_checks`` are the checks ``gs upload --dry-run`` prints and a flight must pass before
 it arms: each vehicle ready, battery, landed and disarmed, below its plan start; the fleet no two
 vehicles closer than R; with ``--on-finish land``, no vehicle that could only land on another.
+``choose_failsafe_action`` picks what the vehicles do on their own when the ground station is
+lost or the fence is breached (``backstops.py`` sets it): landing in place is unsafe where two
+vehicles are within R horizontally one above the other (``land_in_place_conflicts``), RTL where
+the straight return paths at one altitude pass within R (``rtl_conflicts``); a WARNING names them.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -22,13 +25,15 @@ from groundstation.trajectory import Plan
 from groundstation.wire import mavlink2 as M
 
 
-def readiness(v: VehicleState, mission_origin: Any, now: float | None = None) -> list[str]:
-    """What keeps ``v`` from being ready to arm (empty: ready), at monotonic time ``now``."""
+def readiness(v: VehicleState, need_origin: bool, now: float | None = None) -> list[str]:
+    """What keeps ``v`` from being ready to arm (empty: ready), at monotonic time ``now``.
+    ``need_origin``: its EKF origin must be known (the mission is placed on the Earth, or a fence
+    is uploaded: its polygon is in WGS-84 from that origin)."""
     now = time.monotonic() if now is None else now
     problems = []
     if v.position_t is None or now - v.position_t > 1.0:
         problems.append("no position estimate (LOCAL_POSITION_NED)")
-    if mission_origin is not None and v.ekf_origin is None:
+    if need_origin and v.ekf_origin is None:
         problems.append("EKF origin unknown (GPS_GLOBAL_ORIGIN)")
     if v.battery_pct is None and v.battery_v is None:
         problems.append("battery not reported")
@@ -146,3 +151,83 @@ def landing_check(plan: Plan, radius_m: float) -> Check:
         f"and could only land on it: {text}{more}; end the plan where every vehicle has a "
         f"clear column below it, or fly with --on-finish hold",
     )
+
+
+def land_in_place_conflicts(plan: Plan, radius_m: float, every_s: float = 0.5) -> list[tuple[int, int, float, float]]:
+    """Pairs ``(upper, lower, t_s, dxy_m)``: at plan time ``t_s`` vehicle ``upper`` is within R
+    horizontally above ``lower``, so landing both in place there (a failsafe's LAND, PX4's
+    AUTO.LAND) would bring ``upper`` down onto ``lower``. The first time of each pair."""
+    p = plan.positions_m()
+    stride = max(1, int(round(every_s / plan.step_s)))
+    found: dict[tuple[int, int], tuple[float, float]] = {}
+    for k in range(0, p.shape[1], stride):
+        q = p[:, k]
+        dxy = np.hypot(q[:, None, 0] - q[None, :, 0], q[:, None, 1] - q[None, :, 1])
+        for i, j in zip(*np.nonzero((dxy < radius_m) & (q[:, None, 2] > q[None, :, 2]))):
+            found.setdefault((int(i), int(j)), (k * plan.step_s, float(dxy[i, j])))
+    return [(i, j, t, d) for (i, j), (t, d) in found.items()]
+
+
+def _segment_distances(a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
+    """Shortest distance between 2-D segments a0-a1 and b0-b1 (arrays of shape (n, 2))."""
+
+    def point_segment(p: np.ndarray, s0: np.ndarray, s1: np.ndarray) -> np.ndarray:
+        d = s1 - s0
+        n2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-12)
+        u = np.clip(np.einsum("ij,ij->i", p - s0, d) / n2, 0.0, 1.0)
+        return np.asarray(np.linalg.norm(s0 + u[:, None] * d - p, axis=1))
+
+    def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.asarray((a[:, 0] - o[:, 0]) * (b[:, 1] - o[:, 1]) - (a[:, 1] - o[:, 1]) * (b[:, 0] - o[:, 0]))
+
+    crossing = (np.sign(cross(a0, a1, b0)) * np.sign(cross(a0, a1, b1)) < 0) & (
+        np.sign(cross(b0, b1, a0)) * np.sign(cross(b0, b1, a1)) < 0
+    )
+    d = np.minimum.reduce(
+        [point_segment(a0, b0, b1), point_segment(a1, b0, b1), point_segment(b0, a0, a1), point_segment(b1, a0, a1)]
+    )
+    return np.where(crossing, 0.0, d)
+
+
+def rtl_conflicts(plan: Plan, radius_m: float, every_s: float = 0.5) -> list[tuple[int, int, float, float]]:
+    """Pairs ``(i, j, t_s, d_m)``: an RTL at plan time ``t_s`` (every vehicle climbs to one return
+    altitude and flies home, the ground below its start, on a straight line) takes the two return
+    paths within R of each other (``d_m``). The first time of each pair."""
+    p = plan.positions_m()
+    n = p.shape[0]
+    if n < 2:
+        return []
+    homes = p[:, 0, :2]
+    ii, jj = np.triu_indices(n, 1)
+    stride = max(1, int(round(every_s / plan.step_s)))
+    found: dict[tuple[int, int], tuple[float, float]] = {}
+    for k in range(0, p.shape[1], stride):
+        q = p[:, k, :2]
+        d = _segment_distances(q[ii], homes[ii], q[jj], homes[jj])
+        for m in np.flatnonzero(d < radius_m):
+            found.setdefault((int(ii[m]), int(jj[m])), (k * plan.step_s, float(d[m])))
+    return [(i, j, t, d) for (i, j), (t, d) in found.items()]
+
+
+def choose_failsafe_action(plan: Plan, radius_m: float, choice: str) -> tuple[str, list[Check]]:
+    """The action the vehicles take on their own (ground station lost, fence breached): ``choice``
+    "land" or "rtl", or "auto": land in place unless the plan stacks two vehicles within R
+    horizontally, then RTL unless the return paths cross, else land. The checks name the
+    vehicles for which the action taken would be unsafe (a WARNING: the flight still flies)."""
+    ids = plan.ids
+    land = land_in_place_conflicts(plan, radius_m)
+    rtl = rtl_conflicts(plan, radius_m) if choice != "land" and (choice == "rtl" or land) else []
+    action = choice if choice in ("land", "rtl") else ("rtl" if land and not rtl else "land")
+    checks = [Check(None, "failsafe action", True, f"{action} ({'chosen' if choice == action else 'from the plan'})")]
+
+    def listed(pairs: list[tuple[int, int, float, float]], word: str) -> str:
+        text = ", ".join(f"{ids[i]} {word} {ids[j]} at t = {t:.1f} s ({d:.2f} m)" for i, j, t, d in pairs[:5])
+        return text + (f" and {len(pairs) - 5} more" if len(pairs) > 5 else "")
+
+    if action == "land" and land:
+        text = f"landing in place is unsafe for this plan: {listed(land, 'within R above')} (R = {radius_m:g} m)"
+        checks.append(Check(None, "failsafe action", True, f"WARNING: {text}; a vehicle would land on another"))
+    if action == "rtl" and rtl:
+        text = f"RTL is unsafe for this plan: return paths of {listed(rtl, 'and')} pass within R = {radius_m:g} m"
+        checks.append(Check(None, "failsafe action", True, f"WARNING: {text} at one altitude"))
+    return action, checks

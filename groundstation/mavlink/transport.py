@@ -18,6 +18,7 @@ Two implement it: ``pymavlink_backend.PymavlinkTransport`` (our sockets, ``link.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any
 
 from groundstation.mavlink.autopilots import Command
 from groundstation.mavlink.link import LinkLoop
@@ -60,6 +61,11 @@ class Transport(ABC):
     @abstractmethod
     def send_command(self, v: VehicleState, cmd: Command, confirmation: int = 0) -> None:
         """Send one attempt of ``cmd`` to ``v`` (any thread); its answer lands in ``v.acks[cmd.command]``."""
+
+    def send_message(self, v: VehicleState, build: Any) -> bool:
+        """Send the message ``build(mav)`` (``mav``: the link's pymavlink ``MAVLink``) to ``v``, for
+        the parameter and mission protocols (``backstops.py``); False: this backend cannot."""
+        return False
 
     @abstractmethod
     def request_telemetry(self) -> None:

@@ -90,6 +90,13 @@ class ArduCopter(Firmware):
         "LAND_SPEED_HIGH": ParamDef(0.0),  # cm/s above LAND_ALT_LOW, 0 = WPNAV_SPEED_DN
         "LAND_ALT_LOW": ParamDef(1000.0),  # cm
         "RTL_ALT": ParamDef(1500.0),  # cm above home
+        "FENCE_ENABLE": ParamDef(0, INT32),  # 0 off, 1 on (ArduCopter 4.5 default 0)
+        "FENCE_TYPE": ParamDef(7, INT32),  # bitmask: 1 max altitude, 2 circle, 4 polygon, 8 min altitude
+        "FENCE_ACTION": ParamDef(
+            1, INT32
+        ),  # 0 report, 1 RTL or land, 2 land, 3 SmartRTL/RTL/land, 4 brake/land, 5 SmartRTL/land
+        "FENCE_ALT_MAX": ParamDef(100.0),  # m above home
+        "FENCE_MARGIN": ParamDef(2.0),  # m
     }
 
     @staticmethod
@@ -112,6 +119,7 @@ class ArduCopter(Firmware):
     def boot(self, now: float) -> None:
         self.mode = AC_STABILIZE
         self.failsafe = None
+        self.fence_breached: str | None = None
         self.v.params["SYSID_THISMAV"] = self.v.sysid
 
     @property
@@ -275,6 +283,30 @@ class ArduCopter(Firmware):
         ):
             v.set_behaviour(Behaviour.HOLD)  # stale velocity/acceleration target: stop
         self._gcs_failsafe(now)
+        self._fence(now)
+
+    def _fence(self, now: float) -> None:
+        """AC_Fence as Copter::fence_check runs it: armed, in the air, FENCE_ENABLE 1; FENCE_TYPE
+        picks the altitude (1) and polygon (4) fences; on a new breach FENCE_ACTION: 0 report only,
+        1 and 3 RTL, 2, 4 and 5 LAND (SmartRTL and BRAKE are not simulated)."""
+        v = self.v
+        if not (int(v.param("FENCE_ENABLE")) and v.armed and not v.on_ground):
+            self.fence_breached = None
+            return
+        kinds = int(v.param("FENCE_TYPE"))
+        breach = self.fence_breach(v.param("FENCE_ALT_MAX"), bool(kinds & 4), bool(kinds & 1))
+        if breach is None or breach == self.fence_breached:
+            if breach is None and self.fence_breached is not None:
+                v.statustext(ML.MAV_SEVERITY_INFO, "Fence breach cleared")
+            self.fence_breached = breach
+            return
+        self.fence_breached = breach
+        action = int(v.param("FENCE_ACTION"))
+        v.statustext(ML.MAV_SEVERITY_CRITICAL, f"Fence Breached: {breach}")
+        if action in (1, 3) and self.mode not in (AC_RTL, AC_LAND):
+            self._enter(AC_RTL)
+        elif action in (2, 4, 5) and self.mode != AC_LAND:
+            self._enter(AC_LAND)
 
     def _gcs_failsafe(self, now: float) -> None:
         v = self.v

@@ -113,6 +113,24 @@ class Firmware(Dialect):
         lat, lon, _ = self.v.fleet.geodetic(self.v.row)
         return float(geo.geodetic_to_ned(lat, lon, alt_m, self.v.ekf_origin)[2])
 
+    def fence_breach(self, alt_max_m: float, polygon: bool, altitude: bool) -> str | None:
+        """Which part of the uploaded fence the vehicle is outside now, or None.
+
+        ``altitude``: higher than ``alt_max_m`` above home (0: no altitude limit). ``polygon``:
+        outside an inclusion polygon (MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION items, param1 =
+        the polygon's vertex count; https://mavlink.io/en/services/geofence.html). Exclusion
+        polygons and circles are stored and sent back but not enforced (docs/sim.md).
+        """
+        v = self.v
+        lat, lon, alt = v.fleet.geodetic(v.row)
+        if altitude and alt_max_m > 0 and alt - v.home_geodetic[2] > alt_max_m:
+            return "altitude"
+        if polygon:
+            for poly in inclusion_polygons(v.fence_items):
+                if not point_in_polygon(lat, lon, poly):
+                    return "polygon"
+        return None
+
     def auto_disarm(self, now: float, delay_s: float, text: str) -> bool:
         """Disarm (saying ``text``) once armed on the ground for ``delay_s`` (0: never); True if it did."""
         v = self.v
@@ -121,3 +139,30 @@ class Firmware(Dialect):
             v.statustext(ML.MAV_SEVERITY_INFO, text)
             return True
         return False
+
+
+def inclusion_polygons(items: list) -> list[list[tuple[float, float]]]:
+    """The inclusion polygons of a fence's MISSION_ITEM_INT items, as (lat, lon) degrees."""
+    out: list[list[tuple[float, float]]] = []
+    current: list[tuple[float, float]] = []
+    for it in items:
+        if it.command != ML.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION:
+            current = []
+            continue
+        current.append((it.x / 1e7, it.y / 1e7))
+        if len(current) == max(3, int(round(it.param1))):
+            out.append(current)
+            current = []
+    return out
+
+
+def point_in_polygon(lat: float, lon: float, poly: list[tuple[float, float]]) -> bool:
+    """Even-odd rule in (lat, lon) degrees: exact enough for a fence a few hundred metres wide."""
+    inside = False
+    j = len(poly) - 1
+    for i in range(len(poly)):
+        (yi, xi), (yj, xj) = poly[i], poly[j]
+        if (yi > lat) != (yj > lat) and lon < (xj - xi) * (lat - yi) / (yj - yi) + xi:
+            inside = not inside
+        j = i
+    return inside

@@ -12,7 +12,9 @@
   rotated and shifted, global positions converted through WGS-84 in one batch per receive
   pass) and handed to the dialect, which decides whether it is flown;
 - TIMESYNC, the parameter protocol (https://mavlink.io/en/services/parameter.html), and the
-  mission protocol's "no mission here" answers.
+  mission protocol (https://mavlink.io/en/services/mission.html) for the geofence
+  (MAV_MISSION_TYPE_FENCE: uploaded, downloaded, cleared, as PX4 and ArduPilot keep it); a
+  mission or rally points are refused as before ("no mission here").
 
 A message addressed to another system (or component) is ignored, as is every message type not
 listed here. Everything autopilot-specific is asked of the vehicle's dialect (``vehicle.fw``).
@@ -28,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from groundstation.sim.commands import run_command
-from groundstation.sim.types import Command, Setpoint
+from groundstation.sim.types import Command, FenceUpload, Setpoint
 from groundstation.wire import mavutil
 
 if TYPE_CHECKING:
@@ -243,29 +245,100 @@ def _on_request_data_stream(v: SimVehicle, m: Any, now: float) -> None:
         v.fw.request_data_stream(m.req_stream_id, m.req_message_rate, bool(m.start_stop))
 
 
+# the mission protocol (https://mavlink.io/en/services/mission.html): only the geofence is kept
+#: MAV_CMD_NAV_FENCE_* items a fence (MAV_MISSION_TYPE_FENCE) may hold (https://mavlink.io/en/services/geofence.html)
+FENCE_COMMANDS = frozenset(
+    {
+        ML.MAV_CMD_NAV_FENCE_RETURN_POINT,
+        ML.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,
+        ML.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION,
+        ML.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+        ML.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+    }
+)
+_FENCE = ML.MAV_MISSION_TYPE_FENCE
+
+
+def _mission_type(m: Any) -> int:
+    return int(getattr(m, "mission_type", 0))
+
+
+def _mission_ack(v: SimVehicle, m: Any, result: int) -> None:
+    v.send(ML.MAVLink_mission_ack_message(m.get_srcSystem(), m.get_srcComponent(), result, _mission_type(m)))
+
+
+def _request_item(v: SimVehicle, sysid: int, compid: int, seq: int) -> None:
+    v.send(ML.MAVLink_mission_request_int_message(sysid, compid, seq, _FENCE))
+
+
 def _on_mission_request_list(v: SimVehicle, m: Any, now: float) -> None:
-    if _for_me(v, m.target_system):  # no mission on board
-        v.send(
-            ML.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(), 0, getattr(m, "mission_type", 0))
-        )
+    """A download: MISSION_COUNT (0 for a mission or rally points: none are kept)."""
+    if _for_me(v, m.target_system):
+        n = len(v.fence_items) if _mission_type(m) == _FENCE else 0
+        v.send(ML.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(), n, _mission_type(m)))
+
+
+def _on_mission_request_int(v: SimVehicle, m: Any, now: float) -> None:
+    """The ground station downloads item ``seq`` of the fence: MISSION_ITEM_INT as it was uploaded."""
+    if not _for_me(v, m.target_system):
+        return
+    if _mission_type(m) != _FENCE or not 0 <= m.seq < len(v.fence_items):
+        _mission_ack(v, m, ML.MAV_MISSION_INVALID_SEQUENCE if _mission_type(m) == _FENCE else ML.MAV_MISSION_ERROR)
+        return
+    item = v.fence_items[m.seq]
+    item.target_system, item.target_component = m.get_srcSystem(), m.get_srcComponent()
+    v.send(item)
 
 
 def _on_mission_clear_all(v: SimVehicle, m: Any, now: float) -> None:
     if _for_me(v, m.target_system):
-        v.send(
-            ML.MAVLink_mission_ack_message(
-                m.get_srcSystem(), m.get_srcComponent(), ML.MAV_MISSION_ACCEPTED, getattr(m, "mission_type", 0)
-            )
-        )
+        if _mission_type(m) in (_FENCE, ML.MAV_MISSION_TYPE_ALL):
+            v.fence_items = []
+        _mission_ack(v, m, ML.MAV_MISSION_ACCEPTED)
 
 
 def _on_mission_count(v: SimVehicle, m: Any, now: float) -> None:
-    if _for_me(v, m.target_system):  # an upload: missions are not simulated
-        v.send(
-            ML.MAVLink_mission_ack_message(
-                m.get_srcSystem(), m.get_srcComponent(), ML.MAV_MISSION_UNSUPPORTED, getattr(m, "mission_type", 0)
-            )
-        )
+    """An upload starts: a fence is requested item by item (MISSION_REQUEST_INT); a mission or
+    rally points are refused (MAV_MISSION_UNSUPPORTED: not simulated)."""
+    if not _for_me(v, m.target_system):
+        return
+    if _mission_type(m) != _FENCE:
+        _mission_ack(v, m, ML.MAV_MISSION_UNSUPPORTED)
+        return
+    if m.count == 0:
+        v.fence_items, v.fence_upload = [], None
+        _mission_ack(v, m, ML.MAV_MISSION_ACCEPTED)
+        return
+    v.fence_upload = FenceUpload(int(m.count), m.get_srcSystem(), m.get_srcComponent(), [], now)
+    _request_item(v, m.get_srcSystem(), m.get_srcComponent(), 0)
+
+
+def _on_mission_item_int(v: SimVehicle, m: Any, now: float) -> None:
+    """One fence item of an upload: the next is requested, a repeated or early one makes the
+    vehicle ask again for the one it expects; after the last, MISSION_ACK and the fence is live."""
+    up = v.fence_upload
+    if not _for_me(v, m.target_system) or _mission_type(m) != _FENCE:
+        return
+    if up is None:
+        _mission_ack(v, m, ML.MAV_MISSION_ACCEPTED if m.seq < len(v.fence_items) else ML.MAV_MISSION_DENIED)
+        return
+    count, sysid, compid, items = up.count, up.gcs_system, up.gcs_component, up.items
+    up.asked_s, up.tries = now, 1
+    if m.seq != len(items):
+        _request_item(v, sysid, compid, len(items))
+        return
+    if m.command not in FENCE_COMMANDS or m.frame not in (ML.MAV_FRAME_GLOBAL, ML.MAV_FRAME_GLOBAL_INT):
+        v.fence_upload = None
+        bad_frame = m.command in FENCE_COMMANDS
+        _mission_ack(v, m, ML.MAV_MISSION_UNSUPPORTED_FRAME if bad_frame else ML.MAV_MISSION_UNSUPPORTED)
+        return
+    items.append(m)
+    if len(items) < count:
+        _request_item(v, sysid, compid, len(items))
+        return
+    v.fence_items, v.fence_upload = items, None
+    v.statustext(ML.MAV_SEVERITY_INFO, f"Geofence: {count} fence item(s) received")
+    _mission_ack(v, m, ML.MAV_MISSION_ACCEPTED)
 
 
 _HANDLERS: dict[int, Handler] = {
@@ -283,4 +356,7 @@ _HANDLERS: dict[int, Handler] = {
     ML.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: _on_mission_request_list,
     ML.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: _on_mission_clear_all,
     ML.MAVLINK_MSG_ID_MISSION_COUNT: _on_mission_count,
+    ML.MAVLINK_MSG_ID_MISSION_ITEM_INT: _on_mission_item_int,
+    ML.MAVLINK_MSG_ID_MISSION_REQUEST_INT: _on_mission_request_int,
+    ML.MAVLINK_MSG_ID_MISSION_REQUEST: _on_mission_request_int,
 }

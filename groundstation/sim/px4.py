@@ -91,6 +91,9 @@ class Px4(Firmware):
         "MPC_LAND_ALT2": ParamDef(5.0),  # m
         "MPC_Z_V_AUTO_DN": ParamDef(1.5),  # m/s descent above MPC_LAND_ALT2
         "RTL_RETURN_ALT": ParamDef(60.0),  # m above home
+        "GF_ACTION": ParamDef(2, INT32),  # geofence breach: 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land
+        "GF_MAX_HOR_DIST": ParamDef(0.0),  # m from home, 0 = no limit
+        "GF_MAX_VER_DIST": ParamDef(0.0),  # m above home, 0 = no limit
     }
 
     @staticmethod
@@ -115,6 +118,7 @@ class Px4(Firmware):
         self.failsafe = None
         self.failsafe_since = 0.0
         self.stream_start: float | None = None
+        self.fence_breached: str | None = None
         self.v.params["MAV_SYS_ID"] = self.v.sysid
 
     @property
@@ -321,8 +325,34 @@ class Px4(Firmware):
             if last_hb is not None and now - last_hb > v.param("COM_DL_LOSS_T"):
                 self.failsafe = "datalink"
                 self._failsafe_action({1: 5, 2: 3, 3: 4}.get(dll_act, 4), "no connection to the ground station")
+        self._geofence()
         if self.failsafe and not v.armed:
             self.failsafe = None
+
+    def _geofence(self) -> None:
+        """PX4's navigator geofence: armed and in the air, outside the uploaded inclusion polygon
+        or higher than GF_MAX_VER_DIST (or farther than GF_MAX_HOR_DIST) from home; on a new
+        breach GF_ACTION: 1 a warning, 2 Hold, 3 Return, 5 Land (4, terminate, is not simulated:
+        it lands)."""
+        v = self.v
+        action = int(v.param("GF_ACTION"))
+        if not (action and v.armed and not v.on_ground):
+            self.fence_breached = None
+            return
+        breach = self.fence_breach(v.param("GF_MAX_VER_DIST"), True, True)
+        max_hor = v.param("GF_MAX_HOR_DIST")
+        if breach is None and max_hor > 0:
+            d = v.p_ned[:2] - v.home_ned[:2]
+            breach = "distance" if float(np.hypot(d[0], d[1])) > max_hor else None
+        if breach is None or breach == self.fence_breached:
+            self.fence_breached = breach
+            return
+        self.fence_breached = breach
+        if action == 1:
+            v.statustext(ML.MAV_SEVERITY_CRITICAL, f"Geofence violated ({breach})")
+            return
+        self.failsafe = "geofence"
+        self._failsafe_action({2: 5, 3: 3}.get(action, 4), f"geofence violated ({breach})")
 
     def _failsafe_action(self, action: int, why: str) -> None:
         v = self.v

@@ -116,6 +116,19 @@ class Dialect(Protocol):
 
 
 @dataclass
+class FenceUpload:
+    """A fence upload in progress (the mission protocol, vehicle side): what the ground station
+    announced (MISSION_COUNT), what has arrived, and when the next item was last asked for."""
+
+    count: int
+    gcs_system: int
+    gcs_component: int
+    items: list[Any]
+    asked_s: float
+    tries: int = 1
+
+
+@dataclass
 class FleetStats:
     """What the fleet's loop did (``SimFleet.stats``); the fault injector counts what it dropped."""
 

@@ -29,7 +29,7 @@ from groundstation.sim.dynamics import FleetDynamics
 from groundstation.sim.framing import pack
 from groundstation.sim.guidance import Guidance
 from groundstation.sim.transport import Link
-from groundstation.sim.types import Behaviour, Dialect, Setpoint
+from groundstation.sim.types import Behaviour, Dialect, FenceUpload, Setpoint
 from groundstation.wire import mavutil
 
 ML = mavutil.mavlink
@@ -131,6 +131,10 @@ class SimVehicle:
         self.stats = {"rx": 0, "tx": 0, "commands": 0}
         self.first_armed_at: float | None = None
         self.battery = Battery()
+        #: the geofence uploaded with the mission protocol (MAV_MISSION_TYPE_FENCE): its
+        #: MISSION_ITEM_INT messages, kept across reboots like the parameters; an upload in progress
+        self.fence_items: list[Any] = []
+        self.fence_upload: FenceUpload | None = None
         self.boot(now)
 
     # ------------------------------------------------------------------ lifecycle and state
@@ -251,6 +255,26 @@ class SimVehicle:
         self._tick_count += 1
         if self._tick_count % 5 == 0:
             self.fw.tick(now)
+            if self.fence_upload is not None:
+                self._ask_again(self.fence_upload, now)
+
+    def _ask_again(self, up: FenceUpload, now: float) -> None:
+        """The mission protocol's timeouts, vehicle side (as PX4 and ArduPilot): the item expected
+        is asked for again every 0.25 s; after 10 tries the upload is given up (MISSION_ACK
+        MAV_MISSION_OPERATION_CANCELLED)."""
+        if now - up.asked_s < 0.25:
+            return
+        fence = ML.MAV_MISSION_TYPE_FENCE
+        if up.tries >= 10:
+            self.fence_upload = None
+            self.send(
+                ML.MAVLink_mission_ack_message(
+                    up.gcs_system, up.gcs_component, ML.MAV_MISSION_OPERATION_CANCELLED, fence
+                )
+            )
+            return
+        up.asked_s, up.tries = now, up.tries + 1
+        self.send(ML.MAVLink_mission_request_int_message(up.gcs_system, up.gcs_component, len(up.items), fence))
 
     # ------------------------------------------------------------------ sending
     def can_send(self) -> bool:

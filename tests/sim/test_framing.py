@@ -28,7 +28,7 @@ SIM_MESSAGES = [
     "attitude", "attitude_quaternion", "autopilot_version", "battery_status", "command_ack",
     "ekf_status_report", "extended_sys_state", "global_position_int", "gps_global_origin",
     "gps_raw_int", "heartbeat", "home_position", "local_position_ned", "message_interval",
-    "mission_ack", "mission_count", "param_value", "position_target_local_ned", "statustext",
+    "mission_ack", "mission_count", "mission_request_int", "param_value", "position_target_local_ned", "statustext",
     "sys_status", "timesync", "vfr_hud",
 ]  # fmt: skip
 ALL_MESSAGES = sorted(ML.mavlink_map.values(), key=lambda cls: cls.msgname)
