@@ -207,6 +207,14 @@ def show(plan_file: str, output: str | None) -> None:
 )
 @click.option("--rate", "rate_hz", type=float, default=20.0, show_default=True, help="Setpoint rate (Hz).")
 @click.option("--record", type=click.Path(dir_okay=False), default=None, help="Flight MCAP to write.")
+@click.option(
+    "--live",
+    is_flag=False,
+    flag_value="127.0.0.1:8765",
+    default=None,
+    metavar="HOST:PORT",
+    help="Serve the flight live to Foxglove (WebSocket; --live alone: 127.0.0.1:8765, Foxglove's default).",
+)
 @click.option("--on-finish", type=click.Choice(["hold", "land"]), default="land", show_default=True)
 @click.option(
     "--abort",
@@ -276,6 +284,27 @@ def show(plan_file: str, output: str | None) -> None:
     help="Run the streaming thread at a real-time priority (Linux, needs CAP_SYS_NICE): "
     "no late setpoints on a loaded machine.",
 )
+@click.option("--no-fence", is_flag=True, help="Upload no geofence (the only way to fly without one).")
+@click.option(
+    "--fence-margin", type=float, default=2.0, show_default=True, help="Geofence: the plan's box plus this (m)."
+)
+@click.option(
+    "--failsafe-action",
+    type=click.Choice(["auto", "land", "rtl"]),
+    default="auto",
+    show_default=True,
+    help="What each vehicle does on its own on GCS loss or fence breach (auto: from the plan's geometry).",
+)
+@click.option(
+    "--gcs-timeout",
+    type=float,
+    default=5.0,
+    show_default=True,
+    help="The vehicles' GCS-loss failsafe acts this long after the last heartbeat (s).",
+)
+@click.option(
+    "--keep-vehicle-params", is_flag=True, help="Set no failsafe or fence parameter: only read and report them."
+)
 @click.option("--json", "as_json", is_flag=True, help="Print the report as JSON on stdout.")
 def upload(
     plan_file,
@@ -286,6 +315,7 @@ def upload(
     host,
     rate_hz,
     record,
+    live,
     on_finish,
     abort_action,
     dry_run,
@@ -300,6 +330,11 @@ def upload(
     start_lead,
     status,
     realtime,
+    no_fence,
+    fence_margin,
+    failsafe_action,
+    gcs_timeout,
+    keep_vehicle_params,
     as_json,
 ) -> None:
     """Fly PLAN_FILE: connect, preflight, arm, take off, start together, stream, land; report."""
@@ -320,6 +355,11 @@ def upload(
         dry_run=dry_run,
         status=status,
         realtime=realtime,
+        fence=not no_fence,
+        fence_margin_m=fence_margin,
+        failsafe_action=failsafe_action,
+        gcs_timeout_s=gcs_timeout,
+        keep_vehicle_params=keep_vehicle_params,
     )
     sys.exit(
         upload_command(
@@ -330,6 +370,7 @@ def upload(
             instance_base=instance_base,
             host=host,
             record=record,
+            live=live,
             backend=backend,
             signing_key_file=signing_key,
             as_json=as_json,
@@ -349,12 +390,20 @@ def upload(
     metavar="URL",
     help="Re-send the recorded vehicle frames to URL (e.g. udpout:127.0.0.1:14550).",
 )
-@click.option("--speed", type=float, default=1.0, show_default=True, help="Replay speed factor for --to.")
-def replay(flight_file, as_json, plot_file, to_url, speed) -> None:
+@click.option(
+    "--live",
+    is_flag=False,
+    flag_value="127.0.0.1:8765",
+    default=None,
+    metavar="HOST:PORT",
+    help="Play the recording into a live Foxglove view (WebSocket; --live alone: 127.0.0.1:8765).",
+)
+@click.option("--speed", type=float, default=1.0, show_default=True, help="Replay speed factor for --to and --live.")
+def replay(flight_file, as_json, plot_file, to_url, live, speed) -> None:
     """Summarise a flight recording against its plan; plot it; re-send it to a viewer."""
     from groundstation.replay import replay_command
 
-    sys.exit(replay_command(flight_file, as_json=as_json, plot_file=plot_file, to_url=to_url, speed=speed))
+    sys.exit(replay_command(flight_file, as_json=as_json, plot_file=plot_file, to_url=to_url, speed=speed, live=live))
 
 
 @cli.command()
@@ -396,7 +445,15 @@ def replay(flight_file, as_json, plot_file, to_url, speed) -> None:
     help="Loopback address of the simulator's sockets (another 127.x.y.z keeps it apart).",
 )
 @click.option("--json", "as_json", is_flag=True, help="Print the replay summary as JSON on stdout.")
-def demo(mission_arg, output_dir, autopilot, mission_file, instance_base, host, as_json) -> None:
+@click.option(
+    "--live",
+    is_flag=False,
+    flag_value="127.0.0.1:8765",
+    default=None,
+    metavar="HOST:PORT",
+    help="Serve the flight live to Foxglove (WebSocket; --live alone: 127.0.0.1:8765, Foxglove's default).",
+)
+def demo(mission_arg, output_dir, autopilot, mission_file, instance_base, host, as_json, live) -> None:
     """Plan missions/demo.yaml (or the mission or show given), fly it in the loopback simulator
     with recording, print the replay."""
     from groundstation.demo import demo_command
@@ -412,6 +469,7 @@ def demo(mission_arg, output_dir, autopilot, mission_file, instance_base, host, 
             instance_base=instance_base,
             host=host,
             as_json=as_json,
+            live=live,
         )
     )
 
@@ -451,6 +509,37 @@ def demo(mission_arg, output_dir, autopilot, mission_file, instance_base, host, 
     default=0.0,
     show_default=True,
     help="One-way delay added to every message.",
+)
+@click.option(
+    "--duplicate",
+    type=click.FloatRange(0.0, 1.0, max_open=True),
+    default=0.0,
+    show_default=True,
+    help="Probability each message a vehicle sends (or UDP datagram it receives) arrives twice.",
+)
+@click.option(
+    "--reorder",
+    type=click.FloatRange(0.0, 1.0, max_open=True),
+    default=0.0,
+    show_default=True,
+    help="Probability each message (or received UDP datagram) is held back 60 ms, overtaken by later ones.",
+)
+@click.option(
+    "--latency-spike",
+    "latency_spike_ms",
+    type=click.FloatRange(min=0.0),
+    default=0.0,
+    show_default=True,
+    metavar="MS",
+    help="Each vehicle's link stalls for MS ms at random instants (--spike-rate), both directions.",
+)
+@click.option(
+    "--spike-rate",
+    "spike_rate_hz",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=0.5,
+    show_default=True,
+    help="Mean number of latency spikes per second and vehicle.",
 )
 @click.option(
     "--silence",
@@ -521,6 +610,10 @@ def sim(
     num_vehicles,
     loss,
     latency_ms,
+    duplicate,
+    reorder,
+    latency_spike_ms,
+    spike_rate_hz,
     silence,
     signing_key,
     ekf_delay,
@@ -534,6 +627,7 @@ def sim(
     as_json,
 ) -> None:
     """Run loopback vehicles that behave like PX4 or ArduCopter SITLs, landed, until Ctrl-C."""
+    from groundstation.sim.faults import LinkShape
     from groundstation.sim.fleet import sim_command
 
     sys.exit(
@@ -543,6 +637,7 @@ def sim(
             vehicles=num_vehicles,
             loss=loss,
             latency_ms=latency_ms,
+            shape=LinkShape(duplicate, reorder, latency_spike_ms, spike_rate_hz),
             silence=silence,
             signing_key_file=signing_key,
             ekf_delay_s=ekf_delay,

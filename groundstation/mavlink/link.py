@@ -15,6 +15,10 @@ sent is signed (SHA-256, 48-bit timestamp in 10 us units since 2015-01-01, per-l
 everything received must carry a valid signature; unsigned or wrongly signed frames are dropped
 and counted (``Link.rejected``). A key file holds 32 raw bytes, or 64 hex digits, or a
 passphrase whose SHA-256 is the key (MAVProxy's ``signing setup`` convention).
+
+What a link refuses before anything reads a frame (garbage, truncated frames, bad CRC, unknown
+message ids, bad signatures, a second sender of a known system id) is ``frame_filter``'s: each
+``Link`` counts it in ``Link.rejects`` by reason, and the read path hands on only what passed.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ from dataclasses import dataclass, field
 
 from groundstation.endpoints import Endpoint, parse_url  # noqa: E402,F401 (parse_url: re-exported)
 from groundstation.errors import InputError  # noqa: E402
+from groundstation.mavlink import frame_filter as ff
 from groundstation.wire import mavlink2  # noqa: E402
 
 #: Our own identity on every link: a GCS (MAV_COMP_ID_MISSIONPLANNER).
@@ -53,7 +58,6 @@ class LinkStats:
     tx_frames: int = 0
     tx_no_peer: int = 0
     tx_errors: int = 0
-    peer_changes: int = 0
 
 
 class Link:
@@ -62,13 +66,23 @@ class Link:
     ``read()`` drains the socket and returns ``(message, raw_frame_bytes)`` pairs; ``send(msg,
     system_id)`` packs (and signs) a message and sends it to that system's address, returning the
     exact bytes sent (for the recording) or ``None`` if there is nowhere to send it yet (a UDP-in
-    link learns its peer from the first frame it receives).
+    link learns its peer from the first frame it receives). ``rejects``: a flight-wide
+    ``RxRejects`` that counts what this link refuses as well (``self.rejects`` counts this link's).
     """
 
-    def __init__(self, url: str, signing_key: bytes | None = None, link_id: int = 0, connect_timeout_s: float = 2.0):
+    def __init__(
+        self,
+        url: str,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+        connect_timeout_s: float = 2.0,
+        rejects: ff.RxRejects | None = None,
+    ):
         self.url = url
         self.endpoint = parse_url(url)
         self.stats = LinkStats()
+        self.rejects = ff.RxRejects(parent=rejects)
+        self.datagrams = self.endpoint.scheme != "tcp"  # each read is whole frames (MAVLink over UDP)
         self.closed = False
         self.mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
         self.mav.robust_parsing = True
@@ -82,7 +96,9 @@ class Link:
             s.sign_outgoing = True
             s.timestamp = signing_timestamp()
             s.allow_unsigned_callback = None  # unsigned frames are rejected
-        self._peers: dict[int, tuple] = {}  # system id -> address its frames come from
+            # the signature before the timestamp (frame_filter.verify_signature)
+            self.mav.check_signature = lambda buf, sysid, compid: ff.verify_signature(self.mav, buf, sysid, compid)
+        self._peers = ff.PeerTable()  # system id -> the address its frames come from (pinned)
         self._default_peer: tuple | None = None
         self._outbuf = bytearray()  # TCP bytes the kernel did not take yet
         self._connect_timeout_s = connect_timeout_s
@@ -149,27 +165,37 @@ class Link:
         return out
 
     def _parse(self, data: bytes, addr, out: list) -> None:
+        """Parse one read (a UDP datagram or a piece of the TCP stream) into ``out``; what
+        ``frame_filter`` refuses is counted in ``self.rejects`` and left out."""
         mav = self.mav
+        rejects = self.rejects
         try:
             msgs = mav.parse_buffer(data) or ()
-        except mavlink2.MAVError:
+        except Exception:  # noqa: BLE001 - robust parsing returns BAD_DATA; nothing may stop the I/O thread
+            rejects.count("malformed")
             self.stats.rx_bad += 1
+            ff.drop_partial(mav)
             return
         for m in msgs:
             if m.get_msgId() == mavlink2.MAVLINK_MSG_ID_BAD_DATA:
-                if "signature" in str(getattr(m, "reason", "")).lower():
+                reason = ff.classify_bad_data(str(getattr(m, "reason", "")))
+                rejects.count(reason)
+                if reason == "bad_signature":
                     self.stats.rx_rejected_signature += 1
                 else:
                     self.stats.rx_bad += 1
                 continue
+            if ff.is_unknown_message(m):
+                rejects.count("unknown_message")
+                continue
+            if not self._peers.admit(m.get_srcSystem(), addr):
+                rejects.count("second_sender")
+                continue
             self.stats.rx_frames += 1
-            sysid = m.get_srcSystem()
-            if addr is not None and self._peers.get(sysid) != addr:
-                if sysid in self._peers:
-                    self.stats.peer_changes += 1  # a restart, or two systems with one id
-                self._peers[sysid] = addr
             self._default_peer = self._default_peer if self.endpoint.scheme != "udpin" else addr
             out.append((m, bytes(m.get_msgbuf())))
+        if self.datagrams and ff.drop_partial(mav):
+            rejects.count("truncated")
 
     @property
     def rejected(self) -> int:
@@ -245,21 +271,6 @@ class Link:
         return f"<Link {self.endpoint}>"
 
 
-def open_links(urls: list[str], signing_key: bytes | None = None) -> dict[str, Link]:
-    """One ``Link`` per distinct URL (vehicles sharing a URL share the link)."""
-    links: dict[str, Link] = {}
-    try:
-        for i, url in enumerate(urls):
-            key = str(parse_url(url))
-            if key not in links:
-                links[key] = Link(url, signing_key=signing_key, link_id=i)
-    except ConnectionError as e:
-        for link in links.values():
-            link.close()
-        raise InputError(f"cannot open connection {e}") from None
-    return links
-
-
 # =============================================================================================
 # The I/O thread
 # =============================================================================================
@@ -283,7 +294,8 @@ class LinkLoop:
     ``on_frames(link, [(message, raw), ...], t_ns)`` is called in the loop thread for every batch
     that arrives (``t_ns``: ``time.time_ns()`` at receipt). ``every(period_s, fn)`` runs
     ``fn(deadline)`` at ``t_0 + k * period_s`` (monotonic seconds); ``call_soon(fn)`` runs ``fn()``
-    in the loop thread as soon as possible (the thread-safe way for other threads to send).
+    in the loop thread as soon as possible (the thread-safe way for other threads to send);
+    ``at_exit(fn)`` runs ``fn()`` in the loop thread as it stops (before ``stop()`` returns).
     Exceptions in callbacks stop the loop and are re-raised by ``check()``.
     """
 
@@ -302,6 +314,7 @@ class LinkLoop:
         self._jobs: list[_Job] = []
         self._seq = 0
         self._soon: deque[Callable[[], None]] = deque()
+        self._at_exit: list[Callable[[], None]] = []
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
@@ -334,6 +347,9 @@ class LinkLoop:
                 self._wake_w.send(b"\0")
             except (BlockingIOError, OSError):
                 pass
+
+    def at_exit(self, fn: Callable[[], None]) -> None:
+        self._at_exit.append(fn)
 
     def call_and_wait(self, fn: Callable[[], object], timeout_s: float = 5.0):
         """Run ``fn()`` in the loop thread and return its result."""
@@ -428,6 +444,11 @@ class LinkLoop:
                     sleep(self.COALESCE_S)
         except BaseException as e:  # noqa: BLE001 - surfaced by check() in the flight thread
             self.error = e
+        for fn in self._at_exit:
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001 - surfaced by check(), the others still run
+                self.error = self.error or e
 
     def _go_realtime(self) -> None:
         """Give this thread (only) a real-time priority, SCHED_RR 10 (Linux; needs CAP_SYS_NICE).

@@ -7,6 +7,12 @@ packed and signed (``/mavlink/<id>/tx``). Commands go as COMMAND_LONG; the GCS h
 1 Hz. Setpoints are SET_POSITION_TARGET_LOCAL_NED (``Autopilot.setpoint``), packed and signed for
 a group's next deadline right after the current one is sent, so a deadline costs only the
 ``sendto`` calls.
+
+Only what passes the receive path's checks (``frame_filter``) reaches the recording's rx topics
+and ``Telemetry``: a frame from a system id that is none of the flight's vehicles is refused
+here (``unknown_system``), the rest in ``link.Link``. What was refused is counted by reason per
+link and for the flight (``StreamStats.rx_rejected``, in the report) and recorded once a second
+while it grows, as a ``rejected`` event naming the link (and its vehicle when it serves one).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from groundstation.mavlink.autopilots import (
     is_vehicle_heartbeat,
     telemetry_rates_hz,
 )
+from groundstation.mavlink.frame_filter import RxRejects
 from groundstation.mavlink.link import Link, LinkLoop, parse_url
 from groundstation.mavlink.options import FlightOptions, VehicleLink
 from groundstation.mavlink.recorder_process import Recorder
@@ -35,7 +42,9 @@ from groundstation.wire import mavlink2 as M
 _Frame = tuple[VehicleState, Link, bytes]
 
 
-def _open_vehicle_links(links: list[VehicleLink], signing_key: bytes | None) -> dict[str, Link]:
+def _open_vehicle_links(
+    links: list[VehicleLink], signing_key: bytes | None, rejects: RxRejects | None = None
+) -> dict[str, Link]:
     """One ``Link`` per distinct URL; a vehicle that cannot be reached aborts, naming it."""
     opened: dict[str, Link] = {}
     for i, where in enumerate(links):
@@ -43,7 +52,7 @@ def _open_vehicle_links(links: list[VehicleLink], signing_key: bytes | None) -> 
         if key in opened:
             continue
         try:
-            opened[key] = Link(where.url, signing_key=signing_key, link_id=i)
+            opened[key] = Link(where.url, signing_key=signing_key, link_id=i, rejects=rejects)
         except ConnectionError as e:
             for link in opened.values():
                 link.close()
@@ -68,7 +77,9 @@ class PymavlinkTransport(Transport):
         self.telemetry = telemetry
         self.rec = recorder
         self.stats = stats
-        self._links = _open_vehicle_links(links, signing_key)
+        telemetry.rejects = stats.rx_rejected
+        self._links = _open_vehicle_links(links, signing_key, stats.rx_rejected)
+        self._rejects_recorded: dict[int, int] = {}  # link -> its total when last recorded
         self._link_of: list[Link] = []  # row = vehicle index
         self._by_link_sysid: dict[tuple[int, int], VehicleState] = {}
         self.strangers: dict[tuple[int, int], int] = {}  # (link, sysid) -> heartbeats from unknown systems
@@ -82,10 +93,32 @@ class PymavlinkTransport(Transport):
 
     def start(self) -> None:
         self.loop.every(1.0, self._send_heartbeats, name="heartbeat")
+        self.loop.every(1.0, self._record_rejects, name="rejects")
+        self.loop.at_exit(lambda: self._record_rejects(0.0))  # what the last second refused
 
     def close(self) -> None:
         for link in self._links.values():
             link.close()
+
+    def _record_rejects(self, deadline: float) -> None:
+        """A ``rejected`` event for each link that refused frames since the last one (1 Hz)."""
+        for link in self._links.values():
+            r = link.rejects
+            total, before = r.total, self._rejects_recorded.get(id(link), 0)
+            if total == before:
+                continue
+            self._rejects_recorded[id(link)] = total
+            served = [v for v in self.vehicles if self._link_of[v.index] is link]
+            who = served[0].id if len(served) == 1 else None
+            self.rec.event(
+                time.time_ns(),
+                "rejected",
+                who,
+                f"{who or link.url}: {total - before} received frame(s) rejected ({total} so far: {r.describe()})",
+                url=link.url,
+                new=total - before,
+                **r.as_dict(),
+            )
 
     # --- receiving (I/O thread) -------------------------------------------------------------------
     def _on_frames(self, link: Link, frames: list, t_ns: int) -> None:
@@ -95,6 +128,7 @@ class PymavlinkTransport(Transport):
         for msg, raw in frames:
             v = self._by_link_sysid.get((id(link), msg.get_srcSystem()))
             if v is None:
+                link.rejects.count("unknown_system")
                 if msg.get_msgId() == M.MAVLINK_MSG_ID_HEARTBEAT and is_vehicle_heartbeat(msg):
                     key = (id(link), msg.get_srcSystem())
                     self.strangers[key] = self.strangers.get(key, 0) + 1
@@ -103,7 +137,10 @@ class PymavlinkTransport(Transport):
             v.last_rx = now
             handler = handlers.get(msg.get_msgId())
             if handler is not None:
-                handler(v, msg, now, t_ns)
+                try:
+                    handler(v, msg, now, t_ns)
+                except (ValueError, TypeError, ArithmeticError, KeyError, IndexError, AttributeError):
+                    link.rejects.count("bad_values")  # a value no handler can read must not stop the I/O thread
 
     def read_pending(self, v: VehicleState) -> bool:
         link = self._link_of[v.index]
@@ -136,6 +173,15 @@ class PymavlinkTransport(Transport):
             self._send(v, msg)
 
         self.loop.call_soon(go)
+
+    def send_message(self, v: VehicleState, build: Any) -> bool:
+        """Send ``build(mav)`` (a message of the parameter or mission protocol) to ``v``, from the I/O thread."""
+
+        def go() -> None:
+            self._send(v, build(self._link_of[v.index].mav))
+
+        self.loop.call_soon(go)
+        return True
 
     def request_telemetry(self) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL for what the flight watches, off for what it does not use,

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.mavlink.frame_filter import RxRejects
 from groundstation.mavlink.telemetry import VehicleState
 
 
@@ -60,6 +61,7 @@ class StreamStats:
     first_error_s: list[float] = field(default_factory=list)  # first send of a tick - its deadline
     last_error_s: list[float] = field(default_factory=list)  # last send of a tick - its deadline
     rx_frames: int = 0
+    rx_rejected: RxRejects = field(default_factory=RxRejects)  # frames refused, by reason (frame_filter)
 
     def percentile_ms(self, which: str, q: float) -> float | None:
         data = self.first_error_s if which == "first" else self.last_error_s
@@ -77,15 +79,28 @@ class FlightReport:
     duration_s: float
     radius_m: float
 
+    def below_r(self) -> list[tuple[str, str, float]]:
+        """Every pair whose flown closest approach was below R, closest first: (a, b, metres)."""
+        pairs: dict[tuple[str, str], float] = {}
+        for v in self.vehicles:
+            m = v.closest_approach_m
+            if m is not None and math.isfinite(m) and m < self.radius_m and v.closest_to:
+                a, b = sorted((v.id, v.closest_to))
+                pairs[(a, b)] = min(m, pairs.get((a, b), math.inf))
+        return sorted(((a, b, m) for (a, b), m in pairs.items()), key=lambda p: p[2])
+
     def to_json(self) -> dict[str, Any]:
         def num(x: float | None) -> float | None:
             return None if x is None or not math.isfinite(x) else round(float(x), 4)
 
+        below = self.below_r()
         return {
             "mission": self.mission,
             "dry_run": self.dry_run,
             "aborted": self.aborted,
             "radius_m": self.radius_m,
+            "closest_approach_below_r": bool(below),
+            "below_r": [{"pair": [a, b], "closest_m": num(m)} for a, b, m in below],
             "checks": [
                 {"vehicle_id": c.vehicle_id, "name": c.name, "ok": c.ok, "detail": c.detail} for c in self.checks
             ],
@@ -111,6 +126,7 @@ class FlightReport:
                 "send_failures": self.stream.send_failures,
                 "send_error_p50_ms": self.stream.percentile_ms("last", 50),
                 "send_error_p99_ms": self.stream.percentile_ms("last", 99),
+                "rx_rejected": self.stream.rx_rejected.as_dict(),
             },
             "duration_s": round(self.duration_s, 3),
         }
@@ -143,6 +159,10 @@ class FlightReport:
             f"streamed {s.setpoints_sent} setpoints in {s.ticks} ticks, {s.missed} deadlines "
             f"missed, send error p50 {p50 or 0:.2f} ms p99 {p99 or 0:.2f} ms; R = {self.radius_m} m"
         )
+        if s.rx_rejected.total:
+            lines.append(f"rejected {s.rx_rejected.total} received frame(s): {s.rx_rejected.describe()}")
+        for a, b, m in self.below_r():
+            lines.append(f"BELOW R: {a}-{b} flew {m:.3f} m apart (R = {self.radius_m} m)")
         return "\n".join(lines)
 
 

@@ -11,7 +11,12 @@ and records what the recording keeps of them (mode and arming changes, EKF origi
 texts, decimated WGS-84 fixes). Its ``position``, ``origin``, ``mode_and_armed`` (or ``mode`` and
 ``armed``) and ``text`` are what any backend calls with what it decoded: the pymavlink transport
 from MAVLink frames, the MAVSDK one from MAVSDK's telemetry callbacks. Every new local position is handed on to
-``on_position`` (the watchdog: tracking error, closest approach, recording).
+``on_position`` (the watchdog: tracking error, closest approach, recording). A position that is
+not finite (NaN or infinite: no estimate, or garbage that passed the CRC by chance) changes
+nothing and is counted in ``rejects`` (``frame_filter.RxRejects.bad_values``); so does one whose
+``time_boot_ms`` is not newer than the last one taken (a duplicated or reordered datagram: an
+old estimate must not move the vehicle back), unless it is more than ``REBOOT_MS`` older (the
+vehicle rebooted, and counts from zero again).
 """
 
 from __future__ import annotations
@@ -30,9 +35,13 @@ from groundstation.mavlink.autopilots import (
     is_vehicle_heartbeat,
     yaw_from_heading_cdeg,
 )
+from groundstation.mavlink.frame_filter import RxRejects
 from groundstation.mavlink.recorder_process import Recorder
 from groundstation.mavlink.setpoints import FrameTransform
 from groundstation.wire import mavlink2 as M
+
+#: A position this much older than the last one taken means a reboot, not a late datagram.
+REBOOT_MS = 10_000
 
 
 @dataclass
@@ -64,6 +73,7 @@ class VehicleState:
     position_ned: np.ndarray | None = None
     velocity_ned: np.ndarray | None = None
     position_t: float | None = None  # monotonic s
+    position_boot_ms: int | None = None  # the vehicle's time_boot_ms of that position (LOCAL_POSITION_NED)
     position_enu: np.ndarray | None = None  # mission frame
     velocity_enu: np.ndarray | None = None
     global_position: GeoPoint | None = None
@@ -135,6 +145,7 @@ class Telemetry:
         self.mission_origin = mission_origin
         self.record_period_s = record_period_s
         self.on_position = on_position
+        self.rejects: RxRejects | None = None  # counts non-finite positions (set by the backend)
         #: MAVLink message id -> ``handler(vehicle, msg, now_s, t_ns)``.
         self.handlers: dict[int, Callable[[VehicleState, Any, float, int], None]] = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
@@ -214,7 +225,17 @@ class Telemetry:
         v.base_mode, v.custom_mode, v.system_status = msg.base_mode, msg.custom_mode, msg.system_status
 
     def _on_local_position(self, v: VehicleState, msg: Any, now: float, t_ns: int) -> None:
-        self.position(v, np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz]), now, t_ns)
+        last = v.position_boot_ms
+        if not all(map(math.isfinite, (msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz))):
+            reason = "bad_values"
+        elif last is not None and last - REBOOT_MS < msg.time_boot_ms <= last:
+            reason = "out_of_order"
+        else:
+            v.position_boot_ms = msg.time_boot_ms
+            self.position(v, np.array([msg.x, msg.y, msg.z]), np.array([msg.vx, msg.vy, msg.vz]), now, t_ns)
+            return
+        if self.rejects is not None:
+            self.rejects.count(reason)
 
     def _on_global_position(self, v: VehicleState, msg: Any, now: float, t_ns: int) -> None:
         fix = v.global_position = GeoPoint(msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)

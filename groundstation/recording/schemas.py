@@ -13,7 +13,7 @@ from __future__ import annotations
 from groundstation.trajectory import PLAN_FORMAT
 
 #: The kinds of ``/events`` (``groundstation.event``).
-EVENT_KINDS = ("arm", "disarm", "mode", "takeoff", "start", "formation", "abort", "error", "land", "info")
+EVENT_KINDS = ("arm", "disarm", "mode", "takeoff", "start", "formation", "abort", "error", "land", "info", "rejected")
 
 
 def _obj(title: str, description: str, properties: dict) -> dict:

@@ -40,7 +40,7 @@ from groundstation.show import Show
 from groundstation.sim import handlers
 from groundstation.sim.dialects import firmware_for
 from groundstation.sim.dynamics import ControllerGains, FleetDynamics
-from groundstation.sim.faults import LinkFaults, Silence
+from groundstation.sim.faults import LinkFaults, LinkShape, Silence
 from groundstation.sim.geodesy import FleetGeodesy
 from groundstation.sim.layout import DEFAULT_ORIGIN, stand
 from groundstation.sim.streams import StreamScheduler
@@ -60,15 +60,15 @@ class SimFleet:
     apart along east. ``vehicles`` caps or extends the count.
 
     Options: ``autopilot`` "px4" | "ardupilot"; ``loss`` probability each message in either
-    direction is dropped (seeded by ``seed``); ``latency_ms`` one-way delay; ``silence``
-    (``Silence`` or "uav3@4.0" strings); ``signing_key`` 32 bytes (MAVLink 2 signing: unsigned
-    or badly signed input is ignored, output is signed); ``ekf_delay_s`` time until the position
-    estimate is ready (default PX4 0 s, ArduPilot 3 s); ``ekf_origin`` "mission" (every vehicle's
-    EKF origin is the mission origin, so LOCAL_POSITION_NED is the mission ENU frame in NED) or
-    "home" (each vehicle's origin is its own home, like separate real SITLs); ``params``
-    firmware parameter overrides by name (e.g. ``{"COM_OF_LOSS_T": 0.5}``); ``instance_base``
-    shifts ports and system ids; ``log`` receives one-line event messages (STATUSTEXTs sent,
-    faults applied).
+    direction is dropped (seeded by ``seed``); ``latency_ms`` one-way delay; ``shape`` duplicates,
+    reordering and latency spikes (``faults.LinkShape``); ``silence`` (``Silence`` or "uav3@4.0"
+    strings); ``signing_key`` 32 bytes (MAVLink 2 signing: unsigned or badly signed input is
+    ignored, output is signed); ``ekf_delay_s`` time until the position estimate is ready (default
+    PX4 0 s, ArduPilot 3 s); ``ekf_origin`` "mission" (every vehicle's EKF origin is the mission
+    origin, so LOCAL_POSITION_NED is the mission ENU frame in NED) or "home" (each vehicle's origin
+    is its own home, like separate real SITLs); ``params`` firmware parameter overrides by name
+    (e.g. ``{"COM_OF_LOSS_T": 0.5}``); ``instance_base`` shifts ports and system ids; ``log``
+    receives one-line event messages (STATUSTEXTs sent, faults applied).
     """
 
     def __init__(
@@ -79,6 +79,7 @@ class SimFleet:
         vehicles: int | None = None,
         loss: float = 0.0,
         latency_ms: float = 0.0,
+        shape: LinkShape = LinkShape(),
         silence: Iterable[Silence | str] = (),
         signing_key: bytes | None = None,
         seed: int = 0,
@@ -112,6 +113,7 @@ class SimFleet:
         rng = random.Random(seed)  # one generator: stream phases and loss draws, in loop order
         self.stats = FleetStats()
         self.faults = LinkFaults(loss=self.loss, latency_s=self.latency_s, rng=rng, stats=self.stats, log=log)
+        self.faults.set_shape(shape, random.Random(f"{seed}:shape"))  # its own generator: loss draws stay put
         self._streams = StreamScheduler(rng)
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -407,6 +409,7 @@ def sim_command(
     vehicles: int | None = None,
     loss: float = 0.0,
     latency_ms: float = 0.0,
+    shape: LinkShape = LinkShape(),
     silence: Sequence[str] = (),
     signing_key_file: str | None = None,
     ekf_delay_s: float | None = None,
@@ -445,6 +448,7 @@ def sim_command(
         vehicles=vehicles,
         loss=loss,
         latency_ms=latency_ms,
+        shape=shape,
         silence=silence,
         signing_key=key,
         seed=seed,
@@ -490,5 +494,6 @@ def sim_command(
     log(
         f"stopped after {s.wall_s:.1f} s: {s.ticks} physics steps, {s.packets_out} packets out, "
         f"{s.messages_in} messages in, cpu {s.loop_cpu_s:.1f} s"
+        + "".join(f", {n} {k.replace('_', ' ')}" for k, n in fleet.faults.counts.items() if fleet.faults.shaped)
     )
     return 0

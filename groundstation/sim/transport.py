@@ -46,6 +46,9 @@ class Link(Protocol):
 
 
 class UdpLink:
+    #: each read is one datagram: the faults may duplicate or reorder it (``faults.LinkFaults``)
+    DATAGRAMS = True
+
     def __init__(self, host: str, local_port: int, remote_port: int, parser_factory: ParserFactory):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
@@ -111,6 +114,9 @@ class _TcpClient:
 
 
 class TcpServerLink:
+    #: a byte stream: TCP neither duplicates nor reorders what it carries
+    DATAGRAMS = False
+
     def __init__(self, host: str, port: int, parser_factory: ParserFactory):
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

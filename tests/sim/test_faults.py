@@ -1,12 +1,19 @@
-"""Fault injection (loss, latency, silence) and what the vehicles do about a lost ground station."""
+"""Fault injection (loss, latency, silence, duplicates, reordering, latency spikes) and what the
+vehicles do about a lost ground station."""
 
 from __future__ import annotations
 
+import random
+import socket
 import time
 
-from support.sim_station import ML, Gcs, Sim, indices, mission
+import pytest
+from support.sim_station import HOST, ML, Gcs, Sim, indices, mission
 
+from groundstation.errors import InputError
 from groundstation.sim.ardupilot import AC_GUIDED, AC_LAND
+from groundstation.sim.faults import LinkFaults, LinkShape
+from groundstation.sim.types import FleetStats
 
 
 def test_twenty_percent_loss_still_delivers_heartbeats_and_most_telemetry():
@@ -91,3 +98,135 @@ def test_ardupilot_gcs_failsafe_lands_when_the_ground_station_heartbeat_stops():
         hb = gcs.fresh_heartbeat()
         assert hb.custom_mode == AC_LAND and hb.system_status == ML.MAV_STATE_CRITICAL
         gcs.close()
+
+
+# --- duplicates, reordering, latency spikes ----------------------------------------------------
+
+
+class _Link:
+    DATAGRAMS = True
+
+    def __init__(self, log: list, clock: list):
+        self.log, self.clock = log, clock
+
+    def queue(self, buf: bytes) -> None:
+        self.log.append((self.clock[0], buf))
+
+
+class _Vehicle:
+    def __init__(self, row: int, link: _Link):
+        self.row, self.link, self.link_down = row, link, False
+
+
+def _shaped_run(seed: int, shape: LinkShape, n: int = 2000, step_s: float = 0.01) -> list[tuple[float, bytes]]:
+    """``n`` numbered messages sent by one vehicle every ``step_s`` (a scripted clock); what leaves, when."""
+    log: list = []
+    clock = [0.0]
+    faults = LinkFaults(loss=0.0, latency_s=0.0, rng=random.Random(seed), stats=FleetStats(), log=None)
+    faults.set_shape(shape, random.Random(f"{seed}:shape"))
+    v = _Vehicle(0, _Link(log, clock))
+    for k in range(n + 100):
+        clock[0] = now = k * step_s
+        faults.release_due(now, lambda *a: None)
+        if k < n:
+            faults.outbound(v, k.to_bytes(4, "little"), now)
+    return log
+
+
+def test_shaping_is_seeded_and_deterministic():
+    shape = LinkShape(duplicate=0.05, reorder=0.05, spike_ms=300, spike_rate_hz=0.5)
+    a, b, c = _shaped_run(1, shape), _shaped_run(1, shape), _shaped_run(2, shape)
+    assert a == b and a != c
+
+
+def test_duplicates_reordering_and_spikes_do_what_they_say():
+    n = 2000
+    log = _shaped_run(3, LinkShape(duplicate=0.05, reorder=0.05, spike_ms=300, spike_rate_hz=0.5), n)
+    ids = [int.from_bytes(buf, "little") for _, buf in log]
+    sent_at = {k: k * 0.01 for k in range(n)}
+    assert set(ids) == set(range(n))  # nothing lost
+    dups = len(ids) - n
+    assert 0.03 * n < dups < 0.07 * n
+    late = sum(1 for i in range(1, len(ids)) if ids[i] < ids[i - 1] and ids[i] != ids[i - 1])
+    assert late > 0.02 * n  # overtaken by later messages
+    delays = [t - sent_at[k] for (t, _), k in zip(log, ids)]
+    assert max(delays) <= 0.3 + 0.06 + 0.01 + 1e-9  # a spike, plus a reorder hold, plus a duplicate's gap
+    stalled = [d for d in delays if d > 0.2]
+    assert stalled, "no latency spike in 20 s at 0.5 Hz"
+
+
+def test_without_shaping_the_loss_draws_and_timing_are_unchanged():
+    """The new faults draw from their own generator: ``--loss`` with the same seed loses the same messages."""
+    kept = []
+    for shape in (LinkShape(), LinkShape(duplicate=0.1)):
+        log: list = []
+        clock = [0.0]
+        faults = LinkFaults(loss=0.2, latency_s=0.0, rng=random.Random(5), stats=FleetStats(), log=None)
+        faults.set_shape(shape, random.Random("5:shape"))
+        v = _Vehicle(0, _Link(log, clock))
+        for k in range(500):
+            clock[0] = k * 0.01
+            faults.release_due(clock[0], lambda *a: None)
+            faults.outbound(v, k.to_bytes(4, "little"), clock[0])
+        for k in range(500, 520):
+            clock[0] = k * 0.01
+            faults.release_due(clock[0], lambda *a: None)
+        kept.append(sorted({int.from_bytes(b, "little") for _, b in log}))
+        if not shape:
+            assert all(t == int.from_bytes(b, "little") * 0.01 for t, b in log)  # no delay at all
+    assert kept[0] == kept[1]
+
+
+def _listen(fleet, seconds: float) -> list[tuple[float, int, str]]:
+    """(arrival, seq, type) of every message the first vehicle sends, on its udpin port, for ``seconds``."""
+    port = int(fleet.endpoints()[0].url.rsplit(":", 1)[1])
+    parser = ML.MAVLink(None)
+    parser.robust_parsing = True
+    out = []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((HOST, port))
+        s.settimeout(0.05)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                data, _ = s.recvfrom(65536)
+            except TimeoutError:
+                continue
+            t = time.monotonic()
+            for m in parser.parse_buffer(data) or ():
+                if m.get_type() != "BAD_DATA":
+                    out.append((t, m.get_seq(), m.get_type()))
+    return out
+
+
+def test_duplicated_and_reordered_datagrams_reach_the_ground_station_over_udp():
+    k = indices()
+    with Sim(mission([0, 0, 1]), autopilot="px4", instance_base=k, shape=LinkShape(duplicate=0.2, reorder=0.2)) as f:
+        got = _listen(f, 2.0)
+        counts = dict(f.faults.counts)
+    seqs = [s for _, s, _ in got]
+    assert len(seqs) > 100
+    repeats = sum(1 for a, b in zip(seqs, seqs[1:]) if a == b)
+    backwards = sum(1 for a, b in zip(seqs, seqs[1:]) if 0 < (a - b) % 256 < 128)
+    assert repeats > 0.05 * len(seqs) and backwards > 0.05 * len(seqs)
+    assert counts["duplicated"] > 0 and counts["reordered"] > 0
+
+
+def test_latency_spikes_stall_the_link_then_deliver_in_order():
+    k = indices()
+    with Sim(
+        mission([0, 0, 1]), autopilot="px4", instance_base=k, shape=LinkShape(spike_ms=300, spike_rate_hz=1.0)
+    ) as f:
+        got = _listen(f, 4.0)
+        spikes = f.faults.counts["spikes"]
+    times = [t for t, _, _ in got]
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert spikes >= 1 and max(gaps) > 0.25 and max(gaps) < 0.4, (spikes, max(gaps))
+    seqs = [s for _, s, _ in got]
+    assert all((b - a) % 256 < 128 for a, b in zip(seqs, seqs[1:]))  # in order: a stall, not a shuffle
+
+
+def test_bad_shaping_options_are_input_errors():
+    for kw in ({"duplicate": 1.0}, {"reorder": -0.1}, {"spike_ms": -1.0}, {"spike_rate_hz": 0.0}):
+        with pytest.raises(InputError):
+            LinkShape(**kw)

@@ -21,6 +21,7 @@ from groundstation.mission import Mission, Origin, Vehicle
 from groundstation.recording import write_plan_mcap
 from groundstation.sim import SimFleet
 from groundstation.trajectory import Plan, Trajectory
+from support.hosts import worker_host
 
 REPO = Path(__file__).resolve().parents[2]
 RADIUS_M = 0.6
@@ -30,7 +31,7 @@ SIM_TRACKING_TOLERANCE_M = 0.1
 ORIGIN = Origin(47.3977, 8.5456, 488.0)
 #: The flights' loopback address: DESIGN.md's ports, apart from anything else on 127.0.0.1 (a
 #: `gs demo`, a benchmark or another test run on a shared machine); `gs sim/upload/demo --host`.
-HOST = "127.0.0.8"
+HOST = worker_host(8)
 
 
 def rest_to_rest(vehicle_id: str, start, goal, duration_s: float, step_s: float = 0.1) -> Trajectory:

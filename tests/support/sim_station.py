@@ -22,6 +22,7 @@ import numpy as np
 from groundstation.mission import Limits, Mission, Origin, Vehicle
 from groundstation.sim.fleet import SimFleet
 from groundstation.wire import mavutil
+from support.hosts import worker_host
 
 ML = mavutil.mavlink
 REPO = Path(__file__).resolve().parents[2]
@@ -38,7 +39,7 @@ PVA = IGNORE_YAW
 
 #: the tests' loopback address: DESIGN.md's ports, apart from other runs on 127.0.0.1 (the
 #: machine may be shared; `gs sim --host` does the same)
-HOST = "127.0.0.7"
+HOST = worker_host(7)
 Sim = functools.partial(SimFleet, host=HOST)
 _next_index = itertools.count(20)
 
