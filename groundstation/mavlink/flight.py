@@ -383,19 +383,24 @@ def _dist(v: VehicleState, p: np.ndarray) -> str:
 
 @contextmanager
 def _signals_raise() -> Iterator[None]:
-    """SIGTERM behaves like Ctrl-C (KeyboardInterrupt) in the flight thread."""
+    """SIGTERM and SIGINT raise KeyboardInterrupt in the flight thread, so either runs the abort
+    policy. SIGINT is set explicitly: a process started with SIGINT ignored (a background job of a
+    shell without job control, e.g. ``nohup gs upload … &`` from a script) inherits SIG_IGN, and
+    Python then leaves it ignored: ``kill -INT`` would not stop the flight."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
-    def on_term(signum: int, frame: Any) -> None:
+    def on_signal(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
-    old = signal.signal(signal.SIGTERM, on_term)
+    old_term = signal.signal(signal.SIGTERM, on_signal)
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGTERM, old_term)
+        signal.signal(signal.SIGINT, old_int)
 
 
 @contextmanager

@@ -62,6 +62,7 @@ def test_sigint_runs_the_abort_and_leaves_a_finished_recording(tmp_path):
     with SimFleet(plan.mission, autopilot="px4", instance_base=base, host=HOST) as sim:
         proc = start_upload(tmp_path, plan, base)
         wait_until_mid_plan(sim, plan, proc)  # about 1.4 s into the 6 s plan
+        assert proc.poll() is None, "the upload ended before it could be interrupted"
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=60)
         assert landed(sim, plan.ids)
