@@ -33,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import random
 import resource
 import subprocess
@@ -185,6 +186,7 @@ def run_whole(case: dict, timeout_s: float, repeat: int) -> dict:
                     capture_output=True,
                     text=True,
                     timeout=timeout_s,
+                    env={k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"},  # as users run it
                 )
             except subprocess.TimeoutExpired:
                 return dict(ok=False, reason=f"timed out after {timeout_s:g} s")

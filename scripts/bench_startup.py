@@ -4,8 +4,8 @@
 Each case is run ``--runs`` times, alternating between this checkout and, with ``--baseline
 DIR``, another checkout of groundstation (e.g. ``git worktree add /tmp/base <commit>``), both
 through this interpreter (``python -m groundstation`` with the checkout first on ``PYTHONPATH``),
-so the two are measured in the same run on the same machine. Prints the median and p90 of each,
-and their ratio.
+so the two are measured in the same run on the same machine, byte-code caches written on an
+untimed first run as on a user's machine. Prints the median and p90 of each, and their ratio.
 
 Cases: ``gs --help``; ``gs plan`` of a 1-vehicle, 2 s mission (the issue 17 start-up row: nothing
 to plan, so the figure is start-up, loading, verifying and writing); ``gs check`` of that plan.
@@ -40,8 +40,15 @@ vehicles:
 """
 
 
+def user_env(**extra: str) -> dict[str, str]:
+    """The environment of a user's shell: byte-code caches written and read (a machine that sets
+    PYTHONDONTWRITEBYTECODE, as this sandbox does, would compile the whole package on every run)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    return env | extra
+
+
 def timed(tree: Path, args: list[str], cwd: Path) -> float:
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = user_env(PYTHONPATH=str(tree))
     t0 = time.perf_counter()
     run = subprocess.run([sys.executable, "-m", "groundstation", *args], cwd=cwd, env=env, capture_output=True)
     dt = time.perf_counter() - t0

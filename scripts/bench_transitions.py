@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import resource
 import statistics
 import subprocess
@@ -178,7 +179,9 @@ def _whole_process_trial(args, limit_s: float) -> dict:
         gs = str(Path(sys.executable).with_name("gs"))
         cmd = [gs, "plan", str(mission_file), "-o", str(plan_file), "--method", method]
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        # as a user's shell runs it: byte-code caches written and read
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
         try:
             _, err = proc.communicate(timeout=limit_s)
         except subprocess.TimeoutExpired:
