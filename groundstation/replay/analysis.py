@@ -424,10 +424,11 @@ def analyse_flight(flight: Flight) -> ReplayReport:
                 err = np.linalg.norm(track.position_m[inside] - sp, axis=1)
                 rms, mx = float(np.sqrt(np.mean(err * err))), float(err.max())
             before = np.flatnonzero(tp <= T + settle_s)
+            last = int(before[np.argmax(tp[before])]) if before.size else -1  # the latest, in any file order
             if t_stop < T:
                 pass  # aborted before the end: the goal was never the target
-            elif before.size and tp[before[-1]] >= T:
-                goal = float(np.linalg.norm(track.position_m[before[-1]] - tr.position_m[-1]))
+            elif before.size and tp[last] >= T:
+                goal = float(np.linalg.norm(track.position_m[last] - tr.position_m[-1]))
             elif before.size and n:
                 notes.append(f"{vid}: no position after the plan's end: goal error not measured")
             if grid is not None and tp.size >= 2:
