@@ -48,7 +48,14 @@ from groundstation.planning.decoupled import (
 )
 from groundstation.planning.iterate import make_iterate, pair_segments
 from groundstation.planning.parallel import Pair
-from groundstation.planning.problem import FleetTrajectories, OnIteration, PlanningProblem, SCPResult, SCPSettings
+from groundstation.planning.problem import (
+    FleetTrajectories,
+    OnIteration,
+    PlanningProblem,
+    SCPResult,
+    SCPSettings,
+    pass_entry,
+)
 from groundstation.planning.scp import solve_scp
 
 #: The decoupled plan is only the collision-free start, so its subproblems stop at 1 % (the
@@ -275,19 +282,7 @@ def _rounds(
         for first, second in block_pairs(blocks, i, j, pb.num_vehicles):
             qp_solves += _plan_pair(pb, first, second, a, p, v, sub_settings, pair)
         effort = dyn.effort(a, pb.step_s)
-        entry = dict(
-            iteration=len(history),
-            objective=effort,
-            max_violation_m=0.0,
-            trust_region_m=None,
-            time_s=time.perf_counter() - t0,
-            accepted=True,
-            rows=0,
-            qp_iterations=0,
-            eps=None,
-            stage="blocks",
-            blocks=len(blocks),
-        )
+        entry = pass_entry(len(history), effort, 0.0, time.perf_counter() - t0, stage="blocks", blocks=len(blocks))
         history.append(entry)
         if progress is not None:
             progress(entry)

@@ -47,6 +47,7 @@ from groundstation.planning.problem import (
     PlanningProblem,
     SCPResult,
     SCPSettings,
+    pass_entry,
 )
 from groundstation.planning.qp import exact_solver, solve_qp
 from groundstation.planning.rows import SegmentRows
@@ -246,19 +247,9 @@ def solve_decoupled(
     repairs = restarts = 0
 
     def report(label: str) -> None:
-        entry = dict(
-            iteration=len(history),
-            objective=float(np.sum(a * a) * pb.step_s),
-            max_violation_m=0.0,
-            trust_region_m=None,
-            time_s=time.perf_counter() - t0,
-            accepted=True,
-            rows=0,
-            qp_iterations=0,
-            eps=None,
-            stage=label,
-            repairs=repairs,
-            restarts=restarts,
+        effort = float(np.sum(a * a) * pb.step_s)
+        entry = pass_entry(
+            len(history), effort, 0.0, time.perf_counter() - t0, stage=label, repairs=repairs, restarts=restarts
         )
         history.append(entry)
         if progress is not None:
@@ -397,18 +388,8 @@ def solve_sweeps(
         solves, failed = gauss_seidel_sweep(pb, order, a, p, v, sub_settings)
         qp_solves += solves
         it = make_iterate(pb, p, v, a)
-        entry = dict(
-            iteration=sweep,
-            objective=it.effort,
-            max_violation_m=it.max_violation_m,
-            trust_region_m=None,
-            time_s=time.perf_counter() - t0,
-            accepted=True,
-            rows=0,
-            qp_iterations=0,
-            eps=None,
-            stage="sweep",
-            kept_old_plan=len(failed),
+        entry = pass_entry(
+            sweep, it.effort, it.max_violation_m, time.perf_counter() - t0, stage="sweep", kept_old_plan=len(failed)
         )
         history.append(entry)
         if progress is not None:

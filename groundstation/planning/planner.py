@@ -9,7 +9,14 @@ import numpy as np
 from groundstation.arrays import IntArray
 from groundstation.errors import InfeasibleError, InputError, LimitsInfeasibleError
 from groundstation.mission import Cylinder, Mission, Sphere
-from groundstation.planning.problem import FleetTrajectories, OnIteration, PlanningProblem, SCPResult, SCPSettings
+from groundstation.planning.problem import (
+    FleetTrajectories,
+    OnIteration,
+    PlanningProblem,
+    SCPResult,
+    SCPSettings,
+    pass_entry,
+)
 from groundstation.trajectory import Plan, Trajectory
 
 #: The QPs are solved to a tolerance, so the planner works with limits tightened by this
@@ -262,18 +269,7 @@ def _safe_own_optima(pb: PlanningProblem, progress: OnIteration | None) -> SCPRe
     if it.max_violation_m > 0.0:
         return None
     elapsed_s = time.perf_counter() - t0
-    entry = dict(
-        iteration=0,
-        objective=it.effort,
-        max_violation_m=0.0,
-        trust_region_m=None,
-        time_s=elapsed_s,
-        accepted=True,
-        rows=0,
-        qp_iterations=0,
-        eps=0.0,
-        start="closed form",
-    )
+    entry = pass_entry(0, it.effort, 0.0, elapsed_s, eps=0.0, start="closed form")
     if progress is not None:
         progress(entry)
     return SCPResult(it.a, it.p, it.v, [entry], converged=True, solve_time_s=elapsed_s, qp_solves=0)

@@ -30,6 +30,26 @@ IterationEntry: TypeAlias = dict[str, Any]
 OnIteration: TypeAlias = Callable[[IterationEntry], None]
 
 
+def pass_entry(
+    iteration: int, objective: float, max_violation_m: float, time_s: float, eps: float | None = None, **extra: Any
+) -> IterationEntry:
+    """The progress entry of a step that is not one of the SCP loop's trust-region iterations (a
+    method's pass, a closed form): accepted, no trust region, no rows or QP iterations of its own;
+    ``extra`` says what the step was (``stage``, counts)."""
+    return dict(
+        iteration=iteration,
+        objective=objective,
+        max_violation_m=max_violation_m,
+        trust_region_m=None,
+        time_s=time_s,
+        accepted=True,
+        rows=0,
+        qp_iterations=0,
+        eps=eps,
+        **extra,
+    )
+
+
 @dataclass(frozen=True)
 class SCPSettings:
     """Tuning of the SCP loop. Defaults follow the seed report (Algorithm 1) where it gives them."""

@@ -169,16 +169,16 @@ class SimVehicle:
 
     @property
     def on_ground(self) -> bool:
-        return bool(self.dyn.on_ground[self.row])
+        return self.guidance.on_ground
 
     @property
     def ground_down_m(self) -> float:
-        return float(self.dyn.ground_down_m[self.row])
+        return self.guidance.ground_down_m
 
     @property
     def height_m(self) -> float:
         """Height above the ground below the vehicle (positive up)."""
-        return self.ground_down_m - float(self.dyn.p[self.row, 2])
+        return self.guidance.height_m
 
     def ekf_ready(self, now: float) -> bool:
         return now >= self.ekf_ready_at
