@@ -26,6 +26,7 @@ import time
 from collections.abc import Callable
 from typing import IO, Any
 
+from groundstation import clock
 from groundstation.errors import FlightAborted, InputError
 from groundstation.mavlink.autopilots import Command
 from groundstation.mavlink.commands import run_commands
@@ -95,7 +96,6 @@ class Fleet:
                 v.transform = FrameTransform.swap()
         self.checks: list[Check] = []
         self._aborting = False  # the abort policy runs: pauses no longer raise
-        self._mono_to_wall_ns = time.time_ns() - time.monotonic_ns()
         self._status = StatusView(self.vehicles, self.stream, plan.duration_s, options.status, self.out)
         self._started = time.monotonic()
 
@@ -151,12 +151,12 @@ class Fleet:
 
     # --- recording and status --------------------------------------------------------------------
     def wall_ns(self, mono_s: float) -> int:
-        """Monotonic s -> wall-clock ns (the recording's time)."""
-        return int(mono_s * 1e9) + self._mono_to_wall_ns
+        """Monotonic s -> wall-clock ns (the recording's time, ``clock.wall_ns_at``)."""
+        return clock.wall_ns_at(mono_s)
 
     def event(self, kind: str, vehicle: VehicleState | None, message: str, **data: Any) -> None:
         """Record an event now; aborts and errors are also shown."""
-        self.rec.event(time.time_ns(), kind, vehicle.id if vehicle else None, message, **data)
+        self.rec.event(clock.wall_ns(), kind, vehicle.id if vehicle else None, message, **data)
         if kind in ("abort", "error"):
             self.say(f"{kind}: {message}")
 

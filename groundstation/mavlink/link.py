@@ -33,6 +33,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from groundstation import clock
 from groundstation.endpoints import Endpoint, parse_url  # noqa: E402,F401 (parse_url: re-exported)
 from groundstation.errors import InputError  # noqa: E402
 from groundstation.mavlink import frame_filter as ff
@@ -47,7 +48,7 @@ SIGNING_EPOCH_S = 1420070400
 
 def signing_timestamp(now_s: float | None = None) -> int:
     """The current MAVLink signing timestamp (10 us units since 2015-01-01)."""
-    return int(((time.time() if now_s is None else now_s) - SIGNING_EPOCH_S) * 100_000)
+    return int(((clock.wall_s() if now_s is None else now_s) - SIGNING_EPOCH_S) * 100_000)
 
 
 @dataclass
@@ -292,7 +293,7 @@ class LinkLoop:
     """One thread serving every link: receive and dispatch, run periodic jobs at absolute deadlines.
 
     ``on_frames(link, [(message, raw), ...], t_ns)`` is called in the loop thread for every batch
-    that arrives (``t_ns``: ``time.time_ns()`` at receipt). ``every(period_s, fn)`` runs
+    that arrives (``t_ns``: ``clock.wall_ns()`` at receipt). ``every(period_s, fn)`` runs
     ``fn(deadline)`` at ``t_0 + k * period_s`` (monotonic seconds); ``call_soon(fn)`` runs ``fn()``
     in the loop thread as soon as possible (the thread-safe way for other threads to send);
     ``at_exit(fn)`` runs ``fn()`` in the loop thread as it stops (before ``stop()`` returns).
@@ -435,7 +436,7 @@ class LinkLoop:
                         self._unregister(link)
                     if frames:
                         handled = True
-                        self.on_frames(link, frames, time.time_ns())
+                        self.on_frames(link, frames, clock.wall_ns())
                     self._run_due()
                 for link in self.links:
                     if link._outbuf:

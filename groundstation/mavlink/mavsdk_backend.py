@@ -28,6 +28,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from groundstation import clock
 from groundstation.errors import FlightAborted, InputError
 from groundstation.mavlink.autopilots import PX4, Command
 from groundstation.mavlink.flight import fly
@@ -84,7 +85,7 @@ class MavsdkTransport(Transport):
 
         def on_log(level: Any, message: str, file: Any, line: Any) -> bool:  # MAVSDK's own log
             if level >= LogLevel.WARN:  # warnings into the recording
-                self.rec.event(time.time_ns(), "info", None, f"MAVSDK: {message}", level=level.name)
+                self.rec.event(clock.wall_ns(), "info", None, f"MAVSDK: {message}", level=level.name)
             return True  # nothing on stdout/stderr
 
         log_subscribe(on_log)
@@ -166,24 +167,24 @@ class MavsdkTransport(Transport):
                 np.array([p.north_m, p.east_m, p.down_m]),
                 np.array([vel.north_m_s, vel.east_m_s, vel.down_m_s]),
                 time.monotonic(),
-                time.time_ns(),
+                clock.wall_ns(),
             )
 
         def on_position(pos: Any, _: Any) -> None:
             seen()
             v.global_position = GeoPoint(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
-            self.rec.fix(v.id, time.time_ns(), pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
+            self.rec.fix(v.id, clock.wall_ns(), pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m)
 
         def on_heading(h: Any, _: Any) -> None:
             v.heading_rad = math.radians(h.heading_deg) if math.isfinite(h.heading_deg) else None
 
         def on_armed(armed: Any, _: Any) -> None:
             seen()
-            decode.armed(v, bool(armed), time.time_ns())
+            decode.armed(v, bool(armed), clock.wall_ns())
 
         def on_mode(mode: Any, _: Any) -> None:
             seen()
-            decode.mode(v, _MODE_NAMES.get(mode.name, mode.name), time.time_ns())
+            decode.mode(v, _MODE_NAMES.get(mode.name, mode.name), clock.wall_ns())
 
         def on_landed(state: Any, _: Any) -> None:
             v.landed_state = int(state)  # same numbering as MAV_LANDED_STATE
@@ -201,7 +202,7 @@ class MavsdkTransport(Transport):
             v.health = h
 
         def on_text(st: Any, _: Any) -> None:
-            decode.text(v, st.text, time.time_ns())
+            decode.text(v, st.text, clock.wall_ns())
 
         telemetry.subscribe_position_velocity_ned(on_pv)
         telemetry.subscribe_position(on_position)
@@ -225,7 +226,7 @@ class MavsdkTransport(Transport):
                 lat_e7 = int(round(origin.latitude_deg * 1e7))
                 lon_e7 = int(round(origin.longitude_deg * 1e7))
                 alt_mm = int(round(float(origin.altitude_m) * 1e3))
-                self.telemetry.origin(v, GeoPoint(lat_e7 * 1e-7, lon_e7 * 1e-7, alt_mm * 1e-3), time.time_ns())
+                self.telemetry.origin(v, GeoPoint(lat_e7 * 1e-7, lon_e7 * 1e-7, alt_mm * 1e-3), clock.wall_ns())
 
         plugins[1].get_gps_global_origin_async(on_origin)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+from groundstation import clock
 from groundstation.errors import FlightAborted
 from groundstation.mavlink.autopilots import (
     ONE_SHOT_MESSAGES,
@@ -111,7 +112,7 @@ class PymavlinkTransport(Transport):
             served = [v for v in self.vehicles if self._link_of[v.index] is link]
             who = served[0].id if len(served) == 1 else None
             self.rec.event(
-                time.time_ns(),
+                clock.wall_ns(),
                 "rejected",
                 who,
                 f"{who or link.url}: {total - before} received frame(s) rejected ({total} so far: {r.describe()})",
@@ -146,7 +147,7 @@ class PymavlinkTransport(Transport):
         link = self._link_of[v.index]
         frames = link.read()
         if frames:
-            self._on_frames(link, frames, time.time_ns())
+            self._on_frames(link, frames, clock.wall_ns())
         return bool(frames)
 
     # --- sending ----------------------------------------------------------------------------------
@@ -154,7 +155,7 @@ class PymavlinkTransport(Transport):
         buf = self._link_of[v.index].send(msg, v.system_id)
         if buf is None:
             return False
-        self.rec.mavlink(v.id, "tx", buf, time.time_ns())
+        self.rec.mavlink(v.id, "tx", buf, clock.wall_ns())
         return True
 
     def _send_heartbeats(self, deadline: float) -> None:
@@ -229,7 +230,7 @@ class PymavlinkTransport(Transport):
                     last = time.monotonic()
                     first = first if first is not None else last
                     sent += 1
-                    self.rec.mavlink(v.id, "tx", buf, time.time_ns())
+                    self.rec.mavlink(v.id, "tx", buf, clock.wall_ns())
                 else:
                     self.stats.send_failures += 1
             stream.record_tick(deadline, first, last, sent)

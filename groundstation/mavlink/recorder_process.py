@@ -22,6 +22,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import IO, Any, Protocol
 
+from groundstation import clock
 from groundstation.errors import InputError
 
 
@@ -146,7 +147,7 @@ class RecorderProcess:
         )
         assert self._proc.stdin is not None and self._proc.stdout is not None  # both are pipes
         self._stdin: IO[bytes] = self._proc.stdin
-        self._send(("open", self.path, plan, live))
+        self._send(("open", self.path, plan, live, clock.wall_ns()))
         answer = self._proc.stdout.readline().decode("utf-8", "replace").strip()
         if answer.split(" ")[0] != "ok":
             self._proc.wait(5)
@@ -251,9 +252,8 @@ def _recorder_child() -> None:
         return pickle.loads(data) if data else None
 
     first = read()
-    path, plan, live = first[1], first[2], (first[3] if len(first) > 3 else None)
+    path, plan, live, start_ns = first[1:5]  # start_ns: the parent's clock, for the file and the live view
     sinks: list[Any] = []
-    start_ns = time.time_ns()  # one clock for the file and the live view
     try:
         if live is not None:  # first: a live address that cannot be served leaves no file behind
             from groundstation.recording.live import LiveServer

@@ -27,6 +27,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from groundstation import clock
 from groundstation.mavlink.link import LinkLoop
 from groundstation.mavlink.options import FlightOptions
 from groundstation.mavlink.recorder_process import Recorder
@@ -108,7 +109,7 @@ class Watchdog:
             if silent > self.opt.link_timeout_s:
                 v.lost = True
                 self.rec.event(
-                    time.time_ns(), "error", v.id, f"{v.id}: link lost (silent for {silent:.1f} s)", silent_s=silent
+                    clock.wall_ns(), "error", v.id, f"{v.id}: link lost (silent for {silent:.1f} s)", silent_s=silent
                 )
                 self.brake(
                     f"{v.id} went silent for {silent:.1f} s (more than --link-timeout {self.opt.link_timeout_s} s)", v
@@ -148,5 +149,5 @@ class Watchdog:
         self.stream.hold_here(
             [v for v in self.vehicles if v.stream is not None or (v.armed and not v.landed and not v.land_sent)]
         )
-        self.rec.event(time.time_ns(), "abort", culprit.id if culprit else None, reason)
+        self.rec.event(clock.wall_ns(), "abort", culprit.id if culprit else None, reason)
         self.abort_event.set()

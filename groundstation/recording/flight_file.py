@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from groundstation import clock
 from groundstation.errors import InputError
 from groundstation.recording.foxglove import (
     event_message,
@@ -43,7 +44,7 @@ class FlightRecorder:
     bytes), so a crash or ``kill -9`` loses at most the last interval.
 
     All methods are thread-safe (one lock). Times ``t_ns`` are integers in nanoseconds on the
-    same clock as ``start_ns`` (default: ``time.time_ns()`` at construction). Writes after
+    same clock as ``start_ns`` (default: ``clock.wall_ns()`` at construction). Writes after
     ``close()`` are ignored, so a late frame during shutdown cannot fail a flight.
 
     Topics (docs/recording.md): ``/recording``; the plan topics; ``/mavlink/<id>/rx|tx`` raw
@@ -62,7 +63,7 @@ class FlightRecorder:
         start_ns: int | None = None,
     ):
         self.path = Path(path)
-        self.start_ns = time.time_ns() if start_ns is None else int(start_ns)
+        self.start_ns = clock.wall_ns() if start_ns is None else int(start_ns)
         self._lock = threading.Lock()
         self._closed = False
         self._dirty = False

@@ -29,6 +29,7 @@ import time
 from collections import deque
 from typing import Any, cast
 
+from groundstation import clock
 from groundstation.errors import InputError
 from groundstation.recording.foxglove import (
     event_message,
@@ -139,7 +140,7 @@ class LiveServer:
         self._closed = False
         self._stop = threading.Event()
         if plan is not None:
-            self.plan(plan, time.time_ns() if start_ns is None else int(start_ns))
+            self.plan(plan, clock.wall_ns() if start_ns is None else int(start_ns))
         self._thread = threading.Thread(target=self._publish_loop, name="live-view", daemon=True)
         self._thread.start()
 
