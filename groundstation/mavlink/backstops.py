@@ -315,7 +315,8 @@ class Backstops:
                         "no EKF origin (GPS_GLOBAL_ORIGIN) to place the fence by; fly with --no-fence",
                     )
                 )
-        names = {v: sorted(set(wanted[v]) | set(v.dialect.report_params)) for v in vehicles}
+        touched = tuple(fleet.transport.touches_params)  # what the backend itself changes in flight
+        names = {v: sorted(set(wanted[v]) | set(v.dialect.report_params) | set(touched)) for v in vehicles}
         own = self.read(names)
         for v in vehicles:
             unknown = [n for n in wanted[v] if n not in own[v]]
@@ -324,8 +325,11 @@ class Backstops:
         if any(not c.ok for c in checks):
             return checks
         change = not (opt.keep_vehicle_params or opt.dry_run)
+        if not opt.dry_run:  # put back after landing: what we set, and what the backend changes
+            self.saved = {
+                v: {n: own[v][n] for n in [*(wanted[v] if change else ()), *touched] if n in own[v]} for v in vehicles
+            }
         if change:
-            self.saved = {v: {n: own[v][n] for n in wanted[v]} for v in vehicles}
             failed = self.write(wanted)
             checks += [Check(v.id, "parameters", False, f"not taken: {', '.join(n)}") for v, n in failed.items()]
         if fences and not opt.dry_run:
@@ -384,7 +388,7 @@ class Backstops:
         """After a normal landing: the vehicles' own parameter values (none were changed with
         ``--keep-vehicle-params``) and their own fence again; what did not take is said and recorded."""
         fleet = self.fleet
-        saved = {v: p for v, p in self.saved.items() if not v.lost}
+        saved = {v: p for v, p in self.saved.items() if p and not v.lost}
         fences = {v: items for v, items in self.own_fence.items() if not v.lost}
         failed = self.write(saved) if saved else {}
         failed_fence = self.upload_fence(fences) if fences else {}

@@ -1,28 +1,41 @@
 """``gs upload --backend mavsdk``: the same flight phases, flown through MAVSDK (PX4 only).
 
 MAVSDK >= 4.1's native API (``mavsdk.Mavsdk``, ctypes over libcmavsdk). ONE ``Mavsdk`` instance
-for the fleet, configured as a ground station, with ``add_any_connection`` per vehicle URL
-(``udpin://0.0.0.0:14540+n`` for PX4 SITL and ``gs sim``); systems are matched to plan vehicles
+for the fleet, configured as a ground station, on a ``raw://`` connection: MAVSDK does not open
+sockets; the vehicles' links are ours (``link.Link``, the pymavlink transport's, one per URL:
+``udpin:127.0.0.1:14540+n`` for PX4 SITL and ``gs sim``). Systems are matched to plan vehicles
 by system id. Per vehicle: ``Telemetry`` (position/velocity NED, global position, heading, armed,
 flight mode, landed state, battery, home, health, status text, GPS global origin), ``Action``
 (arm, takeoff via MIS_TAKEOFF_ALT, land, hold) and ``Offboard`` (``start`` and
 ``set_position_velocity_acceleration_ned``: position + velocity + acceleration setpoints, NED).
 
+The bytes, both ways:
+
+- received: a frame passes our receive path first (``frame_filter``: garbage, bad CRC, strangers
+  and second senders are refused and counted, as with pymavlink), is recorded raw
+  (``/mavlink/<id>/rx``) and is handed to MAVSDK (``pass_received_raw_bytes``); what MAVSDK's
+  plugins do not decode for us (parameters, the mission protocol: ``backstops.py``) is decoded by
+  ``telemetry.Telemetry`` as with pymavlink;
+- sent: MAVSDK hands every frame it sends to ``_on_mavsdk_bytes``
+  (``subscribe_raw_bytes_to_be_sent``); it goes to the vehicle its ``target_system`` names (to
+  every vehicle when it names none, or 0: MAVSDK's heartbeat) and is recorded raw
+  (``/mavlink/<id>/tx``). Frames MAVSDK sends from the I/O thread (the setpoints) leave at once;
+  from its own threads, through ``LinkLoop.call_soon``.
+
+So the recording holds every frame, and the backstops (fence, failsafe parameters) are set
+through our links exactly as with pymavlink, from system 255; MAVSDK itself is system 245.
 Everything else is shared with the pymavlink backend: ``flight.fly`` runs the same phases, the
 same setpoint clock streams the plan sampled exactly at absolute deadlines, the same watchdog and
-abort policy apply. ``MavsdkTransport`` is only the ``transport.Transport``: how vehicles are
-found, how telemetry arrives (MAVSDK's callbacks, handed to ``telemetry.Telemetry``), how commands
-are sent (``send_command`` maps each ``Command`` onto the matching MAVSDK call and turns its
-result into an acknowledgement) and how a setpoint is handed over.
-
-Not available with this backend (MAVSDK owns the sockets): MAVLink signing, ArduPilot vehicles,
-and the raw ``/mavlink/<id>/rx|tx`` frames in the recording (decoded positions, fixes and events
-are recorded as usual).
+abort policy apply. Not available with this backend: MAVLink signing (MAVSDK's frames are
+unsigned) and ArduPilot vehicles.
 """
 
 from __future__ import annotations
 
 import math
+import re
+import struct
+import threading
 import time
 from typing import IO, Any
 
@@ -32,13 +45,13 @@ from groundstation import clock
 from groundstation.errors import FlightAborted, InputError
 from groundstation.mavlink.autopilots import PX4, Command
 from groundstation.mavlink.flight import fly
-from groundstation.mavlink.link import LinkLoop, parse_url
+from groundstation.mavlink.link import Link
 from groundstation.mavlink.options import FlightOptions, VehicleLink
+from groundstation.mavlink.pymavlink_backend import PymavlinkTransport
 from groundstation.mavlink.recorder_process import Recorder
 from groundstation.mavlink.report import FlightReport, StreamStats
 from groundstation.mavlink.stream import SetpointStream
 from groundstation.mavlink.telemetry import GeoPoint, Telemetry, VehicleState
-from groundstation.mavlink.transport import Transport
 from groundstation.trajectory import Plan
 from groundstation.wire import mavlink2 as M
 
@@ -60,9 +73,57 @@ _MODE_NAMES = {  # mavsdk.telemetry.FlightMode -> the PX4 names autopilots.PX4 u
     "UNKNOWN": "?",
 }
 
+#: What MAVSDK's plugins decode into the vehicle state (``_attach``); our handlers would do it twice.
+_DECODED_BY_MAVSDK = frozenset(
+    {
+        M.MAVLINK_MSG_ID_HEARTBEAT,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+        M.MAVLINK_MSG_ID_BATTERY_STATUS,
+        M.MAVLINK_MSG_ID_HOME_POSITION,
+        M.MAVLINK_MSG_ID_STATUSTEXT,
+        M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+        M.MAVLINK_MSG_ID_COMMAND_ACK,  # MAVSDK's Action and Offboard results are the acks
+    }
+)
 
-class MavsdkTransport(Transport):
-    """The fleet through MAVSDK (see the module docstring)."""
+_TARGET_OFFSETS: dict[int, int | None] = {}
+
+
+def target_system(frame: bytes) -> int | None:
+    """The ``target_system`` field of a MAVLink 1 or 2 frame; None when its message has none or
+    the frame is not one. MAVLink 2 drops trailing zero bytes of a payload, so a field past the
+    payload's end is 0 (a broadcast)."""
+    if len(frame) >= 10 and frame[0] == 0xFD:
+        msg_id, payload = frame[7] | frame[8] << 8 | frame[9] << 16, frame[10 : 10 + frame[1]]
+    elif len(frame) >= 6 and frame[0] == 0xFE:
+        msg_id, payload = frame[5], frame[6 : 6 + frame[1]]
+    else:
+        return None
+    if msg_id not in _TARGET_OFFSETS:
+        _TARGET_OFFSETS[msg_id] = _target_offset(msg_id)
+    offset = _TARGET_OFFSETS[msg_id]
+    if offset is None:
+        return None
+    return payload[offset] if offset < len(payload) else 0
+
+
+def _target_offset(msg_id: int) -> int | None:
+    """Byte offset of ``target_system`` in the wire-ordered payload of message ``msg_id``."""
+    cls = M.mavlink_map.get(msg_id)
+    if cls is None or "target_system" not in cls.ordered_fieldnames:
+        return None
+    tokens = re.findall(r"\d*[a-zA-Z?]", cls.unpacker.format.lstrip("<"))  # one per field, wire order
+    k = cls.ordered_fieldnames.index("target_system")
+    return struct.calcsize("<" + "".join(tokens[:k]))
+
+
+class MavsdkTransport(PymavlinkTransport):
+    """The fleet through MAVSDK over our sockets (see the module docstring): the pymavlink
+    transport's links and receive path, MAVSDK's plugins above them."""
+
+    touches_params = ("MIS_TAKEOFF_ALT",)  # Action.takeoff climbs to it: ours is put back after landing
 
     def __init__(
         self,
@@ -76,12 +137,8 @@ class MavsdkTransport(Transport):
     ):
         if signing_key is not None:
             raise InputError("--signing-key is not supported with --backend mavsdk (use --backend pymavlink)")
+        super().__init__(vehicles, links, options, telemetry, recorder, stats, None)
         from mavsdk import ComponentType, Configuration, LogLevel, Mavsdk, log_subscribe
-
-        self.vehicles = vehicles
-        self.telemetry = telemetry
-        self.rec = recorder
-        self.stats = stats
 
         def on_log(level: Any, message: str, file: Any, line: Any) -> bool:  # MAVSDK's own log
             if level >= LogLevel.WARN:  # warnings into the recording
@@ -94,19 +151,17 @@ class MavsdkTransport(Transport):
         self._config = config
         self._plugins: dict[VehicleState, tuple] = {}  # vehicle -> (system, telemetry, action, offboard)
         self._wrong_autopilot: str | None = None
-        added = set()
-        for v, link in zip(vehicles, links):
-            url = parse_url(link.url).mavsdk_url()
-            if url not in added:
-                result = self._mavsdk.add_any_connection(url)
-                if result.name != "SUCCESS":
-                    raise FlightAborted(f"{link.vehicle_id}: MAVSDK cannot open {url}: {result.name}")
-                added.add(url)
-            v.url = url  # where MAVSDK reaches it, in MAVSDK's form (messages name it)
-        self.loop = LinkLoop([], lambda *a: None)  # no sockets of ours: deadlines only
+        result = self._mavsdk.add_any_connection("raw://")
+        if result.name != "SUCCESS":
+            self.close()
+            raise FlightAborted(f"MAVSDK cannot open its raw connection: {result.name}")
+        self._mavsdk.subscribe_raw_bytes_to_be_sent(self._on_mavsdk_bytes)
 
     def start(self) -> None:
-        """Look for the vehicles' systems every 0.2 s (MAVSDK sends the GCS heartbeat itself)."""
+        """Look for the vehicles' systems every 0.2 s; record what the links refuse. MAVSDK sends
+        the GCS heartbeat itself (through ``_on_mavsdk_bytes``)."""
+        self.loop.every(1.0, self._record_rejects, name="rejects")
+        self.loop.at_exit(lambda: self._record_rejects(0.0))
         self.loop.every(0.2, self._discover, name="discover")
 
     def close(self) -> None:
@@ -116,6 +171,43 @@ class MavsdkTransport(Transport):
 
             mavsdk.destroy()
             log_unsubscribe()
+        super().close()
+
+    # --- the bytes (module docstring) ---------------------------------------------------------
+    def _on_frames(self, link: Link, frames: list, t_ns: int) -> None:
+        """Received frames that passed the receive path: recorded, handed to MAVSDK, and decoded
+        by us where MAVSDK's plugins do not (I/O thread)."""
+        now = time.monotonic()
+        self.stats.rx_frames += len(frames)
+        passed = []
+        for msg, raw in frames:
+            v = self._vehicle_of(link, msg)
+            if v is None:
+                continue
+            self.rec.mavlink(v.id, "rx", raw, t_ns)
+            v.last_rx = now
+            passed.append(raw)
+            if msg.get_msgId() not in _DECODED_BY_MAVSDK:
+                self._decode(link, v, msg, now, t_ns)
+        mavsdk = self._mavsdk
+        if passed and mavsdk is not None:
+            mavsdk.pass_received_raw_bytes(b"".join(passed))
+
+    def _on_mavsdk_bytes(self, frame: bytes) -> None:
+        """A frame MAVSDK sends (any thread): to its target vehicle, or to all, and recorded."""
+        target = target_system(frame)
+        if threading.get_ident() == self.loop.ident:
+            self._route(frame, target)
+        else:
+            self.loop.call_soon(lambda: self._route(frame, target))
+
+    def _route(self, frame: bytes, target: int | None) -> None:
+        t_ns = clock.wall_ns()
+        for v in self.vehicles:
+            if target and v.system_id != target:
+                continue
+            if self._link_of[v.index].send_bytes(frame, v.system_id):
+                self.rec.mavlink(v.id, "tx", frame, t_ns)
 
     # --- discovery and telemetry (MAVSDK callback threads) ----------------------------------------
     def _discover(self, deadline: float) -> None:
@@ -234,9 +326,6 @@ class MavsdkTransport(Transport):
     def check_heartbeats(self) -> None:
         if self._wrong_autopilot:
             raise FlightAborted(self._wrong_autopilot)
-
-    def why_silent(self, v: VehicleState) -> str:
-        return f"{v.id} (system {v.system_id} on {v.url}, MAVSDK)"
 
     def request_telemetry(self) -> None:
         def noop(*a: Any) -> None:

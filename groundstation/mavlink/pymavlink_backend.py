@@ -125,23 +125,32 @@ class PymavlinkTransport(Transport):
     def _on_frames(self, link: Link, frames: list, t_ns: int) -> None:
         now = time.monotonic()
         self.stats.rx_frames += len(frames)
-        handlers = self.telemetry.handlers
         for msg, raw in frames:
-            v = self._by_link_sysid.get((id(link), msg.get_srcSystem()))
-            if v is None:
-                link.rejects.count("unknown_system")
-                if msg.get_msgId() == M.MAVLINK_MSG_ID_HEARTBEAT and is_vehicle_heartbeat(msg):
-                    key = (id(link), msg.get_srcSystem())
-                    self.strangers[key] = self.strangers.get(key, 0) + 1
-                continue
-            self.rec.mavlink(v.id, "rx", raw, t_ns)
-            v.last_rx = now
-            handler = handlers.get(msg.get_msgId())
-            if handler is not None:
-                try:
-                    handler(v, msg, now, t_ns)
-                except (ValueError, TypeError, ArithmeticError, KeyError, IndexError, AttributeError):
-                    link.rejects.count("bad_values")  # a value no handler can read must not stop the I/O thread
+            v = self._vehicle_of(link, msg)
+            if v is not None:
+                self.rec.mavlink(v.id, "rx", raw, t_ns)
+                v.last_rx = now
+                self._decode(link, v, msg, now, t_ns)
+
+    def _vehicle_of(self, link: Link, msg: Any) -> VehicleState | None:
+        """The flight's vehicle that sent ``msg`` on ``link``; None (counted: ``unknown_system``,
+        and a vehicle's heartbeat kept for ``why_silent``) for any other system id."""
+        v = self._by_link_sysid.get((id(link), msg.get_srcSystem()))
+        if v is None:
+            link.rejects.count("unknown_system")
+            if msg.get_msgId() == M.MAVLINK_MSG_ID_HEARTBEAT and is_vehicle_heartbeat(msg):
+                key = (id(link), msg.get_srcSystem())
+                self.strangers[key] = self.strangers.get(key, 0) + 1
+        return v
+
+    def _decode(self, link: Link, v: VehicleState, msg: Any, now: float, t_ns: int) -> None:
+        """``msg`` into ``v``'s state through the telemetry handler of its id, if any."""
+        handler = self.telemetry.handlers.get(msg.get_msgId())
+        if handler is not None:
+            try:
+                handler(v, msg, now, t_ns)
+            except (ValueError, TypeError, ArithmeticError, KeyError, IndexError, AttributeError):
+                link.rejects.count("bad_values")  # a value no handler can read must not stop the I/O thread
 
     def read_pending(self, v: VehicleState) -> bool:
         link = self._link_of[v.index]

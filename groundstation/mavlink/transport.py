@@ -12,7 +12,7 @@ watchdog and the report are written once, against this. A transport
   watchdog calls it silent (``read_pending``), and may add readiness problems of its own.
 
 Two implement it: ``pymavlink_backend.PymavlinkTransport`` (our sockets, ``link.LinkLoop``) and
-``mavsdk_backend.MavsdkTransport`` (MAVSDK's native API).
+``mavsdk_backend.MavsdkTransport`` (MAVSDK's native API above the same sockets, on a raw connection).
 """
 
 from __future__ import annotations
@@ -38,6 +38,9 @@ class Transport(ABC):
     """
 
     loop: LinkLoop
+    #: Parameters the backend itself changes on the vehicles while flying (MAVSDK's takeoff sets
+    #: MIS_TAKEOFF_ALT): read before the flight and put back after a normal landing (``backstops``).
+    touches_params: tuple[str, ...] = ()
 
     @abstractmethod
     def __init__(
