@@ -339,15 +339,17 @@ class PX4(Autopilot):
         return self.set_mode("AUTO.LOITER")  # PX4 "Hold"; OFFBOARD would fail-safe once we stop
 
     # PX4 parameters (https://docs.px4.io/main/en/advanced_config/parameter_reference.html):
-    # COM_OF_LOSS_T s without setpoints before the offboard-loss failsafe, which holds for
-    # COM_FAIL_ACT_T s and then does COM_OBL_RC_ACT (0-2 position/altitude/manual, without RC:
-    # land; 3 return, 4 land, 5 hold); NAV_DLL_ACT after COM_DL_LOSS_T s without a GCS heartbeat
-    # (0 off, 1 hold, 2 return, 3 land); GF_ACTION on a geofence breach (0 none, 1 warning,
-    # 2 hold, 3 return, 4 terminate, 5 land); GF_MAX_VER_DIST m above home; RTL_RETURN_ALT m.
+    # COM_OF_LOSS_T s without setpoints, then at once (Commander's mode fallback, no hold first:
+    # seen on PX4 SITL, docs/sitl.md) COM_OBL_RC_ACT (0-2 position/altitude/manual need RC:
+    # without it NAV_RCL_ACT's action, Return by default; 3 return, 4 land, 5 hold); NAV_DLL_ACT
+    # after COM_DL_LOSS_T s without a GCS heartbeat, a failsafe proper: Hold for COM_FAIL_ACT_T s,
+    # then the action (0 off, 1 hold, 2 return, 3 land); GF_ACTION on a geofence breach (0 none,
+    # 1 warning, 2 hold, 3 return, 4 terminate, 5 land); GF_MAX_VER_DIST m above home; RTL_RETURN_ALT m.
     param_bytewise = True
     report_params = (
         "COM_OF_LOSS_T",
         "COM_OBL_RC_ACT",
+        "NAV_RCL_ACT",
         "COM_FAIL_ACT_T",
         "NAV_DLL_ACT",
         "COM_DL_LOSS_T",
@@ -369,17 +371,26 @@ class PX4(Autopilot):
                 p["RTL_RETURN_ALT"] = round(max(2.0, alt_max_m - 1.0), 1)
         return p
 
-    def gcs_loss_text(self, p: dict[str, float]) -> str:
+    @staticmethod
+    def _offboard_loss(p: dict[str, float]) -> tuple[str, str]:
+        """What offboard loss does (a verb) and the parameters that say so."""
         obl = int(p.get("COM_OBL_RC_ACT", 0))
-        obl_how = {3: "Return", 5: "keeps holding"}.get(obl, "Land")
+        if obl <= 2:  # position/altitude/manual need RC; without it, the RC-loss action
+            rcl = int(p.get("NAV_RCL_ACT", 2))
+            how = {1: "Hold", 2: "Return", 3: "Land"}.get(rcl, "Hold")
+            return how, f"COM_OBL_RC_ACT {obl} without RC: NAV_RCL_ACT {rcl}"
+        return {3: "Return", 5: "Hold"}.get(obl, "Land"), f"COM_OBL_RC_ACT {obl}"
+
+    def gcs_loss_text(self, p: dict[str, float]) -> str:
+        how, why = self._offboard_loss(p)
         dll = int(p.get("NAV_DLL_ACT", 0))
         dll_how = {0: "", 1: "Hold", 2: "Return", 3: "Land"}.get(dll, f"action {dll}")
-        text = (
-            f"Hold {p.get('COM_OF_LOSS_T', 1.0):g} s after the last setpoint, then {obl_how} "
-            f"{p.get('COM_FAIL_ACT_T', 5.0):g} s later (COM_OBL_RC_ACT {obl})"
-        )
+        text = f"{how} {p.get('COM_OF_LOSS_T', 1.0):g} s after the last setpoint ({why})"
         if dll_how:
-            text += f"; {dll_how} {p.get('COM_DL_LOSS_T', 10.0):g} s after the last GCS heartbeat (NAV_DLL_ACT {dll})"
+            text += (
+                f"; {dll_how} {p.get('COM_DL_LOSS_T', 10.0):g} s after the last GCS heartbeat, after "
+                f"{p.get('COM_FAIL_ACT_T', 5.0):g} s in Hold (NAV_DLL_ACT {dll})"
+            )
         else:
             text += "; no datalink-loss action (NAV_DLL_ACT 0): a vehicle in Hold stays there"
         return text
@@ -392,10 +403,10 @@ class PX4(Autopilot):
         return action >= 2, f"{how.get(action, str(action))} (GF_ACTION {action}) on leaving {where}"
 
     def failsafe_delay_s(self, p: dict[str, float]) -> float:
-        offboard = p.get("COM_OF_LOSS_T", 1.0) + p.get("COM_FAIL_ACT_T", 5.0)
-        if int(p.get("COM_OBL_RC_ACT", 0)) == 5:
-            offboard = float("inf")
-        dll = p.get("COM_DL_LOSS_T", 10.0) if int(p.get("NAV_DLL_ACT", 0)) in (2, 3) else float("inf")
+        offboard = p.get("COM_OF_LOSS_T", 1.0) if self._offboard_loss(p)[0] != "Hold" else float("inf")
+        dll = float("inf")
+        if int(p.get("NAV_DLL_ACT", 0)) in (2, 3):
+            dll = p.get("COM_DL_LOSS_T", 10.0) + p.get("COM_FAIL_ACT_T", 5.0)
         return float(min(offboard, dll))
 
 

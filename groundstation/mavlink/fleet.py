@@ -202,10 +202,21 @@ class Fleet:
             else:
                 abort_event.wait(min(left, 0.05))
 
-    def wait_until(self, cond: Callable[[], bool], timeout_s: float, what: str, pending: Callable[[], str]) -> None:
-        """Wait until ``cond()``; on timeout abort naming ``pending()`` (vehicles not there yet)."""
+    def wait_until(
+        self,
+        cond: Callable[[], bool],
+        timeout_s: float,
+        what: str,
+        pending: Callable[[], str],
+        failed: Callable[[], str] | None = None,
+    ) -> None:
+        """Wait until ``cond()``; on timeout abort naming ``pending()`` (vehicles not there yet);
+        at once when ``failed()`` says something (what can no longer come right)."""
         deadline = time.monotonic() + timeout_s
         while not cond():
+            why = failed() if failed is not None else ""
+            if why:
+                raise FlightAborted(f"{what}: {why}")
             if time.monotonic() > deadline:
                 raise FlightAborted(f"{what}: timed out after {timeout_s:.0f} s: {pending()}")
             self.pause(0.05)

@@ -50,6 +50,7 @@ from groundstation.mavlink.report import FlightReport
 from groundstation.mavlink.telemetry import VehicleState
 from groundstation.mavlink.transport import Transport
 from groundstation.trajectory import Plan
+from groundstation.wire import mavlink2 as M
 
 __all__ = ["Flight", "FlightOptions", "VehicleLink", "fly", "resolve_links"]
 
@@ -212,7 +213,9 @@ class Flight(Fleet):
         Waits until each command has worked, then until every vehicle has climbed to within
         ``max(0.3, --start-tolerance)`` of its start altitude, each up to ``takeoff_timeout_s`` (60 s).
         Failure: ``FlightAborted`` naming the vehicle, the command and its last result, or the
-        vehicles still low."""
+        vehicles still low; at once (``climb_failure``) for a vehicle that disarmed, reports a
+        flight sensor unhealthy, or is still on the ground 15 s after its take-off was accepted,
+        each with what the vehicle last warned about."""
         sequences: dict[VehicleState, list[Command]] = {}
         for v in self.vehicles:
             climb, home_amsl = self._start_point_amsl(v)
@@ -220,6 +223,7 @@ class Flight(Fleet):
             sequences[v] = [*v.dialect.before_arm(), v.dialect.arm(), v.dialect.takeoff(climb, home_amsl)]
         self.say("arming and taking off")
         self.run_commands(sequences, self.opt.takeoff_timeout_s, "arm and take off")
+        accepted = time.monotonic()
         starts = self.plan.positions_m()[:, 0]
 
         def low() -> list[VehicleState]:
@@ -230,11 +234,15 @@ class Flight(Fleet):
                 or v.position_enu[2] < starts[v.index, 2] - max(0.3, self.opt.start_tolerance_m)
             ]
 
+        def failed() -> str:
+            return "; ".join(f"{v.id}: {why}" for v in low() if (why := climb_failure(v, accepted)))
+
         self.wait_until(
             lambda: not low(),
             self.opt.takeoff_timeout_s,
             "climb to the start altitude",
-            lambda: ", ".join(f"{v.id} at z {_z(v)}" for v in low()),
+            lambda: ", ".join(f"{v.id} at z {_z(v)}{preflight.said(v)}" for v in low()),
+            failed,
         )
 
     def _start_point_amsl(self, v: VehicleState) -> tuple[float, float]:
@@ -371,6 +379,27 @@ class Flight(Fleet):
             land_in_order(self, airborne)
         else:
             hold_in_place(self, airborne, at_setpoint=True)
+
+
+#: How long a vehicle may stay on the ground after its take-off was accepted (PX4 and ArduCopter
+#: leave the ground within a few seconds when they can; the take-off timeout is 60 s).
+GROUND_AFTER_TAKEOFF_S = 15.0
+
+
+def climb_failure(v: VehicleState, accepted: float, now: float | None = None) -> str:
+    """Why ``v``, still below its start altitude, will not get there ('' while it may): disarmed,
+    a flight sensor unhealthy, or on the ground ``GROUND_AFTER_TAKEOFF_S`` after the take-off was
+    accepted (monotonic ``accepted``); with what the vehicle last warned about."""
+    now = time.monotonic() if now is None else now
+    if not v.armed:
+        why = "disarmed before reaching its start altitude"
+    elif sick := preflight.unhealthy_sensors(v):
+        why = f"{' and '.join(sick)} unhealthy (SYS_STATUS) during the take-off"
+    elif v.landed_state == M.MAV_LANDED_STATE_ON_GROUND and now - accepted > GROUND_AFTER_TAKEOFF_S:
+        why = f"still on the ground {now - accepted:.0f} s after the take-off was accepted"
+    else:
+        return ""
+    return why + preflight.said(v)
 
 
 def _z(v: VehicleState) -> str:

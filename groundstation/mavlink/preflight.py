@@ -1,7 +1,9 @@
 """Readiness and the preflight checks: what must hold before anything is armed.
 
 ``readiness`` says what keeps one vehicle from being ready to arm, from its telemetry alone (the
-flight waits until it is empty for every vehicle; a backend may add problems of its own).
+flight waits until it is empty for every vehicle; a backend may add problems of its own): among
+them a flight sensor (gyroscope, accelerometer, magnetometer, barometer, GPS) that SYS_STATUS
+reports unhealthy, named with what the vehicle last warned about.
 ``preflight_checks`` are the checks ``gs upload --dry-run`` prints and a flight must pass before
 it arms: each vehicle ready, battery, landed and disarmed, below its plan start; the fleet no two
 vehicles closer than R; with ``--on-finish land``, no vehicle that could only land on another.
@@ -24,6 +26,27 @@ from groundstation.mavlink.telemetry import VehicleState, battery_text
 from groundstation.trajectory import Plan
 from groundstation.wire import mavlink2 as M
 
+#: The sensors a multicopter cannot fly without, by their SYS_STATUS bit (MAV_SYS_STATUS_SENSOR).
+FLIGHT_SENSORS = {
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO: "gyroscope",
+    M.MAV_SYS_STATUS_SENSOR_3D_ACCEL: "accelerometer",
+    M.MAV_SYS_STATUS_SENSOR_3D_MAG: "magnetometer",
+    M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE: "barometer",
+    M.MAV_SYS_STATUS_SENSOR_GPS: "GPS",
+}
+
+
+def unhealthy_sensors(v: VehicleState) -> list[str]:
+    """The flight sensors ``v``'s SYS_STATUS reports present and enabled but not healthy."""
+    bad = v.sensors_present & v.sensors_enabled & ~v.sensors_health
+    return [name for bit, name in FLIGHT_SENSORS.items() if bad & bit] if v.sys_status_seen else []
+
+
+def said(v: VehicleState) -> str:
+    """What ``v`` last warned about, for a failure message ('' when nothing)."""
+    text = v.last_warning or v.last_text
+    return f"; it said {text!r}" if text else ""
+
 
 def readiness(v: VehicleState, need_origin: bool, now: float | None = None) -> list[str]:
     """What keeps ``v`` from being ready to arm (empty: ready), at monotonic time ``now``.
@@ -44,6 +67,9 @@ def readiness(v: VehicleState, need_origin: bool, now: float | None = None) -> l
         # once the vehicle is climbing (a lost interval request left one vehicle without it,
         # and its takeoff "failed" for 60 s under 20 % packet loss)
         problems.append("landed state not reported (EXTENDED_SYS_STATE)")
+    sick = unhealthy_sensors(v)
+    if sick:  # e.g. PX4 SIH on a loaded machine: "No valid data from Baro 0", then no take-off
+        problems.append(f"{' and '.join(sick)} unhealthy (SYS_STATUS){said(v)}")
     prearm = M.MAV_SYS_STATUS_PREARM_CHECK
     if v.sys_status_seen and (v.sensors_present & prearm) and not (v.sensors_health & prearm):
         problems.append("pre-arm checks failing" + (f" ({v.last_text})" if v.last_text else ""))

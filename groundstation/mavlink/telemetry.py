@@ -83,10 +83,12 @@ class VehicleState:
     battery_pct: float | None = None
     battery_v: float | None = None
     sensors_present: int = 0
+    sensors_enabled: int = 0
     sensors_health: int = 0
     sys_status_seen: bool = False
     health: Any = None  # MAVSDK's health report (the mavsdk backend only)
     last_text: str = ""
+    last_warning: str = ""  # the last STATUSTEXT of severity WARNING or worse (failures quote it)
     acks: dict[int, tuple[int, float]] = field(default_factory=dict)  # command id -> (result, monotonic s)
     transform: FrameTransform | None = None
     # what the fleet does with it
@@ -211,6 +213,8 @@ class Telemetry:
     def text(self, v: VehicleState, text: str, t_ns: int, **data: Any) -> None:
         """A STATUSTEXT of ``v``: kept (failures quote it) and recorded."""
         v.last_text = text
+        if data.get("severity", M.MAV_SEVERITY_WARNING) <= M.MAV_SEVERITY_WARNING:
+            v.last_warning = text
         self.rec.event(t_ns, "info", v.id, f"{v.id}: {text}", **data)
 
     # --- MAVLink messages -----------------------------------------------------------------------
@@ -253,6 +257,7 @@ class Telemetry:
     def _on_sys_status(self, v: VehicleState, msg: Any, now: float, t_ns: int) -> None:
         v.sys_status_seen = True
         v.sensors_present = msg.onboard_control_sensors_present
+        v.sensors_enabled = msg.onboard_control_sensors_enabled
         v.sensors_health = msg.onboard_control_sensors_health
         if msg.battery_remaining >= 0:
             v.battery_pct = float(msg.battery_remaining)

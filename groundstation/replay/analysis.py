@@ -406,6 +406,17 @@ def analyse_flight(flight: Flight) -> ReplayReport:
     if plan is not None and t0_ns is not None:
         grid = np.arange(0.0, T + 1e-9, 1.0 / SEPARATION_GRID_HZ)
     tracks = flown_tracks(flight)
+    cut_short = False  # the recording stops mid-plan with no abort: the ground station died
+    if plan is not None and t0_ns is not None and not aborts:
+        ends = [int(t.t_ns.max()) for t in tracks.values() if t.t_ns.size]
+        end_s = (max(ends) - t0_ns) / 1e9 if ends else None
+        if end_s is not None and 0.0 <= end_s < T:
+            cut_short = True
+            notes.append(
+                f"the recording ends at plan time {end_s:.1f} s of {T:.1f} s with no abort recorded: "
+                "the ground station stopped mid-plan (killed, or its machine failed); what the vehicles "
+                "did next is theirs (their failsafes)"
+            )
     flown = []
     for i, vid in enumerate(ids):
         track = tracks.get(vid)
@@ -429,7 +440,7 @@ def analyse_flight(flight: Flight) -> ReplayReport:
                 pass  # aborted before the end: the goal was never the target
             elif before.size and tp[last] >= T:
                 goal = float(np.linalg.norm(track.position_m[last] - tr.position_m[-1]))
-            elif before.size and n:
+            elif before.size and n and not cut_short:
                 notes.append(f"{vid}: no position after the plan's end: goal error not measured")
             if grid is not None and tp.size >= 2:
                 order = np.argsort(tp)

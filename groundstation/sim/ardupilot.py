@@ -78,8 +78,8 @@ class ArduCopter(Firmware):
     #: s the vehicle stays in LAND on the ground before disarming (land detector + disarm)
     LAND_DISARM_S = 1.0
     PARAMS = {
-        "SYSID_THISMAV": ParamDef(1, INT32),
-        "SYSID_MYGCS": ParamDef(255, INT32),  # only this system's HEARTBEATs keep the GCS failsafe away
+        "MAV_SYSID": ParamDef(1, INT32),
+        "MAV_GCS_SYSID": ParamDef(255, INT32),  # only this system's HEARTBEATs keep the GCS failsafe away
         "FS_GCS_ENABLE": ParamDef(5, INT32),  # 0 off, 1 RTL, 5 LAND (sim default 5; ArduCopter's is 0)
         "FS_GCS_TIMEOUT": ParamDef(5.0),  # s
         "DISARM_DELAY": ParamDef(10, INT32),  # s armed on the ground -> disarm
@@ -120,7 +120,7 @@ class ArduCopter(Firmware):
         self.mode = AC_STABILIZE
         self.failsafe = None
         self.fence_breached: str | None = None
-        self.v.params["SYSID_THISMAV"] = self.v.sysid
+        self.v.params["MAV_SYSID"] = self.v.sysid
 
     @property
     def mode_name(self) -> str:
@@ -311,7 +311,7 @@ class ArduCopter(Firmware):
     def _gcs_failsafe(self, now: float) -> None:
         v = self.v
         enable = int(v.param("FS_GCS_ENABLE"))
-        last = v.last_gcs_heartbeat(int(v.param("SYSID_MYGCS")))
+        last = v.last_gcs_heartbeat(int(v.param("MAV_GCS_SYSID")))
         if last is None:  # never seen our GCS: the failsafe is not armed
             return
         lost = now - last > v.param("FS_GCS_TIMEOUT")

@@ -79,8 +79,9 @@ class Px4(Firmware):
     PARAMS = {
         "MAV_SYS_ID": ParamDef(1, INT32),
         "COM_OF_LOSS_T": ParamDef(1.0),  # s without setpoints before the offboard-loss failsafe
-        "COM_OBL_RC_ACT": ParamDef(0, INT32),  # offboard-loss action: 0-2 (no RC: land), 3 return, 4 land, 5 hold
-        "COM_FAIL_ACT_T": ParamDef(5.0),  # s of hold before a failsafe action
+        "COM_OBL_RC_ACT": ParamDef(0, INT32),  # offboard loss: 0-2 (no RC: NAV_RCL_ACT), 3 return, 4 land, 5 hold
+        "NAV_RCL_ACT": ParamDef(2, INT32),  # RC loss (COM_OBL_RC_ACT 0-2 too): 1 hold, 2 return, 3 land
+        "COM_FAIL_ACT_T": ParamDef(5.0),  # s of hold before a failsafe action (not the offboard-loss fallback)
         "COM_DISARM_PRFLT": ParamDef(10.0),  # s armed on the ground without taking off -> disarm
         "COM_DISARM_LAND": ParamDef(2.0),  # s after touchdown -> disarm
         "COM_DL_LOSS_T": ParamDef(10.0),  # s without GCS heartbeat = datalink lost
@@ -307,24 +308,28 @@ class Px4(Firmware):
         if self.main == PX4_OFFBOARD and v.armed:
             last = v.last_sp_time
             if last is None or now - last > v.param("COM_OF_LOSS_T"):
-                self.failsafe, self.failsafe_since = "offboard_hold", now
-                v.statustext(ML.MAV_SEVERITY_CRITICAL, "Failsafe activated: no offboard signal, holding")
-                self.main, self.sub = PX4_AUTO, PX4_AUTO_LOITER
-                v.set_behaviour(Behaviour.HOLD)
-        elif self.failsafe == "offboard_hold":
-            if self.offboard_available(now):
-                self.failsafe = None
-                v.statustext(ML.MAV_SEVERITY_INFO, "Failsafe cleared: offboard signal regained")
-                self._enter(PX4_OFFBOARD)
-            elif now - self.failsafe_since >= v.param("COM_FAIL_ACT_T"):
-                self.failsafe = "offboard_action"
-                self._failsafe_action(int(v.param("COM_OBL_RC_ACT")), "no offboard signal")
+                # Commander's mode fallback: at once, no COM_FAIL_ACT_T hold (PX4 SITL, docs/sitl.md)
+                self.failsafe, self.failsafe_since = "offboard", now
+                v.statustext(ML.MAV_SEVERITY_CRITICAL, "Failsafe activated: no offboard signal")
+                self._failsafe_action(self._offboard_loss_action(), "no offboard signal")
+        elif self.failsafe == "offboard" and v.armed and self.offboard_available(now):
+            self.failsafe = None  # the fallback ends with the signal: back to the intended mode
+            v.statustext(ML.MAV_SEVERITY_INFO, "Failsafe cleared: offboard signal regained")
+            self._enter(PX4_OFFBOARD)
         dll_act = int(v.param("NAV_DLL_ACT"))
-        if dll_act and v.armed and self.failsafe != "datalink":
-            last_hb = v.last_gcs_heartbeat()
-            if last_hb is not None and now - last_hb > v.param("COM_DL_LOSS_T"):
-                self.failsafe = "datalink"
-                self._failsafe_action({1: 5, 2: 3, 3: 4}.get(dll_act, 4), "no connection to the ground station")
+        last_hb = v.last_gcs_heartbeat()
+        lost = dll_act and v.armed and last_hb is not None and now - last_hb > v.param("COM_DL_LOSS_T")
+        delay = v.param("COM_FAIL_ACT_T")
+        if lost and self.failsafe not in ("datalink_hold", "datalink") and delay > 0.1:
+            # a failsafe proper: Hold for COM_FAIL_ACT_T first (a pilot could take over), then the action
+            self.failsafe, self.failsafe_since = "datalink_hold", now
+            v.statustext(ML.MAV_SEVERITY_CRITICAL, f"Failsafe activated: entering Hold for {delay:g} seconds")
+            self._enter(PX4_AUTO, PX4_AUTO_LOITER)
+        elif (lost and self.failsafe not in ("datalink_hold", "datalink")) or (
+            self.failsafe == "datalink_hold" and now - self.failsafe_since >= delay
+        ):
+            self.failsafe = "datalink"
+            self._failsafe_action({1: 5, 2: 3, 3: 4}.get(dll_act, 4), "no connection to the ground station")
         self._geofence()
         if self.failsafe and not v.armed:
             self.failsafe = None
@@ -353,6 +358,14 @@ class Px4(Firmware):
             return
         self.failsafe = "geofence"
         self._failsafe_action({2: 5, 3: 3}.get(action, 4), f"geofence violated ({breach})")
+
+    def _offboard_loss_action(self) -> int:
+        """COM_OBL_RC_ACT as a ``_failsafe_action`` code; 0-2 (position, altitude, manual) need RC,
+        which the sim never has: NAV_RCL_ACT's action instead (1 hold, 2 return, 3 land)."""
+        obl = int(self.v.param("COM_OBL_RC_ACT"))
+        if obl <= 2:
+            return {1: 5, 2: 3, 3: 4}.get(int(self.v.param("NAV_RCL_ACT")), 5)
+        return obl
 
     def _failsafe_action(self, action: int, why: str) -> None:
         v = self.v

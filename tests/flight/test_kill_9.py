@@ -1,5 +1,6 @@
 """``gs upload --record`` killed with SIGKILL mid-flight (issue 16, item 3): every vehicle reaches a
-safe state on its own (hold, then land or RTL) within its GCS-loss failsafe timeout plus 5 s,
+safe state on its own (land or RTL, ArduCopter holding its last target until then) within its
+GCS-loss failsafe timeout plus 5 s,
 because preflight set its backstops; and the recording stays readable up to the kill (the
 recorder process finishes the file when its input closes).
 
@@ -48,7 +49,7 @@ def test_kill_9_lands_every_vehicle_on_its_own_and_leaves_a_readable_recording(t
         while time.monotonic() - killed < GCS_TIMEOUT_S + 5.0 + 30.0 and len(down_s) < len(plan.ids):
             for s in sim.snapshot():
                 t = time.monotonic() - killed
-                if s.mode == "AUTO.LOITER":  # PX4's Hold; ArduCopter's GUIDED keeps its last target
+                if s.mode == "AUTO.LOITER" and s.vehicle_id not in safe_s:  # PX4's Hold, before its action
                     hold_s.setdefault(s.vehicle_id, t)
                 if s.mode in SAFE_MODES:
                     safe_s.setdefault(s.vehicle_id, t)
@@ -59,8 +60,8 @@ def test_kill_9_lands_every_vehicle_on_its_own_and_leaves_a_readable_recording(t
     assert all(m in ("OFFBOARD", "GUIDED") for m in modes_at_kill.values()), modes_at_kill  # killed mid-plan
     assert set(safe_s) == set(plan.ids) and max(safe_s.values()) <= GCS_TIMEOUT_S + 5.0, safe_s
     assert set(down_s) == set(plan.ids), down_s  # landed and disarmed on their own
-    if autopilot == "px4":  # hold first (offboard loss after COM_OF_LOSS_T 1 s), then land
-        assert all(hold_s[v] < 2.0 and hold_s[v] < safe_s[v] for v in plan.ids), hold_s
+    if autopilot == "px4":  # Land at once after COM_OF_LOSS_T (1 s), as PX4 SITL did (docs/sitl.md)
+        assert all(safe_s[v] < 2.0 for v in plan.ids) and not hold_s, (safe_s, hold_s)
     assert "if the ground station disappears" in stderr
     flight = read_flight(tmp_path / "flight.mcap")
     # the recorder process saw its input close and finished the file (a crash of the recorder

@@ -95,3 +95,38 @@ def test_preflight_refuses_to_land_a_vehicle_on_top_of_another():
         assert "land in place" in str(e.value) and "uav2 above uav1 (0.10 m)" in str(e.value)
         report = fly(plan, links, FlightOptions(dry_run=True, status="off", on_finish="hold"))
         assert all(c.ok for c in report.checks)
+
+
+def test_an_unhealthy_flight_sensor_is_named_with_what_the_vehicle_said():
+    """SYS_STATUS: present and enabled but not healthy -> readiness names the sensor and the
+    vehicle's last warning (PX4 SIH under load: "No valid data from Baro 0"); a climb that can no
+    longer come right fails at once (``climb_failure``), not after the 60 s take-off timeout."""
+    from groundstation.mavlink.flight import GROUND_AFTER_TAKEOFF_S, climb_failure
+    from groundstation.mavlink.preflight import readiness, unhealthy_sensors
+    from groundstation.mavlink.telemetry import VehicleState
+    from groundstation.wire import mavlink2 as M
+
+    v = VehicleState(0, "uav1", 1, "udpin:127.0.0.1:14540")
+    baro, gyro = M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    rc = M.MAV_SYS_STATUS_SENSOR_RC_RECEIVER
+    v.sys_status_seen, v.sensors_present, v.sensors_enabled = True, baro | gyro | rc, baro | gyro | rc
+    v.sensors_health = gyro  # the RC receiver is unhealthy too (SITL has none): not a flight sensor
+    v.last_warning = "No valid data from Baro 0"
+    assert unhealthy_sensors(v) == ["barometer"]
+    assert any(
+        p == "barometer unhealthy (SYS_STATUS); it said 'No valid data from Baro 0'" for p in readiness(v, False)
+    )
+    v.sensors_enabled = gyro | rc  # a disabled sensor is not asked for
+    assert unhealthy_sensors(v) == []
+    v.armed, v.landed_state = True, M.MAV_LANDED_STATE_ON_GROUND
+    assert climb_failure(v, accepted=100.0, now=100.0 + GROUND_AFTER_TAKEOFF_S - 1) == ""  # may still lift off
+    assert climb_failure(v, accepted=100.0, now=100.0 + GROUND_AFTER_TAKEOFF_S + 1).startswith(
+        "still on the ground 16 s"
+    )
+    v.sensors_enabled |= baro
+    assert "barometer unhealthy (SYS_STATUS) during the take-off" in climb_failure(v, 100.0, now=101.0)
+    v.armed = False
+    assert (
+        climb_failure(v, 100.0, now=101.0)
+        == "disarmed before reaching its start altitude; it said 'No valid data from Baro 0'"
+    )

@@ -1,7 +1,8 @@
 """The ground-station-loss failsafe in the simulator, per dialect: parameters set over the
 parameter protocol choose the action, taken that long after the ground station's last
-HEARTBEAT (ArduPilot FS_GCS_ENABLE / FS_GCS_TIMEOUT, PX4 NAV_DLL_ACT / COM_DL_LOSS_T); with
-nothing set, PX4's datalink-loss failsafe stays off, as in PX4."""
+HEARTBEAT (ArduPilot FS_GCS_ENABLE / FS_GCS_TIMEOUT, PX4 NAV_DLL_ACT / COM_DL_LOSS_T, after
+COM_FAIL_ACT_T in Hold as PX4's failsafes do); with nothing set, PX4's datalink-loss failsafe
+stays off, as in PX4."""
 
 from __future__ import annotations
 
@@ -56,14 +57,19 @@ def test_gcs_heartbeats_stop_and_the_vehicle_returns_after_the_timeout(autopilot
         if px4:
             assert _set(gcs, "NAV_DLL_ACT", 2, int32=True, bytewise=True) == 2  # return
             assert _set(gcs, "COM_DL_LOSS_T", 2.0, int32=False, bytewise=True) == 2.0
+            assert _set(gcs, "COM_FAIL_ACT_T", 1.0, int32=False, bytewise=True) == 1.0  # Hold this long first
         else:
             assert _set(gcs, "FS_GCS_ENABLE", 1, int32=True, bytewise=False) == 1  # RTL
             assert _set(gcs, "FS_GCS_TIMEOUT", 2.0, int32=False, bytewise=False) == 2.0
         _fly_with_heartbeats(gcs, px4)
         last_beat = time.monotonic()
         gcs.send_heartbeat()
+        if px4:  # a failsafe proper: Hold for COM_FAIL_ACT_T, then the action
+            text = gcs.wait("STATUSTEXT", lambda m: "entering Hold" in m.text, timeout=4.0).text
+            assert 1.9 < time.monotonic() - last_beat < 2.4, text
+            assert px4_mode(gcs.fresh_heartbeat()) == (PX4_AUTO, PX4_AUTO_LOITER)
         text = gcs.wait("STATUSTEXT", lambda m: "GCS" in m.text or "ground station" in m.text, timeout=4.0).text
-        assert 1.9 < time.monotonic() - last_beat < 2.4, text
+        assert (2.9 < time.monotonic() - last_beat < 3.4) if px4 else (1.9 < time.monotonic() - last_beat < 2.4), text
         hb = gcs.fresh_heartbeat()
         assert (px4_mode(hb) == (PX4_AUTO, PX4_AUTO_RTL)) if px4 else hb.custom_mode == AC_RTL
         assert hb.system_status == ML.MAV_STATE_CRITICAL

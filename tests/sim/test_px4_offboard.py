@@ -7,7 +7,7 @@ import time
 import pytest
 from support.sim_station import ML, POSITION_ONLY, Gcs, Sim, indices, mission, px4_mode
 
-from groundstation.sim.px4 import PX4_AUTO, PX4_AUTO_LAND, PX4_AUTO_LOITER, PX4_OFFBOARD
+from groundstation.sim.px4 import PX4_AUTO, PX4_AUTO_LAND, PX4_OFFBOARD
 
 
 def test_px4_offboard_is_refused_without_a_setpoint_stream_and_accepted_after_one_second_of_it():
@@ -32,10 +32,12 @@ def test_px4_offboard_is_refused_without_a_setpoint_stream_and_accepted_after_on
         gcs.close()
 
 
-def test_px4_offboard_loss_holds_then_lands_and_disarms():
+def test_px4_offboard_loss_lands_at_once_and_disarms():
+    """As PX4 SITL does (docs/sitl.md): COM_OF_LOSS_T after the last setpoint, Commander's mode
+    fallback takes COM_OBL_RC_ACT (4: Land) at once; COM_FAIL_ACT_T's Hold is not applied."""
     k = indices()
     with Sim(
-        mission([0, 0, 1]), autopilot="px4", instance_base=k, params={"COM_FAIL_ACT_T": 0.5, "COM_DISARM_LAND": 0.3}
+        mission([0, 0, 1]), autopilot="px4", instance_base=k, params={"COM_OBL_RC_ACT": 4, "COM_DISARM_LAND": 0.3}
     ) as fleet:
         gcs = Gcs(fleet)
         last_sent = [0.0]
@@ -53,14 +55,13 @@ def test_px4_offboard_loss_holds_then_lands_and_disarms():
         # the ground station stops streaming (COM_OF_LOSS_T = 1 s): the loss counts from the last
         # setpoint sent, which can be up to one send interval before the wait above returned
         t_lost = last_sent[0]
-        gcs.wait("STATUSTEXT", lambda m: "offboard" in m.text and "holding" in m.text, timeout=2.0)
+        gcs.wait("STATUSTEXT", lambda m: "Failsafe activated" in m.text and "offboard" in m.text, timeout=2.0)
         assert 0.95 < time.monotonic() - t_lost < 1.2
+        gcs.wait("STATUSTEXT", lambda m: "landing" in m.text, timeout=0.5)
         hb = gcs.fresh_heartbeat()
-        assert px4_mode(hb) == (PX4_AUTO, PX4_AUTO_LOITER) and hb.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED
+        assert px4_mode(hb) == (PX4_AUTO, PX4_AUTO_LAND) and hb.base_mode & ML.MAV_MODE_FLAG_SAFETY_ARMED
         assert hb.system_status == ML.MAV_STATE_CRITICAL
-        gcs.wait("STATUSTEXT", lambda m: "landing" in m.text, timeout=1.0)
-        assert 1.45 < time.monotonic() - t_lost < 1.75
-        assert px4_mode(gcs.fresh_heartbeat()) == (PX4_AUTO, PX4_AUTO_LAND)
+        assert time.monotonic() - t_lost < 1.4  # no Hold first
         gcs.wait("EXTENDED_SYS_STATE", lambda m: m.landed_state == ML.MAV_LANDED_STATE_LANDING, timeout=1.0)
         gcs.wait("STATUSTEXT", lambda m: "Disarmed" in m.text, timeout=3.0)
         assert not gcs.armed()
