@@ -339,12 +339,10 @@ class PX4(Autopilot):
         return self.set_mode("AUTO.LOITER")  # PX4 "Hold"; OFFBOARD would fail-safe once we stop
 
     # PX4 parameters (https://docs.px4.io/main/en/advanced_config/parameter_reference.html):
-    # COM_OF_LOSS_T s without setpoints, then at once (Commander's mode fallback, no hold first:
-    # seen on PX4 SITL, docs/sitl.md) COM_OBL_RC_ACT (0-2 position/altitude/manual need RC:
-    # without it NAV_RCL_ACT's action, Return by default; 3 return, 4 land, 5 hold); NAV_DLL_ACT
-    # after COM_DL_LOSS_T s without a GCS heartbeat, a failsafe proper: Hold for COM_FAIL_ACT_T s,
-    # then the action (0 off, 1 hold, 2 return, 3 land); GF_ACTION on a geofence breach (0 none,
-    # 1 warning, 2 hold, 3 return, 4 terminate, 5 land); GF_MAX_VER_DIST m above home; RTL_RETURN_ALT m.
+    # COM_OF_LOSS_T s without setpoints, then at once (no hold first: PX4 SITL, docs/sitl.md)
+    # COM_OBL_RC_ACT (0-2 need RC, else NAV_RCL_ACT's action; 3 return, 4 land, 5 hold); NAV_DLL_ACT
+    # COM_DL_LOSS_T s after the last GCS heartbeat, after COM_FAIL_ACT_T s in Hold (1 hold, 2 return,
+    # 3 land); GF_ACTION on a breach (2 hold, 3 return, 5 land); GF_MAX_VER_DIST m above home.
     param_bytewise = True
     report_params = (
         "COM_OF_LOSS_T",

@@ -67,8 +67,9 @@ class SimFleet:
     PX4 0 s, ArduPilot 3 s); ``ekf_origin`` "mission" (every vehicle's EKF origin is the mission
     origin, so LOCAL_POSITION_NED is the mission ENU frame in NED) or "home" (each vehicle's origin
     is its own home, like separate real SITLs); ``params`` firmware parameter overrides by name
-    (e.g. ``{"COM_OF_LOSS_T": 0.5}``); ``instance_base`` shifts ports and system ids; ``log``
-    receives one-line event messages (STATUSTEXTs sent, faults applied).
+    (e.g. ``{"COM_OF_LOSS_T": 0.5}``); ``baro_fails_on_arm`` ids whose barometer fails on arming
+    ("No valid data from Baro 0": SYS_STATUS unhealthy, no lift-off); ``instance_base`` shifts
+    ports and system ids; ``log`` receives one-line event messages (STATUSTEXTs sent, faults applied).
     """
 
     def __init__(
@@ -86,6 +87,7 @@ class SimFleet:
         ekf_delay_s: float | None = None,
         ekf_origin: str = "mission",
         params: dict[str, float] | None = None,
+        baro_fails_on_arm: Iterable[str] = (),
         instance_base: int = 0,
         physics_rate_hz: float = 100.0,
         gains: ControllerGains = ControllerGains(),
@@ -124,10 +126,7 @@ class SimFleet:
         st = stand(mission, vehicles, ekf_origin)
         n = len(st.ids)
         if self.instance_base < 0 or self.instance_base + n > 255:
-            raise InputError(
-                f"instance_base {self.instance_base} with {n} vehicles: system ids must stay "
-                f"within 1..255 (instance_base + vehicles <= 255)"
-            )
+            raise InputError(f"instance_base {self.instance_base} + {n} vehicles: system ids must stay within 1..255")
         self.origin = st.origin
         self._geodesy = FleetGeodesy(st.origin, st.ekf_origins, st.same_origin)
         self.dyn = FleetDynamics(
@@ -177,6 +176,7 @@ class SimFleet:
                 link.owner = v
                 v.has_peer = link.has_peer
                 v.link = link
+                v.baro_fails_on_arm = st.ids[i] in set(baro_fails_on_arm)
                 self.vehicles.append(v)
                 self.links.append(link)
         except OSError as e:

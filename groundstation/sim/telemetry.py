@@ -71,7 +71,7 @@ def _heartbeat(v: SimVehicle, now: float) -> Any:
 
 def _sys_status(v: SimVehicle, now: float) -> Any:
     b = v.battery
-    health = _SENSORS if v.ekf_ready(now) else _SENSORS & ~_NEEDS_ESTIMATE
+    health = (_SENSORS if v.ekf_ready(now) else _SENSORS & ~_NEEDS_ESTIMATE) & ~v.failed_sensors
     return ML.MAVLink_sys_status_message(
         _SENSORS,
         _SENSORS,

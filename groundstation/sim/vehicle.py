@@ -135,6 +135,9 @@ class SimVehicle:
         #: MISSION_ITEM_INT messages, kept across reboots like the parameters; an upload in progress
         self.fence_items: list[Any] = []
         self.fence_upload: FenceUpload | None = None
+        #: SYS_STATUS sensor bits that report unhealthy; the barometer fails on arming when set
+        self.failed_sensors = 0
+        self.baro_fails_on_arm = False
         self.boot(now)
 
     # ------------------------------------------------------------------ lifecycle and state
@@ -213,6 +216,9 @@ class SimVehicle:
             self.first_armed_at = now
         self.taken_off = False
         self.landed_since = now if self.on_ground else None
+        if self.baro_fails_on_arm and not self.failed_sensors & ML.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE:
+            self.failed_sensors |= ML.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            self.statustext(ML.MAV_SEVERITY_WARNING, "No valid data from Baro 0")
         if self.behaviour is Behaviour.HOLD:
             self.set_behaviour(Behaviour.HOLD)  # re-latch where it stands
 
@@ -239,6 +245,8 @@ class SimVehicle:
 
     def update(self, now: float, dt: float) -> None:
         """Per physics step: advance the current behaviour, landed bookkeeping, dialect timers."""
+        if self.failed_sensors & ML.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE and self.behaviour is Behaviour.TAKEOFF:
+            self.set_behaviour(Behaviour.HOLD)  # no height estimate: the take-off does not leave the ground
         self.guidance.step(dt, self.home_ned)
         if self.armed:
             on_ground = self.on_ground

@@ -8,7 +8,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from support.flying import HOST, ORIGIN, RADIUS_M, REPO, env, free_base, gs, lanes_plan, rest_to_rest
+from support.flying import FAST, HOST, ORIGIN, RADIUS_M, REPO, env, free_base, gs, lanes_plan, rest_to_rest
 
 from groundstation.errors import FlightAborted
 from groundstation.mavlink.flight import FlightOptions, fly, resolve_links
@@ -130,3 +130,32 @@ def test_an_unhealthy_flight_sensor_is_named_with_what_the_vehicle_said():
         climb_failure(v, 100.0, now=101.0)
         == "disarmed before reaching its start altitude; it said 'No valid data from Baro 0'"
     )
+
+
+@pytest.mark.parametrize("autopilot, base", [("px4", 185), ("ardupilot", 187)])
+def test_a_barometer_lost_at_arming_fails_the_take_off_at_once_naming_the_vehicle(autopilot, base):
+    """PX4 SIH on a loaded machine: "No valid data from Baro 0", and the take-off never leaves the
+    ground. The flight must say which vehicle and why within seconds, not after the 60 s take-off
+    timeout, and bring the others down."""
+    import time
+
+    base = free_base(base, autopilot)
+    plan = lanes_plan()
+    with SimFleet(
+        plan.mission, autopilot=autopilot, instance_base=base, host=HOST, ekf_delay_s=0.5, baro_fails_on_arm=["uav2"]
+    ) as sim:
+        links = resolve_links(plan, autopilot_ports=autopilot, instance_base=base, host=HOST)
+        t0 = time.monotonic()
+        with pytest.raises(FlightAborted) as e:
+            fly(plan, links, FlightOptions(heartbeat_timeout_s=10.0, ready_timeout_s=20.0, **FAST))
+        elapsed = time.monotonic() - t0
+        deadline = time.monotonic() + 20.0
+        while any(s.armed for s in sim.snapshot()) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        armed = [s.vehicle_id for s in sim.snapshot() if s.armed]
+    message = str(e.value)
+    assert "climb to the start altitude: uav2: barometer unhealthy (SYS_STATUS) during the take-off" in message
+    assert "No valid data from Baro 0" in message
+    assert "uav1" not in message.split("; then")[0]  # only the vehicle that failed is named
+    assert elapsed < 30.0, elapsed  # readiness, arming and seconds of climb: not the 60 s timeout
+    assert armed == []  # the others were brought down by the abort policy
