@@ -89,6 +89,8 @@ class Backstops:
         self.requested: dict[int, float] = {}  # index -> t of the last MISSION_REQUEST(_INT)
         self.counts: dict[int, int] = {}  # index -> downloaded MISSION_COUNT
         self.items: dict[int, dict[int, Item]] = {}  # index -> seq -> downloaded item
+        self.downloading: set[int] = set()  # indices whose fence is being downloaded
+        self.restart: set[int] = set()  # ... and whose download the vehicle ended with an error
         self.saved: dict[VehicleState, dict[str, float]] = {}  # the vehicles' own values of what was set
         self.own_fence: dict[VehicleState, list[Item]] = {}
         self.summary: dict[str, dict[str, Any]] = {}
@@ -140,14 +142,31 @@ class Backstops:
     def _on_mission_ack(self, v: VehicleState, m: Any, now: float, t_ns: int) -> None:
         if getattr(m, "mission_type", 0) == FENCE:
             self.acks[v.index] = (int(m.type), now)
+            if v.index in self.downloading and int(m.type) != M.MAV_MISSION_ACCEPTED:
+                self.restart.add(v.index)  # the vehicle ended the transfer: start it again
 
     def _on_mission_count(self, v: VehicleState, m: Any, now: float, t_ns: int) -> None:
         if getattr(m, "mission_type", 0) == FENCE:
             self.counts[v.index] = int(m.count)
+            self._request_next(v)
 
     def _on_mission_item(self, v: VehicleState, m: Any, now: float, t_ns: int) -> None:
         if getattr(m, "mission_type", 0) == FENCE:
             self.items.setdefault(v.index, {})[int(m.seq)] = (int(m.command), float(m.param1), int(m.x), int(m.y))
+            self._request_next(v)
+
+    def _next_missing(self, v: VehicleState) -> int | None:
+        """The lowest item of ``v``'s fence not downloaded yet (None: none, or no count yet)."""
+        got = self.items.get(v.index, {})
+        return next((k for k in range(self.counts.get(v.index, 0)) if k not in got), None)
+
+    def _request_next(self, v: VehicleState) -> None:
+        """Ask for the next item of a download in progress. One at a time, in order, as the
+        mission protocol has it: PX4 ends a transfer with MAV_MISSION_ERROR when asked for an
+        item other than the next one or the last one again (seen on PX4 SITL under packet loss)."""
+        k = self._next_missing(v) if v.index in self.downloading and v.index not in self.restart else None
+        if k is not None:
+            self._send(v, _encoder("mission_request_int", v.system_id, v.component_id, k, FENCE))
 
     # --- the protocols, for many vehicles at once (flight thread) ------------------------------
     def _send(self, v: VehicleState, build: Callable[[Any], Any]) -> bool:
@@ -250,31 +269,37 @@ class Backstops:
         return failed
 
     def download_fence(
-        self, vehicles: Sequence[VehicleState], timeout_s: float = 5.0
+        self, vehicles: Sequence[VehicleState], timeout_s: float = 8.0
     ) -> dict[VehicleState, list[Item]]:
-        """The mission protocol's download of each vehicle's fence (vehicles that do not answer are left out)."""
+        """The mission protocol's download of each vehicle's fence (vehicles that do not answer are
+        left out): MISSION_REQUEST_LIST, then each item in order, the next asked for as the last
+        one arrives (I/O thread, ``_request_next``) and the same one again after 0.5 s without
+        it; a transfer the vehicle ended with an error starts again from its count."""
         for v in vehicles:
             self.counts.pop(v.index, None)
             self.items.pop(v.index, None)
+            self.restart.discard(v.index)
+            self.downloading.add(v.index)
 
-        def ask_count(v: VehicleState) -> None:
-            self._send(v, _encoder("mission_request_list", v.system_id, v.component_id, FENCE))
+        def done(v: VehicleState) -> bool:
+            return v.index in self.counts and self._next_missing(v) is None and v.index not in self.restart
 
-        self._until(lambda: [v for v in vehicles if v.index not in self.counts], ask_count, timeout_s)
+        def ask(v: VehicleState) -> None:
+            if v.index in self.restart or v.index not in self.counts:
+                self.restart.discard(v.index)
+                self.counts.pop(v.index, None)
+                self.items.pop(v.index, None)
+                self._send(v, _encoder("mission_request_list", v.system_id, v.component_id, FENCE))
+            else:
+                self._request_next(v)
 
-        def missing(v: VehicleState) -> list[int]:
-            got = self.items.get(v.index, {})
-            return [k for k in range(self.counts[v.index]) if k not in got]
-
-        def ask_items(v: VehicleState) -> None:
-            for k in missing(v):
-                self._send(v, _encoder("mission_request_int", v.system_id, v.component_id, k, FENCE))
-
-        counted = [v for v in vehicles if v.index in self.counts]
-        self._until(lambda: [v for v in counted if missing(v)], ask_items, timeout_s)
+        try:
+            self._until(lambda: [v for v in vehicles if not done(v)], ask, timeout_s)
+        finally:
+            self.downloading.difference_update(v.index for v in vehicles)
         out = {}
-        for v in counted:
-            if not missing(v):
+        for v in vehicles:
+            if done(v):
                 got = self.items.get(v.index, {})
                 out[v] = [got[k] for k in range(self.counts[v.index])]
                 self._send(

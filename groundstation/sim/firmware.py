@@ -69,6 +69,8 @@ class Firmware(Dialect):
     DENIED_RESULT: int
     SET_MODE_ACK_COMMAND: int
     NOT_STREAMED: frozenset[int] = frozenset()
+    #: a fence download serves only the next item or the last one again (PX4), or any (ArduPilot)
+    STRICT_MISSION_DOWNLOAD: bool = False
     #: s from boot until the position estimate is ready (arming refused before), unless the
     #: fleet is given ``ekf_delay_s``
     EKF_DELAY_S: float

@@ -275,16 +275,26 @@ def _on_mission_request_list(v: SimVehicle, m: Any, now: float) -> None:
     """A download: MISSION_COUNT (0 for a mission or rally points: none are kept)."""
     if _for_me(v, m.target_system):
         n = len(v.fence_items) if _mission_type(m) == _FENCE else 0
+        v.download_next = 0 if _mission_type(m) == _FENCE else None
         v.send(ML.MAVLink_mission_count_message(m.get_srcSystem(), m.get_srcComponent(), n, _mission_type(m)))
 
 
 def _on_mission_request_int(v: SimVehicle, m: Any, now: float) -> None:
-    """The ground station downloads item ``seq`` of the fence: MISSION_ITEM_INT as it was uploaded."""
+    """The ground station downloads item ``seq`` of the fence: MISSION_ITEM_INT as it was uploaded.
+    PX4 (``STRICT_MISSION_DOWNLOAD``) serves only the next item or the last one again, and ends the
+    transfer with MAV_MISSION_ERROR on any other (as PX4 SITL did); ArduPilot serves any."""
     if not _for_me(v, m.target_system):
         return
     if _mission_type(m) != _FENCE or not 0 <= m.seq < len(v.fence_items):
         _mission_ack(v, m, ML.MAV_MISSION_INVALID_SEQUENCE if _mission_type(m) == _FENCE else ML.MAV_MISSION_ERROR)
         return
+    if v.fw.STRICT_MISSION_DOWNLOAD:
+        nxt = v.download_next
+        if nxt is None or m.seq not in (nxt, nxt - 1):
+            v.download_next = None
+            _mission_ack(v, m, ML.MAV_MISSION_ERROR)
+            return
+        v.download_next = max(nxt, m.seq + 1)
     item = v.fence_items[m.seq]
     item.target_system, item.target_component = m.get_srcSystem(), m.get_srcComponent()
     v.send(item)

@@ -74,6 +74,7 @@ class Px4(Firmware):
     SET_MODE_ACK_COMMAND = ML.MAV_CMD_DO_SET_MODE
     NOT_STREAMED = frozenset({ML.MAVLINK_MSG_ID_EKF_STATUS_REPORT})
     EKF_DELAY_S = 0.0
+    STRICT_MISSION_DOWNLOAD = True
     #: setpoints must have streamed this long (at > 2 Hz) before OFFBOARD is accepted
     OFFBOARD_STREAM_S = 1.0
     PARAMS = {

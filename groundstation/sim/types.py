@@ -88,6 +88,7 @@ class Dialect(Protocol):
     UNKNOWN_MESSAGE_RESULT: int  # MAV_RESULT for a message interval / request of an unknown message
     DENIED_RESULT: int  # MAV_RESULT for a command refused in this state (e.g. a reboot while armed)
     SET_MODE_ACK_COMMAND: int  # the command id a SET_MODE message is acknowledged with
+    STRICT_MISSION_DOWNLOAD: bool  # a download serves only the next item or the last again (PX4)
     failsafe: str | None  # the failsafe it is in, if any
 
     # heartbeat and telemetry

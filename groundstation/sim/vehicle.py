@@ -135,6 +135,7 @@ class SimVehicle:
         #: MISSION_ITEM_INT messages, kept across reboots like the parameters; an upload in progress
         self.fence_items: list[Any] = []
         self.fence_upload: FenceUpload | None = None
+        self.download_next: int | None = None  # the fence item a download in progress serves next
         #: SYS_STATUS sensor bits that report unhealthy; the barometer fails on arming when set
         self.failed_sensors = 0
         self.baro_fails_on_arm = False
