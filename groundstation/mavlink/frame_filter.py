@@ -41,7 +41,7 @@ came; ours does not.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from groundstation.wire import mavlink2
@@ -66,22 +66,31 @@ class RxRejects:
     bad_values: int = 0
     out_of_order: int = 0
     parent: RxRejects | None = None
+    #: the ids behind ``unknown_message`` (PX4 sends EVENT, 410, and others pymavlink does not define)
+    unknown_ids: set[int] = field(default_factory=set)
 
-    def count(self, reason: str, n: int = 1) -> None:
+    def count(self, reason: str, n: int = 1, msg_id: int | None = None) -> None:
         setattr(self, reason, getattr(self, reason) + n)
+        if msg_id is not None and len(self.unknown_ids) < 64:
+            self.unknown_ids.add(msg_id)
         if self.parent is not None:
-            self.parent.count(reason, n)
+            self.parent.count(reason, n, msg_id)
 
     def as_dict(self) -> dict[str, int]:
-        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "parent"}
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("parent", "unknown_ids")}
 
     @property
     def total(self) -> int:
         return sum(self.as_dict().values())
 
     def describe(self) -> str:
-        """``"3 bad CRC, 1 second sender"`` (reasons with a count only), or ``"none"``."""
+        """``"3 bad CRC, 1 second sender, 461 unknown message (id 410, 411)"`` (reasons with a
+        count only; the first 8 unknown message ids), or ``"none"``."""
         parts = [f"{n} {k.replace('_', ' ').replace('crc', 'CRC')}" for k, n in self.as_dict().items() if n]
+        if self.unknown_message and self.unknown_ids:
+            ids = ", ".join(map(str, sorted(self.unknown_ids)[:8])) + (", ..." if len(self.unknown_ids) > 8 else "")
+            i = next(k for k, p in enumerate(parts) if p.endswith("unknown message"))
+            parts[i] += f" (id {ids})"
         return ", ".join(parts) or "none"
 
 
@@ -100,6 +109,11 @@ def classify_bad_data(reason: str) -> str:
 def is_unknown_message(msg: Any) -> bool:
     """A frame pymavlink could not decode because its id is outside the dialect (no CRC check)."""
     return isinstance(msg, mavlink2.MAVLink_unknown)
+
+
+def unknown_id(msg: Any) -> int:
+    """The message id of an ``is_unknown_message`` frame (pymavlink keeps it only in the type name)."""
+    return int(msg.get_type().removeprefix("UNKNOWN_"))
 
 
 def drop_partial(mav: Any) -> int:

@@ -187,7 +187,7 @@ class Link:
                     self.stats.rx_bad += 1
                 continue
             if ff.is_unknown_message(m):
-                rejects.count("unknown_message")
+                rejects.count("unknown_message", msg_id=ff.unknown_id(m))
                 continue
             if not self._peers.admit(m.get_srcSystem(), addr):
                 rejects.count("second_sender")

@@ -120,6 +120,7 @@ def test_each_kind_of_bad_frame_is_counted_and_none_is_handed_on():
         for reason, frames in attacks.items():
             assert counts[reason] == len(frames), (reason, counts)
         assert link.rejects.total == sum(len(f) for f in attacks.values())
+        assert "1 unknown message (id 703710)" in link.rejects.describe()  # the id says which dialect lacks it
     finally:
         link.close()
         vehicle.close()
