@@ -10,22 +10,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from support.cli import REPO
+from support.missions import limits
 
-from groundstation.mission import Limits, Mission, Vehicle
+from groundstation.mission import Mission, Vehicle
 from groundstation.planning import plan_mission, problem_from_mission
 from groundstation.planning.own_optimum import own_optima_if_unconstrained, unconstrained_own_optima, within_boxes
 from groundstation.planning.scp import solve_scp
 from groundstation.planning.verify import verify_plan
-
-
-def limits(box=5.0, velocity=4.0, acceleration=4.0, jerk=40.0) -> Limits:
-    return Limits(
-        position_min_m=np.array([-box, -box, 0.0]),
-        position_max_m=np.array([box, box, 4.0]),
-        velocity_max_mps=np.full(3, velocity),
-        acceleration_max_mps2=np.full(3, acceleration),
-        jerk_max_mps3=np.full(3, jerk),
-    )
 
 
 def mission(vehicles, duration_s=6.0, radius_m=0.5, step_s=0.2) -> Mission:

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support.missions import limits
 
 from groundstation.errors import InfeasibleError
 from groundstation.mission import Limits, Mission, Sphere, Vehicle, load_mission
@@ -18,17 +19,6 @@ from groundstation.planning.verify import verify_plan
 from groundstation.trajectory import Plan, Trajectory
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
-
-
-def limits(box=5.0, velocity=4.0, acceleration=4.0, jerk=40.0) -> Limits:
-    """The tests' limits: a box of +-``box`` m by 0-4 m, the same rate limit on every axis."""
-    return Limits(
-        position_min_m=np.array([-box, -box, 0.0]),
-        position_max_m=np.array([box, box, 4.0]),
-        velocity_max_mps=np.full(3, velocity),
-        acceleration_max_mps2=np.full(3, acceleration),
-        jerk_max_mps3=np.full(3, jerk),
-    )
 
 
 def mission(vehicles, duration_s=6.0, radius_m=0.5, step_s=0.2, box=5.0, **kw) -> Mission:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from groundstation.errors import MissionError
-from groundstation.mission import Cylinder, Mission, load_mission
+from groundstation.mission import Cylinder, Limits, Mission, load_mission
 
 # A valid mission; the bad cases below each change one thing in it.
 BASE = """\
@@ -87,3 +87,14 @@ def assert_same_mission(a: Mission, b: Mission) -> None:
     assert [(v.id, v.connection) for v in a.vehicles] == [(v.id, v.connection) for v in b.vehicles]
     np.testing.assert_array_equal(a.starts_m, b.starts_m)
     np.testing.assert_array_equal(a.goals_m, b.goals_m)
+
+
+def limits(box=5.0, velocity=4.0, acceleration=4.0, jerk=40.0) -> Limits:
+    """The tests' limits: a box of +-``box`` m by 0-4 m, the same rate limit on every axis."""
+    return Limits(
+        position_min_m=np.array([-box, -box, 0.0]),
+        position_max_m=np.array([box, box, 4.0]),
+        velocity_max_mps=np.full(3, velocity),
+        acceleration_max_mps2=np.full(3, acceleration),
+        jerk_max_mps3=np.full(3, jerk),
+    )
