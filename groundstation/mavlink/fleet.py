@@ -150,10 +150,6 @@ class Fleet:
             self.transport.close()
 
     # --- recording and status --------------------------------------------------------------------
-    def wall_ns(self, mono_s: float) -> int:
-        """Monotonic s -> wall-clock ns (the recording's time, ``clock.wall_ns_at``)."""
-        return clock.wall_ns_at(mono_s)
-
     def event(self, kind: str, vehicle: VehicleState | None, message: str, **data: Any) -> None:
         """Record an event now; aborts and errors are also shown."""
         self.rec.event(clock.wall_ns(), kind, vehicle.id if vehicle else None, message, **data)

@@ -38,6 +38,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from groundstation import clock
 from groundstation.errors import FlightAborted
 from groundstation.mavlink import preflight
 from groundstation.mavlink.autopilots import Command
@@ -304,7 +305,7 @@ class Flight(Fleet):
             "start",
             None,
             f"synchronised start in {self.opt.start_lead_s:.1f} s",
-            t0_ns=self.wall_ns(t0),
+            t0_ns=clock.wall_ns_at(t0),
             rate_hz=self.opt.rate_hz,
             duration_s=self.plan.duration_s,
             settle_s=self.opt.settle_s,
@@ -330,7 +331,7 @@ class Flight(Fleet):
                 verb = "at" if event == "arrive" else "leaving"
                 text = f"{verb} formation {f + 1} of {len(spans)}: {span.name}"
                 self.rec.event(
-                    self.wall_ns(t0 + t_s),
+                    clock.wall_ns_at(t0 + t_s),
                     "formation",
                     None,
                     text,

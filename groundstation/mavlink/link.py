@@ -300,7 +300,7 @@ class LinkLoop:
     Exceptions in callbacks stop the loop and are re-raised by ``check()``.
     """
 
-    def __init__(self, links: list[Link], on_frames: Callable[[Link, list, int], None], realtime: bool = False):
+    def __init__(self, links: list[Link], on_frames: Callable[[Link, list, int], object], realtime: bool = False):
         self.links = list(links)
         self.realtime = realtime
         self.realtime_error: str | None = None

@@ -151,6 +151,7 @@ class MavsdkTransport(PymavlinkTransport):
         self._config = config
         self._plugins: dict[VehicleState, tuple] = {}  # vehicle -> (system, telemetry, action, offboard)
         self._wrong_autopilot: str | None = None
+        self._by_sysid = {v.system_id: v for v in vehicles}  # where a frame MAVSDK sends goes
         result = self._mavsdk.add_any_connection("raw://")
         if result.name != "SUCCESS":
             self.close()
@@ -174,24 +175,18 @@ class MavsdkTransport(PymavlinkTransport):
         super().close()
 
     # --- the bytes (module docstring) ---------------------------------------------------------
-    def _on_frames(self, link: Link, frames: list, t_ns: int) -> None:
-        """Received frames that passed the receive path: recorded, handed to MAVSDK, and decoded
-        by us where MAVSDK's plugins do not (I/O thread)."""
-        now = time.monotonic()
-        self.stats.rx_frames += len(frames)
-        passed = []
-        for msg, raw in frames:
-            v = self._vehicle_of(link, msg)
-            if v is None:
-                continue
-            self.rec.mavlink(v.id, "rx", raw, t_ns)
-            v.last_rx = now
-            passed.append(raw)
-            if msg.get_msgId() not in _DECODED_BY_MAVSDK:
-                self._decode(link, v, msg, now, t_ns)
+    def _on_frames(self, link: Link, frames: list, t_ns: int) -> list[bytes]:
+        """Received frames that passed the receive path: recorded and decoded as with pymavlink
+        (``_decode`` leaves out what MAVSDK decodes), then handed to MAVSDK (I/O thread)."""
+        accepted = super()._on_frames(link, frames, t_ns)
         mavsdk = self._mavsdk
-        if passed and mavsdk is not None:
-            mavsdk.pass_received_raw_bytes(b"".join(passed))
+        if accepted and mavsdk is not None:
+            mavsdk.pass_received_raw_bytes(b"".join(accepted))
+        return accepted
+
+    def _decode(self, link: Link, v: VehicleState, msg: Any, now: float, t_ns: int) -> None:
+        if msg.get_msgId() not in _DECODED_BY_MAVSDK:
+            super()._decode(link, v, msg, now, t_ns)
 
     def _on_mavsdk_bytes(self, frame: bytes) -> None:
         """A frame MAVSDK sends (any thread): to its target vehicle, or to all, and recorded."""
@@ -203,9 +198,12 @@ class MavsdkTransport(PymavlinkTransport):
 
     def _route(self, frame: bytes, target: int | None) -> None:
         t_ns = clock.wall_ns()
-        for v in self.vehicles:
-            if target and v.system_id != target:
-                continue
+        if target:  # a setpoint or command: one vehicle, found by system id (no scan of the fleet)
+            v = self._by_sysid.get(target)
+            vehicles = [v] if v is not None else []
+        else:
+            vehicles = self.vehicles
+        for v in vehicles:
             if self._link_of[v.index].send_bytes(frame, v.system_id):
                 self.rec.mavlink(v.id, "tx", frame, t_ns)
 

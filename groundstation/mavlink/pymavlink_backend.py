@@ -122,15 +122,19 @@ class PymavlinkTransport(Transport):
             )
 
     # --- receiving (I/O thread) -------------------------------------------------------------------
-    def _on_frames(self, link: Link, frames: list, t_ns: int) -> None:
+    def _on_frames(self, link: Link, frames: list, t_ns: int) -> list[bytes]:
+        """Frames of the flight's vehicles recorded and decoded; returns their raw bytes."""
         now = time.monotonic()
         self.stats.rx_frames += len(frames)
+        accepted = []
         for msg, raw in frames:
             v = self._vehicle_of(link, msg)
             if v is not None:
                 self.rec.mavlink(v.id, "rx", raw, t_ns)
                 v.last_rx = now
+                accepted.append(raw)
                 self._decode(link, v, msg, now, t_ns)
+        return accepted
 
     def _vehicle_of(self, link: Link, msg: Any) -> VehicleState | None:
         """The flight's vehicle that sent ``msg`` on ``link``; None (counted: ``unknown_system``,

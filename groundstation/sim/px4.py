@@ -320,15 +320,15 @@ class Px4(Firmware):
         dll_act = int(v.param("NAV_DLL_ACT"))
         last_hb = v.last_gcs_heartbeat()
         lost = dll_act and v.armed and last_hb is not None and now - last_hb > v.param("COM_DL_LOSS_T")
-        delay = v.param("COM_FAIL_ACT_T")
-        if lost and self.failsafe not in ("datalink_hold", "datalink") and delay > 0.1:
+        hold_s = v.param("COM_FAIL_ACT_T")
+        hold_s = hold_s if hold_s > 0.1 else 0.0  # PX4: 0.1 s or less, no hold
+        if lost and self.failsafe not in ("datalink_hold", "datalink"):
             # a failsafe proper: Hold for COM_FAIL_ACT_T first (a pilot could take over), then the action
             self.failsafe, self.failsafe_since = "datalink_hold", now
-            v.statustext(ML.MAV_SEVERITY_CRITICAL, f"Failsafe activated: entering Hold for {delay:g} seconds")
-            self._enter(PX4_AUTO, PX4_AUTO_LOITER)
-        elif (lost and self.failsafe not in ("datalink_hold", "datalink")) or (
-            self.failsafe == "datalink_hold" and now - self.failsafe_since >= delay
-        ):
+            if hold_s:
+                v.statustext(ML.MAV_SEVERITY_CRITICAL, f"Failsafe activated: entering Hold for {hold_s:g} seconds")
+                self._enter(PX4_AUTO, PX4_AUTO_LOITER)
+        if self.failsafe == "datalink_hold" and now - self.failsafe_since >= hold_s:
             self.failsafe = "datalink"
             self._failsafe_action({1: 5, 2: 3, 3: 4}.get(dll_act, 4), "no connection to the ground station")
         self._geofence()
