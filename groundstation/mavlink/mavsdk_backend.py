@@ -158,11 +158,11 @@ class MavsdkTransport(PymavlinkTransport):
             raise FlightAborted(f"MAVSDK cannot open its raw connection: {result.name}")
         self._mavsdk.subscribe_raw_bytes_to_be_sent(self._on_mavsdk_bytes)
 
+    sends_heartbeats = False  # MAVSDK sends the GCS heartbeat itself (through ``_on_mavsdk_bytes``)
+
     def start(self) -> None:
-        """Look for the vehicles' systems every 0.2 s; record what the links refuse. MAVSDK sends
-        the GCS heartbeat itself (through ``_on_mavsdk_bytes``)."""
-        self.loop.every(1.0, self._record_rejects, name="rejects")
-        self.loop.at_exit(lambda: self._record_rejects(0.0))
+        """The pymavlink transport's jobs, and a look for the vehicles' systems every 0.2 s."""
+        super().start()
         self.loop.every(0.2, self._discover, name="discover")
 
     def close(self) -> None:

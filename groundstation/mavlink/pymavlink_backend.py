@@ -92,8 +92,12 @@ class PymavlinkTransport(Transport):
         self._batches: dict[int, tuple[float, int, list[_Frame]]] = {}  # group -> (deadline, generation, frames)
         self.loop = LinkLoop(list(self._links.values()), self._on_frames, realtime=options.realtime)
 
+    #: The GCS heartbeat at 1 Hz is ours to send (MAVSDK's transport: MAVSDK sends its own).
+    sends_heartbeats = True
+
     def start(self) -> None:
-        self.loop.every(1.0, self._send_heartbeats, name="heartbeat")
+        if self.sends_heartbeats:
+            self.loop.every(1.0, self._send_heartbeats, name="heartbeat")
         self.loop.every(1.0, self._record_rejects, name="rejects")
         self.loop.at_exit(lambda: self._record_rejects(0.0))  # what the last second refused
 
