@@ -15,8 +15,8 @@ mutually collision-free throughout: a group is planned against all planned vehic
 A vehicle whose largest group still fails is moved to the front of the order and the pass
 starts again (``MAX_RESTARTS``).
 
-``solve_sweeps`` (method ``sweep``, for crowds that meet at one point) skips the priority pass:
-it starts from the roundabout warm start and runs Gauss-Seidel sweeps, every vehicle against the
+``sweeps.solve_sweeps`` (method ``sweep``, for crowds that meet at one point) skips the priority
+pass: it starts from the roundabout warm start and sweeps the fleet, every vehicle against the
 current plans of all the others, until the effort stops falling.
 
 The result is collision-free in continuous time when every subproblem succeeds; the caller
@@ -51,8 +51,7 @@ from groundstation.planning.problem import (
 )
 from groundstation.planning.qp import exact_solver, solve_qp
 from groundstation.planning.rows import SegmentRows
-from groundstation.planning.scp import diagnose_limits, no_safe_plan, solve_scp
-from groundstation.planning.warmstart import roundabout_targets, track
+from groundstation.planning.scp import diagnose_limits, solve_scp
 
 #: A group's plan: the vehicles planned together (the one asked for first) and their result.
 GroupPlan: TypeAlias = tuple[list[int], SCPResult]
@@ -328,78 +327,3 @@ def gauss_seidel_sweep(
         qp_solves += res.qp_solves
         a[n], p[n], v[n] = res.accelerations_mps2[0], res.positions_m[0], res.velocities_mps[0]
     return qp_solves, failed
-
-
-#: ``solve_sweeps`` stops once the sweeps stand to lower the effort by less than this fraction
-#: (extrapolated from the last two sweeps) ...
-SWEEP_TOLERANCE = 0.05
-#: ... or after this many sweeps.
-MAX_SWEEPS = 8
-#: SCP iterations per vehicle and sweep: the next sweep goes on where this one stopped, so
-#: converging each subproblem is wasted work (64-swap: 11.1 s with up to 25, 10.2 s with 4 for
-#: the same effort, 163-168; 2 iterations need six sweeps).
-SWEEP_ITERATIONS = 4
-
-
-def _remaining_gain(gain: float, last_gain: float) -> float:
-    """The effort the sweeps still stand to gain, extrapolated from the last two sweeps' gains as
-    a geometric series (linear convergence with ratio ``r = gain / last_gain``:
-    ``gain r / (1 - r)``); the last gain itself where there is no ratio below 1 yet."""
-    if not np.isfinite(last_gain) or last_gain <= 0.0 or gain >= last_gain:
-        return gain
-    r = max(gain, 0.0) / last_gain
-    return max(gain, 0.0) * r / (1.0 - r)
-
-
-def solve_sweeps(
-    pb: PlanningProblem,
-    settings: SCPSettings = SCPSettings(),
-    progress: OnIteration | None = None,
-    optima: FleetTrajectories | None = None,
-    max_sweeps: int = MAX_SWEEPS,
-    tolerance: float = SWEEP_TOLERANCE,
-) -> SCPResult:
-    """Gauss-Seidel from the roundabout start: for crowds that meet at one point (swaps, shows),
-    where the priority pass fails because the first vehicles take the meeting point.
-
-    The start is ``warmstart.roundabout_targets`` tracked within the limits (everyone veers
-    right round the meeting point: a consistent flow, and on a symmetric swap already
-    collision-free), else the own optima. Each sweep re-plans every vehicle, longest move first,
-    against the current plans of all the others (``gauss_seidel_sweep``), which lowers its
-    effort and keeps it off every other; sweeps continue while the fleet still collides or the
-    effort still to be gained (``_remaining_gain``) is ``tolerance`` of the effort or more.
-    Raises InfeasibleError naming the worst conflict if the fleet still collides after
-    ``max_sweeps``."""
-    t0 = time.perf_counter()
-    optima = own_trajectories(pb, settings) if optima is None else optima
-    p, v, a = (x.copy() for x in optima)
-    target = roundabout_targets(pb, p, v, a)
-    a_w = track(FleetQP(pb), target, settings.solver) if target is not None else None
-    if a_w is not None:
-        p, v, a = (x.copy() for x in reintegrate(pb, a_w))
-    order = priority_order(pb)
-    sub_settings = _subproblem_settings(settings, SWEEP_ITERATIONS)
-    history: list[IterationEntry] = []
-    qp_solves = 2
-    it = make_iterate(pb, p, v, a)
-    last_gain = np.inf
-    for sweep in range(1, max_sweeps + 1):
-        before = it.effort
-        solves, failed = gauss_seidel_sweep(pb, order, a, p, v, sub_settings)
-        qp_solves += solves
-        it = make_iterate(pb, p, v, a)
-        entry = pass_entry(
-            sweep, it.effort, it.max_violation_m, time.perf_counter() - t0, stage="sweep", kept_old_plan=len(failed)
-        )
-        history.append(entry)
-        if progress is not None:
-            progress(entry)
-        gain = before - it.effort
-        if it.max_violation_m == 0.0 and _remaining_gain(gain, last_gain) < tolerance * it.effort:
-            break
-        last_gain = gain
-    if it.max_violation_m > 0.0:
-        raise no_safe_plan(pb, it, len(history))
-    return SCPResult(
-        it.a, it.p, it.v, history, converged=True, solve_time_s=time.perf_counter() - t0, qp_solves=qp_solves
-    )

@@ -90,8 +90,9 @@ def _run(
     ``workers``: processes the decoupled pass and the blocks may use (``parallel.Pair``)."""
     from dataclasses import replace
 
-    from groundstation.planning.decoupled import solve_decoupled, solve_sweeps
+    from groundstation.planning.decoupled import solve_decoupled
     from groundstation.planning.scp import solve_scp
+    from groundstation.planning.sweeps import solve_sweeps
 
     if method == "scp":
         return solve_scp(pb, replace(settings, coupling="joint"), progress=progress)
@@ -108,7 +109,7 @@ def _run(
 
         return solve_blocks(pb, settings, progress=progress, optima=optima, workers=workers)
     if method == "sweep":  # Gauss-Seidel from the roundabout start: crowds
-        return solve_sweeps(pb, settings, progress=progress, optima=optima)
+        return solve_sweeps(pb, settings, progress=progress, optima=optima, workers=workers)
     if method == "refine":  # the joint SCP started from the decoupled plan (collision-free)
         start = solve_decoupled(pb, settings, progress=progress, optima=optima, workers=workers)
         res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress, initial_a=start.accelerations_mps2)

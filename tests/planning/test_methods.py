@@ -157,7 +157,7 @@ def test_sweeps_plan_a_swap_safely_and_each_sweep_lowers_the_effort():
     """Gauss-Seidel from the roundabout start on a 12-vehicle antipodal swap (every straight path
     through the centre at once): safe in continuous time, effort falling sweep by sweep, and no
     worse than 10 % above the joint SCP's on the same swap."""
-    from groundstation.planning.decoupled import solve_sweeps
+    from groundstation.planning.sweeps import solve_sweeps
     from groundstation.scenarios import antipodal_swap
 
     m = antipodal_swap(12)
