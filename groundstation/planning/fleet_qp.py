@@ -42,7 +42,7 @@ from groundstation.planning.dynamics import (
 )
 from groundstation.planning.iterate import Iterate
 from groundstation.planning.problem import PlanningProblem
-from groundstation.planning.qp import QPProblem
+from groundstation.planning.qp import InteriorPointQP, QPProblem, interior_point_form
 from groundstation.planning.rows import SegmentRows, row_margins
 
 #: A sparse matrix as COO triplets ``(row, col, value)``.
@@ -70,6 +70,66 @@ def _static_structure(
     return coo.shape[0], P, static_coo, trust_idx
 
 
+@functools.lru_cache(maxsize=8)
+def _interior_point_structure(
+    num_vehicles: int, num_steps: int, step_s: float, with_jerk: bool
+) -> tuple[sp.csc_matrix, sp.csc_matrix, Triplets]:
+    """``_static_structure`` as ``InteriorPointQP`` takes it, built once per size: the upper
+    triangle of the effort Hessian, the dynamics rows (the equalities) and the acceleration and
+    jerk rows as COO triplets numbered from 0 (the static inequalities; the state bound rows are
+    variable bounds). Read-only: shared."""
+    L = Layout(num_vehicles, num_steps, step_s)
+    _, P, (sr, sc, sv), _ = _static_structure(num_vehicles, num_steps, step_s, with_jerk)
+    n_dyn = num_vehicles * num_steps * 3
+    dyn = sr < n_dyn
+    A_dyn = sp.csc_matrix((sv[dyn], (sr[dyn], sc[dyn])), shape=(n_dyn, L.n_state))
+    ineq = sr >= n_dyn + L.n_state
+    ineq_coo = (sr[ineq] - (n_dyn + L.n_state), sc[ineq].copy(), sv[ineq].copy())
+    P_upper = sp.triu(P, format="csc")
+    for arr in (P_upper.data, P_upper.indices, P_upper.indptr, A_dyn.data, A_dyn.indices, A_dyn.indptr, *ineq_coo):
+        arr.flags.writeable = False
+    return P_upper, A_dyn, ineq_coo
+
+
+def _select_rows_coo(r: IntArray, c: IntArray, v: FloatArray, rows: BoolArray) -> Triplets:
+    """The triplets of the rows ``rows`` (a mask over the rows), renumbered in order from 0."""
+    renumber = np.cumsum(rows) - 1
+    entry = rows[r]
+    return renumber[r[entry]], c[entry], v[entry]
+
+
+def _select_rows(r: IntArray, c: IntArray, v: FloatArray, rows: BoolArray, num_columns: int) -> sp.csc_matrix:
+    """``_select_rows_coo`` as a CSC matrix of ``num_columns`` columns."""
+    sr, sc, sv = _select_rows_coo(r, c, v, rows)
+    return sp.csc_matrix((sv, (sr, sc)), shape=(int(np.count_nonzero(rows)), num_columns))
+
+
+def _with_empty_columns(M: sp.csc_matrix, count: int, square: bool = False) -> sp.csc_matrix:
+    """``M`` (CSC) with ``count`` empty columns appended (the slacks' columns), and as many empty
+    rows if ``square`` (a Hessian: the slacks have no quadratic term). New arrays: ``M`` may be
+    a shared read-only one, and PIQP refuses read-only arrays (its setup fails)."""
+    indptr = np.concatenate([M.indptr, np.full(count, M.indptr[-1])])
+    rows = M.shape[0] + (count if square else 0)
+    return sp.csc_matrix((M.data.copy(), M.indices.copy(), indptr), shape=(rows, M.shape[1] + count))
+
+
+@dataclass
+class _Pieces:
+    """One iteration's QP before assembly: the soft segments and the slack the iterate needs
+    there, the separation rows (COO triplets, ``nrow`` rows, lower bounds ``rhs``), the static
+    rows' bounds with the trust region applied, which static rows are kept, the slack count."""
+
+    soft: BoolArray
+    need: FloatArray
+    separation: Triplets
+    nrow: int
+    rhs: FloatArray
+    l: FloatArray  # noqa: E741 (the formulation's l <= A x <= u)
+    u: FloatArray
+    keep: BoolArray | None
+    num_slacks: int
+
+
 class FleetQP:
     """Static QP pieces built once (dynamics, bounds, jerk) plus per-iteration separation rows.
 
@@ -87,6 +147,8 @@ class FleetQP:
         self.n_static, self.P, self._static_coo, self.trust_idx = _static_structure(
             pb.num_vehicles, pb.num_steps, pb.step_s, with_jerk
         )
+        self._sizes = (pb.num_vehicles, pb.num_steps, pb.step_s, with_jerk)
+        self._interior_point: tuple[sp.csc_matrix, sp.csc_matrix, FloatArray, Triplets, BoolArray] | None = None
         self.n_dyn = pb.num_vehicles * pb.num_steps * 3
         vmax = np.where(
             velocity_limit_can_bind(pb.num_steps, pb.step_s, pb.acceleration_max_mps2, pb.velocity_max_mps),
@@ -155,6 +217,23 @@ class FleetQP:
             rhs,
         )
 
+    def _pieces(self, rows: SegmentRows, it: Iterate, rho_m: float, acceleration_rows: BoolArray | None) -> _Pieces:
+        """What both forms of this iteration's QP are made of (``build``, ``build_interior_point``)."""
+        need = self.slack_guess(rows, it)
+        soft = need > 1e-9
+        M = int(soft.sum())
+        slot = np.full(len(rows), -1)
+        slot[soft] = np.arange(M)
+        separation, nrow, rhs = self._rows_matrix(rows, slot)
+        l = self.static_l.copy()  # noqa: E741 (the formulation's l <= A x <= u)
+        u = self.static_u.copy()
+        pref = it.p.ravel()
+        off = self.n_dyn
+        ti = self.trust_idx
+        l[off + ti] = np.maximum(self.lower[ti], np.minimum(pref[ti] - rho_m, self.upper[ti]))
+        u[off + ti] = np.minimum(self.upper[ti], np.maximum(pref[ti] + rho_m, self.lower[ti]))
+        return _Pieces(soft, need[soft], separation, nrow, rhs, l, u, self.static_row_mask(acceleration_rows), M)
+
     def build(
         self, rows: SegmentRows, it: Iterate, rho_m: float, weight: float, acceleration_rows: BoolArray | None = None
     ) -> tuple[QPProblem, BoolArray, FloatArray]:
@@ -167,45 +246,88 @@ class FleetQP:
         the slack the iterate needs.
         """
         L = self.layout
-        need = self.slack_guess(rows, it)
-        soft = need > 1e-9
-        S = int(soft.sum())
-        M = S
-        slot = np.full(len(rows), -1)
-        slot[soft] = np.arange(S)
-        (br, bc, bv), nrow, rhs = self._rows_matrix(rows, slot)
+        pc = self._pieces(rows, it, rho_m, acceleration_rows)
+        (br, bc, bv), M = pc.separation, pc.num_slacks
         sr, sc, sv = self._static_coo
-        l = self.static_l.copy()  # noqa: E741 (the formulation's l <= A x <= u)
-        u = self.static_u.copy()
-        pref = it.p.ravel()
-        off = self.n_dyn
-        ti = self.trust_idx
-        l[off + ti] = np.maximum(self.lower[ti], np.minimum(pref[ti] - rho_m, self.upper[ti]))
-        u[off + ti] = np.minimum(self.upper[ti], np.maximum(pref[ti] + rho_m, self.lower[ti]))
-        keep = self.static_row_mask(acceleration_rows)
-        n_static = self.n_static
-        if keep is not None:
-            renumber = np.cumsum(keep) - 1
-            entry = keep[sr]
+        l, u, n_static = pc.l, pc.u, self.n_static  # noqa: E741
+        if pc.keep is not None:
+            renumber = np.cumsum(pc.keep) - 1
+            entry = pc.keep[sr]
             sr, sc, sv = renumber[sr[entry]], sc[entry], sv[entry]
-            l, u, n_static = l[keep], u[keep], int(keep.sum())  # noqa: E741
-        slack_rows = n_static + nrow + np.arange(M)
+            l, u, n_static = l[pc.keep], u[pc.keep], int(pc.keep.sum())  # noqa: E741
+        slack_rows = n_static + pc.nrow + np.arange(M)
         A = sp.csc_matrix(
             (
                 np.concatenate([sv, bv, np.ones(M)]),
                 (np.concatenate([sr, n_static + br, slack_rows]), np.concatenate([sc, bc, L.n_state + np.arange(M)])),
             ),
-            shape=(n_static + nrow + M, L.n_state + M),
+            shape=(n_static + pc.nrow + M, L.n_state + M),
         )
-        l = np.concatenate([l, rhs, np.zeros(M)])  # noqa: E741
-        u = np.concatenate([u, np.full(rhs.size, np.inf), np.full(M, np.inf)])
+        l = np.concatenate([l, pc.rhs, np.zeros(M)])  # noqa: E741
+        u = np.concatenate([u, np.full(pc.rhs.size, np.inf), np.full(M, np.inf)])
         q = np.concatenate([np.zeros(L.n_state), np.full(M, weight)])
         # slacks: no quadratic term (empty columns appended to P)
-        P = sp.csc_matrix(
-            (self.P.data, self.P.indices, np.concatenate([self.P.indptr, np.full(M, self.P.indptr[-1])])),
-            shape=(L.n_state + M, L.n_state + M),
+        return QPProblem(_with_empty_columns(self.P, M, square=True), q, A, l, u), pc.soft, pc.need
+
+    def build_interior_point(
+        self, rows: SegmentRows, it: Iterate, rho_m: float, weight: float, acceleration_rows: BoolArray | None = None
+    ) -> tuple[InteriorPointQP, BoolArray, FloatArray]:
+        """``build``'s QP as PIQP takes it (``qp.InteriorPointQP``), made from the static pieces'
+        known kinds: the dynamics rows are the equalities, the state bound rows (trust region
+        applied) and the slacks' ``s >= 0`` the variable bounds, the acceleration, jerk and
+        separation rows the inequalities, in that order. It is the QP ``qp.interior_point_form``
+        derives from ``build``'s, row for row, without splitting the sparse rows again for every
+        QP (docs/performance.md, "Second pass")."""
+        L = self.layout
+        pc = self._pieces(rows, it, rho_m, acceleration_rows)
+        (br, bc, bv), M = pc.separation, pc.num_slacks
+        P_upper, A_eq, b_eq, (ir, ic, iv), inequality = self._interior_point_static()
+        first = self.n_dyn + L.n_state  # the first static inequality row among the static rows
+        il, iu = pc.l[first:][inequality], pc.u[first:][inequality]
+        if pc.keep is not None:
+            if not pc.keep[first:][~inequality].all():  # an equality left out: split the rows form
+                rows_form, _, _ = self.build(rows, it, rho_m, weight, acceleration_rows)
+                return interior_point_form(rows_form), pc.soft, pc.need
+            kept = pc.keep[first:][inequality]
+            ir, ic, iv = _select_rows_coo(ir, ic, iv, kept)
+            il, iu = il[kept], iu[kept]
+        n_ineq = il.size
+        G = sp.csc_matrix(
+            (np.concatenate([iv, bv]), (np.concatenate([ir, n_ineq + br]), np.concatenate([ic, bc]))),
+            shape=(n_ineq + pc.nrow, L.n_state + M),
         )
-        return QPProblem(P, q, A, l, u), soft, need[soft]
+        state = slice(self.n_dyn, first)
+        qp = InteriorPointQP(
+            _with_empty_columns(P_upper, M, square=True),
+            np.concatenate([np.zeros(L.n_state), np.full(M, weight)]),
+            _with_empty_columns(A_eq, M),
+            b_eq.copy(),
+            G,
+            np.concatenate([il, pc.rhs]),
+            np.concatenate([iu, np.full(pc.rhs.size, np.inf)]),
+            np.concatenate([pc.l[state], np.zeros(M)]),
+            np.concatenate([pc.u[state], np.full(M, np.inf)]),
+        )
+        return qp, pc.soft, pc.need
+
+    def _interior_point_static(self) -> tuple[sp.csc_matrix, sp.csc_matrix, FloatArray, Triplets, BoolArray]:
+        """The static pieces of ``build_interior_point``, made at its first call: P's upper
+        triangle, the equalities (the dynamics rows, then the static inequality rows whose bounds
+        are equal: a zero acceleration bound) and their right-hand side, the other static
+        inequality rows as triplets numbered from 0, and which of the static inequality rows
+        those are."""
+        if self._interior_point is None:
+            L = self.layout
+            P_upper, A_dyn, (ir, ic, iv) = _interior_point_structure(*self._sizes)
+            first = self.n_dyn + L.n_state
+            il, iu = self.static_l[first:], self.static_u[first:]
+            equal = il == iu
+            A_eq = A_dyn
+            if equal.any():
+                A_eq = sp.vstack([A_dyn, _select_rows(ir, ic, iv, equal, L.n_state)], format="csc")
+            b_eq = np.concatenate([np.zeros(self.n_dyn), il[equal]])
+            self._interior_point = (P_upper, A_eq, b_eq, _select_rows_coo(ir, ic, iv, ~equal), ~equal)
+        return self._interior_point
 
     def slack_guess(self, rows: SegmentRows, it: Iterate) -> FloatArray:
         """Slack needed by the iterate itself: ``max_m (rhs - g . b_m)^+`` per segment."""

@@ -39,6 +39,25 @@ class QPProblem:
 
 
 @dataclass
+class InteriorPointQP:
+    """The same QP as PIQP takes it: ``min 1/2 x^T P x + q^T x`` subject to ``A_eq x = b_eq``,
+    ``h_l <= G x <= h_u`` and ``x_l <= x <= x_u``, with ``P_upper`` the upper triangle of ``P``
+    (all CSC). ``interior_point_form`` derives it from a ``QPProblem``; a builder that knows which
+    rows are which (``fleet_qp.FleetQP.build``) makes it directly, without splitting the rows
+    again for every QP."""
+
+    P_upper: sp.csc_matrix
+    q: FloatArray
+    A_eq: sp.csc_matrix
+    b_eq: FloatArray
+    G: sp.csc_matrix
+    h_l: FloatArray
+    h_u: FloatArray
+    x_l: FloatArray
+    x_u: FloatArray
+
+
+@dataclass
 class QPResult:
     x: FloatArray | None
     y: FloatArray | None  # duals of the rows of A (OSQP sign convention), None if unknown
@@ -84,7 +103,7 @@ def available_solvers() -> list[str]:
 
 
 def solve_qp(
-    problem: QPProblem,
+    problem: QPProblem | InteriorPointQP,
     solver: str = "osqp",
     x0: FloatArray | None = None,
     y0: FloatArray | None = None,
@@ -95,7 +114,11 @@ def solve_qp(
 ) -> QPResult:
     """Solve ``problem`` with ``solver``; ``x0``/``y0``/``rho`` warm-start it when the solver can
     (OSQP). ``piqp`` and ``clarabel`` (interior point) are called directly and solve to at least
-    1e-6 whatever ``eps`` asks."""
+    1e-6 whatever ``eps`` asks. An ``InteriorPointQP`` is for ``piqp`` only."""
+    if isinstance(problem, InteriorPointQP):
+        if solver != "piqp":
+            raise ValueError(f"an InteriorPointQP is solved by piqp, not {solver!r}")
+        return _solve_piqp(problem, min(eps, 1e-6))
     if solver == "osqp":
         return _solve_osqp(problem, x0, y0, rho, eps, polish, max_iter)
     if solver == "piqp":
@@ -227,44 +250,34 @@ def _variable_bounds(
     return x_l, x_u
 
 
-def _bounds_equalities_inequalities(
-    pb: QPProblem,
-) -> tuple[sp.csr_matrix, FloatArray, sp.csr_matrix, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """``l <= A x <= u`` as PIQP takes it: ``A_eq x = b``, ``h_l <= G x <= h_u``,
-    ``x_l <= x <= x_u`` (rows with one entry become variable bounds)."""
+def interior_point_form(pb: QPProblem) -> InteriorPointQP:
+    """``l <= A x <= u`` as PIQP takes it: rows with one entry become variable bounds, rows with
+    ``l == u`` equalities, the rest two-sided inequalities, each in their order."""
     A = sp.csr_matrix(pb.A)
     nnz = np.diff(A.indptr)
     x_l, x_u = _variable_bounds(A, pb.l, pb.u, nnz == 1)
     rest = nnz > 1
     eq = rest & (pb.l == pb.u)
     ineq = rest & ~eq
-    return A[eq], pb.l[eq], A[ineq], pb.l[ineq], pb.u[ineq], x_l, x_u
+    P_upper = sp.triu(pb.P, format="csc")
+    q = np.asarray(pb.q, float)
+    return InteriorPointQP(P_upper, q, A[eq].tocsc(), pb.l[eq], A[ineq].tocsc(), pb.l[ineq], pb.u[ineq], x_l, x_u)
 
 
-def _solve_piqp(pb: QPProblem, eps: float = 1e-6) -> QPResult:
+def _solve_piqp(problem: QPProblem | InteriorPointQP, eps: float = 1e-6) -> QPResult:
     """PIQP (proximal interior point, Schwan et al. 2023): variable bounds and two-sided rows
     natively, about 20 iterations to ``eps`` whatever the conditioning (an interior-point method gains
     nothing from a warm start, so none is taken and no duals are returned)."""
     import piqp
 
     t0 = time.perf_counter()
-    A_eq, b_eq, G, h_l, h_u, x_l, x_u = _bounds_equalities_inequalities(pb)
+    pb = problem if isinstance(problem, InteriorPointQP) else interior_point_form(problem)
     solver = piqp.SparseSolver()
     solver.settings.verbose = False
     solver.settings.eps_abs = eps
     solver.settings.eps_rel = 0.1 * eps
     try:
-        solver.setup(
-            sp.triu(pb.P, format="csc"),
-            np.asarray(pb.q, float),
-            A=A_eq.tocsc(),
-            b=b_eq,
-            G=G.tocsc(),
-            h_l=h_l,
-            h_u=h_u,
-            x_l=x_l,
-            x_u=x_u,
-        )
+        solver.setup(pb.P_upper, pb.q, A=pb.A_eq, b=pb.b_eq, G=pb.G, h_l=pb.h_l, h_u=pb.h_u, x_l=pb.x_l, x_u=pb.x_u)
         status = str(solver.solve())
     except Exception:  # noqa: BLE001 - a solver failure is a failed QP, not a crash
         return QPResult(None, None, "failed", 0, time.perf_counter() - t0)

@@ -41,7 +41,7 @@ from groundstation.planning.dynamics import Layout
 from groundstation.planning.fleet_qp import FleetQP, WarmDuals
 from groundstation.planning.iterate import Iterate, make_iterate, pair_segments, reintegrate
 from groundstation.planning.problem import IterationEntry, OnIteration, PlanningProblem, SCPResult, SCPSettings
-from groundstation.planning.qp import QPResult, exact_solver, solve_qp
+from groundstation.planning.qp import InteriorPointQP, QPProblem, QPResult, exact_solver, solve_qp
 from groundstation.planning.rows import (
     SegmentRows,
     missing_rows,
@@ -280,11 +280,15 @@ def solve_scp(
         while True:
             split = settings.coupling == "split" or (settings.coupling == "hybrid" and it.max_violation_m > 0.0)
             qrows = split_pair_rows(rows, it, pb.step_s) if split else rows
-            qp, soft, need = fq.build(qrows, it, rho, weight, acc_rows)
+            step_qp: QPProblem | InteriorPointQP
+            if solver == "piqp":  # PIQP's form made directly (fleet_qp.FleetQP.build_interior_point)
+                step_qp, soft, need = fq.build_interior_point(qrows, it, rho, weight, acc_rows)
+            else:
+                step_qp, soft, need = fq.build(qrows, it, rho, weight, acc_rows)
             n_state = L.n_state
             x0 = np.concatenate([x_warm[:n_state], need])
             y0: FloatArray | None = duals.for_rows(qrows, soft) if duals is not None else None
-            res = solve_qp(qp, solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
+            res = solve_qp(step_qp, solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
             qp_solves += 1
             if not res.ok:
                 break
