@@ -318,12 +318,22 @@ def gauss_seidel_sweep(
     qp_solves, failed = 0, []
     for vehicle in order:
         n = int(vehicle)
-        others = [j for j in range(pb.num_vehicles) if j != n]
-        try:
-            res = solve_scp(_subproblem(pb, [n], others, a, p, v), sub_settings, initial_a=a[n : n + 1])
-        except InfeasibleError:
+        res = replan_vehicle(pb, n, a, p, v, sub_settings)
+        if res is None:
             failed.append(n)
             continue
         qp_solves += res.qp_solves
         a[n], p[n], v[n] = res.accelerations_mps2[0], res.positions_m[0], res.velocities_mps[0]
     return qp_solves, failed
+
+
+def replan_vehicle(
+    pb: PlanningProblem, n: int, a: FloatArray, p: FloatArray, v: FloatArray, sub_settings: SCPSettings
+) -> SCPResult | None:
+    """Vehicle ``n`` re-planned from its current plan against everyone else's current plans (a
+    sweep's step); None if the SCP finds no safe plan."""
+    others = [j for j in range(pb.num_vehicles) if j != n]
+    try:
+        return solve_scp(_subproblem(pb, [n], others, a, p, v), sub_settings, initial_a=a[n : n + 1])
+    except InfeasibleError:
+        return None

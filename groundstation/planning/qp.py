@@ -12,6 +12,11 @@ qpsolvers' route writes infinite bounds as +-1e20, which an interior-point metho
 with). Any other name (``cvxopt``, ``qpsolvers:osqp``, ``qpsolvers:piqp``, ...) goes through
 qpsolvers' ``Problem``/``solve_problem`` after splitting the rows into equalities, variable
 bounds and one-sided inequalities.
+
+PIQP takes the QP as equalities, two-sided inequalities and variable bounds
+(``InteriorPointQP``): derived from ``l <= A x <= u`` by ``interior_point_form``, or made
+directly by a builder that knows its rows (``fleet_qp.FleetQP.build_interior_point``, the SCP
+loop's QPs), which saves splitting the sparse rows again for every QP.
 """
 
 from __future__ import annotations

@@ -5,9 +5,9 @@ Where a crowd meets at one point (antipodal swaps, a show's formation changes) t
 of ``decoupled.py`` fails: the first vehicles planned take the meeting point. ``solve_sweeps``
 starts instead from the roundabout warm start (``warmstart.py``: everyone veers right round the
 meeting point, within the limits) and sweeps the fleet: every vehicle, longest move first, is
-re-planned against the current plans of all the others (the one-vehicle SCP of
-``decoupled._subproblem``, at most ``SWEEP_ITERATIONS`` iterations), which lowers its effort and
-keeps it off everyone.
+re-planned against the current plans of all the others (``decoupled.replan_vehicle``: the
+one-vehicle SCP, at most ``SWEEP_ITERATIONS`` iterations), which lowers its effort and keeps it
+off everyone.
 
 Two at a time: a sweep takes the vehicles in twos, the next in the order with the one of the
 rest whose current plan stays farthest from its own (``sweep_partner``). Both are re-planned
@@ -33,13 +33,12 @@ from collections.abc import Iterable
 import numpy as np
 
 from groundstation.arrays import FloatArray
-from groundstation.errors import InfeasibleError
 from groundstation.planning.decoupled import (
-    _subproblem,
     _subproblem_settings,
     cross_collisions,
     own_trajectories,
     priority_order,
+    replan_vehicle,
 )
 from groundstation.planning.fleet_qp import FleetQP
 from groundstation.planning.iterate import make_iterate, reintegrate
@@ -53,7 +52,7 @@ from groundstation.planning.problem import (
     SCPSettings,
     pass_entry,
 )
-from groundstation.planning.scp import no_safe_plan, solve_scp
+from groundstation.planning.scp import no_safe_plan
 from groundstation.planning.warmstart import roundabout_targets, track
 
 #: ``solve_sweeps`` stops once the sweeps stand to lower the effort by less than this fraction
@@ -87,18 +86,6 @@ def sweep_partner(pb: PlanningProblem, p: FloatArray, n: int, candidates: list[i
     return candidates[int(np.argmax(closest_m))]
 
 
-def _replan(
-    pb: PlanningProblem, n: int, a: FloatArray, p: FloatArray, v: FloatArray, sub_settings: SCPSettings
-) -> SCPResult | None:
-    """Vehicle ``n`` re-planned from its current plan against everyone else's; None if the SCP
-    finds no safe plan."""
-    others = [j for j in range(pb.num_vehicles) if j != n]
-    try:
-        return solve_scp(_subproblem(pb, [n], others, a, p, v), sub_settings, initial_a=a[n : n + 1])
-    except InfeasibleError:
-        return None
-
-
 def _plan_of(res: SCPResult) -> FleetTrajectories:
     return res.positions_m, res.velocities_mps, res.accelerations_mps2
 
@@ -129,14 +116,14 @@ def paired_sweep(
         n = queue.pop(0)
         m = sweep_partner(pb, p, n, queue)
         if m is None:
-            apply(n, _replan(pb, n, a, p, v, sub_settings))
+            apply(n, replan_vehicle(pb, n, a, p, v, sub_settings))
             continue
         queue.remove(m)
-        res_n, res_m = pair.run(_replan, (pb, n, a, p, v, sub_settings), (pb, m, a, p, v, sub_settings))
+        res_n, res_m = pair.run(replan_vehicle, (pb, n, a, p, v, sub_settings), (pb, m, a, p, v, sub_settings))
         apply(n, res_n)  # res_m was planned against n's old plan: check it against the new one
         if res_n is not None and res_m is not None and cross_collisions(pb, _plan_of(res_n), _plan_of(res_m)).size:
             qp_solves += res_m.qp_solves
-            res_m = _replan(pb, m, a, p, v, sub_settings)
+            res_m = replan_vehicle(pb, m, a, p, v, sub_settings)
         apply(m, res_m)
     return qp_solves, failed
 

@@ -8,13 +8,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from groundstation.planning.decoupled import _subproblem_settings, cross_collisions
+from groundstation.planning.decoupled import _subproblem_settings, cross_collisions, replan_vehicle
 from groundstation.planning.iterate import make_iterate, reintegrate
 from groundstation.planning.parallel import Pair
 from groundstation.planning.planner import problem_from_mission
 from groundstation.planning.problem import SCPSettings
 from groundstation.planning.scp import solve_scp
-from groundstation.planning.sweeps import _plan_of, _replan, paired_sweep, solve_sweeps, sweep_partner
+from groundstation.planning.sweeps import _plan_of, paired_sweep, solve_sweeps, sweep_partner
 from groundstation.scenarios import antipodal_swap
 
 
@@ -28,7 +28,7 @@ def test_a_pair_whose_new_plans_meet_is_replanned_in_turn_and_ends_collision_fre
     p, v, a = (x.copy() for x in reintegrate(pb, wide.accelerations_mps2))
     start = make_iterate(pb, p, v, a)
     settings = _subproblem_settings(SCPSettings(), 4)
-    first, second = _replan(pb, 0, a, p, v, settings), _replan(pb, 1, a, p, v, settings)
+    first, second = replan_vehicle(pb, 0, a, p, v, settings), replan_vehicle(pb, 1, a, p, v, settings)
     assert first is not None and second is not None
     assert cross_collisions(pb, _plan_of(first), _plan_of(second)).size == 1  # the case needs the check
     solves, kept_old = paired_sweep(pb, [0, 1], a, p, v, settings, Pair(1))
