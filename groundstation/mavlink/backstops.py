@@ -178,13 +178,19 @@ class Backstops:
         step: Callable[[VehicleState], None],
         timeout_s: float,
         retry_s: float = 0.5,
+        answered: Callable[[], int] | None = None,
     ) -> list[VehicleState]:
         """Call ``step(v)`` for every vehicle still ``pending()`` every ``retry_s`` until none is
-        (or ``timeout_s``); returns those still pending."""
+        (or ``timeout_s``); returns those still pending. ``answered``: how many answers have come
+        so far; while it rises the wait goes on, ``timeout_s`` counting from the last new answer
+        (a lossy link that answers slowly is not a vehicle that does not answer)."""
         deadline = time.monotonic() + timeout_s
         last = -math.inf
+        count = answered() if answered is not None else 0
         while True:
             left = pending()
+            if answered is not None and answered() > count:
+                count, deadline = answered(), time.monotonic() + timeout_s
             if not left or time.monotonic() > deadline:
                 return left
             if time.monotonic() - last >= retry_s:
@@ -196,7 +202,8 @@ class Backstops:
     def read(
         self, names: Mapping[VehicleState, Sequence[str]], timeout_s: float = 5.0
     ) -> dict[VehicleState, dict[str, float]]:
-        """PARAM_REQUEST_READ each name until its PARAM_VALUE arrives; unknown names are left out."""
+        """PARAM_REQUEST_READ each name until its PARAM_VALUE arrives (given up ``timeout_s`` after
+        the last new one); unknown names are left out."""
         since = time.monotonic()
 
         def missing(v: VehicleState) -> list[str]:
@@ -206,7 +213,10 @@ class Backstops:
             for n in missing(v):
                 self._send(v, _encoder("param_request_read", v.system_id, v.component_id, n.encode(), -1))
 
-        self._until(lambda: [v for v in names if missing(v)], ask, timeout_s)
+        def arrived() -> int:
+            return sum(len(names[v]) - len(missing(v)) for v in names)
+
+        self._until(lambda: [v for v in names if missing(v)], ask, timeout_s, answered=arrived)
         out = {}
         for v in names:
             miss = set(missing(v))
@@ -232,7 +242,10 @@ class Backstops:
                     _encoder("param_set", v.system_id, v.component_id, n.encode(), x, ptype),
                 )
 
-        self._until(lambda: [v for v in wanted if wrong(v)], put, timeout_s)
+        def taken() -> int:
+            return sum(len(wanted[v]) - len(wrong(v)) for v in wanted)
+
+        self._until(lambda: [v for v in wanted if wrong(v)], put, timeout_s, answered=taken)
         return {v: wrong(v) for v in wanted if wrong(v)}
 
     def upload_fence(self, fences: dict[VehicleState, list[Item]], timeout_s: float = 15.0) -> dict[VehicleState, str]:

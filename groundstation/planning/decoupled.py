@@ -12,8 +12,12 @@ subproblem finds no safe plan, the planned vehicle it comes closest to joins it 
 re-planned *jointly* against everyone else (a small joint SCP that shares the avoidance); if that
 fails too, the next conflicting vehicle joins, up to ``MAX_GROUP`` vehicles. The planned set stays
 mutually collision-free throughout: a group is planned against all planned vehicles outside it.
-A vehicle whose largest group still fails is moved to the front of the order and the pass
-starts again (``MAX_RESTARTS``).
+A vehicle whose largest group still fails is planned next, on its own optimum, ahead of the
+planned vehicles its own optimum conflicts with, which are planned again after it; the other
+planned vehicles keep their plans (a subset of a collision-free set is collision-free, and the
+vehicle's own optimum keeps clear of them), at most ``MAX_RESTARTS`` times. (Until issue 17 the
+whole pass started again from the beginning, the vehicle first: on a 200-vehicle transition
+that doubled the pass.)
 
 ``sweeps.solve_sweeps`` (method ``sweep``, for crowds that meet at one point) skips the priority
 pass: it starts from the roundabout warm start and sweeps the fleet, every vehicle against the
@@ -93,8 +97,8 @@ def priority_order(pb: PlanningProblem) -> IntArray:
 
 #: Largest group re-planned jointly when a vehicle alone finds no safe plan.
 MAX_GROUP = 6
-#: When even that fails, the vehicle is moved to the front of the order and the pass starts
-#: again, at most this many times.
+#: When even that fails, the vehicle is planned next, ahead of the planned vehicles its own
+#: optimum conflicts with (module docstring), at most this many times.
 MAX_RESTARTS = 2
 #: SCP iterations per subproblem: a stuck subproblem stagnates within a dozen iterations (it
 #: keeps the same small violation), so more only delay the repair.
@@ -286,12 +290,18 @@ def solve_decoupled(
             if isinstance(outcome, InfeasibleError):
                 if restarts >= max_restarts:
                     raise outcome
-                # even its largest group found no way through: plan it first and start again
+                # even its largest group found no way through: plan it first, and again after it
+                # the planned vehicles its own optimum conflicts with; the others keep their plans
                 restarts += 1
-                queue = [n] + [k for k in queue if k != n]
-                p, v, a = (x.copy() for x in optima)
-                planned, position = [], 0
-                off_optimum[:] = False
+                optimum_n = (optima[0][n : n + 1], optima[1][n : n + 1], optima[2][n : n + 1])
+                planned_plans = (p[planned], v[planned], a[planned])
+                unplanned = [planned[i] for i in cross_collisions(pb, optimum_n, planned_plans)]
+                kept = [k for k in planned if k not in unplanned]
+                for k in unplanned:
+                    p[k], v[k], a[k] = optima[0][k], optima[1][k], optima[2][k]
+                off_optimum[unplanned] = False
+                queue = kept + [n] + unplanned + queue[position + 1 :]
+                planned, position = kept, len(kept)
                 continue
             for group, res in _standing(pb, outcome, outcome_m):
                 qp_solves += res.qp_solves

@@ -75,6 +75,20 @@ def test_decoupled_repairs_a_vehicle_boxed_in_by_higher_priorities():
     assert plan.stats["method"] == "decoupled" and verify_plan(plan).ok
 
 
+def test_a_vehicle_that_finds_no_way_goes_next_and_the_pass_still_ends_collision_free():
+    """transition_mission(8, 1) without group repair: the boxed-in vehicle is planned next, on its
+    own optimum, and the planned vehicles that optimum conflicts with after it; the pass ends
+    collision-free in continuous time after that one restart."""
+    from groundstation.planning.iterate import make_iterate
+
+    pb = problem_from_mission(transition_mission(8, 1))
+    stages = []
+    res = solve_decoupled(pb, max_group=1, max_restarts=1, progress=stages.append)
+    assert stages[-1]["restarts"] == 1 and stages[-1]["repairs"] == 0
+    it = make_iterate(pb, res.positions_m, res.velocities_mps, res.accelerations_mps2)
+    assert it.max_violation_m == 0.0
+
+
 def test_auto_sends_a_crowd_to_the_sweeps_and_a_scattered_fleet_to_refine_or_blocks():
     """A 32-swap (every path through the centre) counts as a crowd, a 50-vehicle random transition
     at 1/m^3 (a few 3-vehicle meetings) does not; the chain follows (docs/planner.md, Methods)."""
