@@ -189,8 +189,9 @@ class Backstops:
         count = answered() if answered is not None else 0
         while True:
             left = pending()
-            if answered is not None and answered() > count:
-                count, deadline = answered(), time.monotonic() + timeout_s
+            now_count = answered() if answered is not None else count
+            if now_count > count:
+                count, deadline = now_count, time.monotonic() + timeout_s
             if not left or time.monotonic() > deadline:
                 return left
             if time.monotonic() - last >= retry_s:

@@ -251,9 +251,7 @@ class FleetQP:
         sr, sc, sv = self._static_coo
         l, u, n_static = pc.l, pc.u, self.n_static  # noqa: E741
         if pc.keep is not None:
-            renumber = np.cumsum(pc.keep) - 1
-            entry = pc.keep[sr]
-            sr, sc, sv = renumber[sr[entry]], sc[entry], sv[entry]
+            sr, sc, sv = _select_rows_coo(sr, sc, sv, pc.keep)
             l, u, n_static = l[pc.keep], u[pc.keep], int(pc.keep.sum())  # noqa: E741
         slack_rows = n_static + pc.nrow + np.arange(M)
         A = sp.csc_matrix(

@@ -48,7 +48,7 @@ class InteriorPointQP:
     """The same QP as PIQP takes it: ``min 1/2 x^T P x + q^T x`` subject to ``A_eq x = b_eq``,
     ``h_l <= G x <= h_u`` and ``x_l <= x <= x_u``, with ``P_upper`` the upper triangle of ``P``
     (all CSC). ``interior_point_form`` derives it from a ``QPProblem``; a builder that knows which
-    rows are which (``fleet_qp.FleetQP.build``) makes it directly, without splitting the rows
+    rows are which (``fleet_qp.FleetQP.build_interior_point``) makes it directly, without splitting the rows
     again for every QP."""
 
     P_upper: sp.csc_matrix

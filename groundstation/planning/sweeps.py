@@ -34,6 +34,7 @@ import numpy as np
 
 from groundstation.arrays import FloatArray
 from groundstation.planning.decoupled import (
+    _plan_of,
     _subproblem_settings,
     cross_collisions,
     own_trajectories,
@@ -84,10 +85,6 @@ def sweep_partner(pb: PlanningProblem, p: FloatArray, n: int, candidates: list[i
         return None
     closest_m = np.linalg.norm((p[candidates] - p[n]) * pb.scale, axis=2).min(axis=1)
     return candidates[int(np.argmax(closest_m))]
-
-
-def _plan_of(res: SCPResult) -> FleetTrajectories:
-    return res.positions_m, res.velocities_mps, res.accelerations_mps2
 
 
 def paired_sweep(

@@ -8,13 +8,13 @@ from dataclasses import replace
 
 import numpy as np
 
-from groundstation.planning.decoupled import _subproblem_settings, cross_collisions, replan_vehicle
+from groundstation.planning.decoupled import _plan_of, _subproblem_settings, cross_collisions, replan_vehicle
 from groundstation.planning.iterate import make_iterate, reintegrate
 from groundstation.planning.parallel import Pair
 from groundstation.planning.planner import problem_from_mission
 from groundstation.planning.problem import SCPSettings
 from groundstation.planning.scp import solve_scp
-from groundstation.planning.sweeps import _plan_of, paired_sweep, solve_sweeps, sweep_partner
+from groundstation.planning.sweeps import paired_sweep, solve_sweeps, sweep_partner
 from groundstation.scenarios import antipodal_swap
 
 
