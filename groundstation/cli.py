@@ -66,7 +66,9 @@ def main() -> None:
 @click.option(
     "--method",
     default="auto",
-    type=click.Choice(["auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks", "sweep"]),
+    type=click.Choice(
+        ["auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks", "sweep", "sweep-scp"]
+    ),
     show_default=True,
     help="Planning method (docs/planner.md); auto picks by fleet size.",
 )

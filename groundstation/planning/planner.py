@@ -62,7 +62,7 @@ def problem_from_mission(mission: Mission, margin: float = LIMIT_MARGIN) -> Plan
     )
 
 
-METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks", "sweep")
+METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine", "blocks", "sweep", "sweep-scp")
 
 #: Above this many vehicles the joint SCP's first coupled QP (from straight lines that collide) is
 #: the expensive one (31 s of 69 s for 50 vehicles at K = 100), so ``auto`` first plans the fleet
@@ -73,7 +73,11 @@ METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine"
 #: on blocks of at most 25 vehicles in turn, the others fixed). Where a crowd meets at one point
 #: (antipodal swaps, shows) the decoupled plan fails, so there ``auto`` starts with Gauss-Seidel
 #: sweeps from the roundabout warm start (``sweep``), then the hybrid SCP from that start
-#: (docs/planner.md, performance.md).
+#: (docs/planner.md, performance.md). A crowd of up to ``AUTO_JOINT_MAX_VEHICLES`` gets the joint
+#: SCP from the sweeps' plan (``sweep-scp``): from straight lines that meet at one point its
+#: first iterations make a wide detour (16-swap, goals turned 0.05 rad: effort 13.1 -> 118 -> 44)
+#: and it polishes for up to 16 iterations into a poorer local optimum; from the sweeps it needs
+#: 4-7 and ends 0-14 % lower (docs/performance.md, "Small crowds").
 AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
 
@@ -110,8 +114,9 @@ def _run(
         return solve_blocks(pb, settings, progress=progress, optima=optima, workers=workers)
     if method == "sweep":  # Gauss-Seidel from the roundabout start: crowds
         return solve_sweeps(pb, settings, progress=progress, optima=optima, workers=workers)
-    if method == "refine":  # the joint SCP started from the decoupled plan (collision-free)
-        start = solve_decoupled(pb, settings, progress=progress, optima=optima, workers=workers)
+    if method in ("refine", "sweep-scp"):  # the joint SCP from a collision-free plan
+        first = solve_decoupled if method == "refine" else solve_sweeps
+        start = first(pb, settings, progress=progress, optima=optima, workers=workers)
         res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress, initial_a=start.accelerations_mps2)
         return replace(
             res,
@@ -126,11 +131,12 @@ def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[st
     """The methods tried, in order: the chosen one, then the others as fallbacks (``auto``).
     ``crowd``: ``warmstart.CROWD`` or more straight paths meet at one point (``meets_in_a_crowd``),
     where the decoupled plan fails (after 2-4 s on 32- and 64-swaps) and the roundabout start
-    is the one that works (``sweep`` from it, then ``roundabout``)."""
+    is the one that works (``sweep`` from it, then ``roundabout``; up to
+    ``AUTO_JOINT_MAX_VEHICLES``, ``sweep-scp``: the joint SCP from the sweeps' plan)."""
     if method != "auto":
         return [method]
     if num_vehicles <= AUTO_JOINT_MAX_VEHICLES:
-        return ["scp", "hybrid", "split", "decoupled"]
+        return (["sweep-scp"] if crowd else []) + ["scp", "hybrid", "split", "decoupled"]
     if crowd:
         return ["sweep", "roundabout", "hybrid", "split", "decoupled"]
     if num_vehicles <= AUTO_REFINE_MAX_VEHICLES:
@@ -152,9 +158,10 @@ def plan_mission(
     between the two vehicles), ``hybrid`` (split until collision-free, then joint), ``decoupled``
     (prioritised SCP with group repair), ``refine`` (joint SCP from the decoupled plan),
     ``blocks`` (the decoupled plan refined by the joint SCP on blocks of vehicles),
-    ``roundabout`` (hybrid from the roundabout warm start), ``sweep`` (Gauss-Seidel from it), or
-    ``auto`` (``scp`` up to 24 vehicles; above, ``sweep`` where a crowd meets at one point, else
-    ``refine`` up to 64 and ``blocks`` beyond; the others as fallbacks). Whatever the method, the
+    ``roundabout`` (hybrid from the roundabout warm start), ``sweep`` (Gauss-Seidel from it),
+    ``sweep-scp`` (the joint SCP from the sweeps' plan), or ``auto`` (up to 24 vehicles ``scp``,
+    ``sweep-scp`` where a crowd meets at one point; above, ``sweep`` for a crowd, else ``refine``
+    up to 64 and ``blocks`` beyond; the others as fallbacks). Whatever the method, the
     result is verified independently (``verify.py``) before it is returned; a failing method
     falls back to the next, never to an unverified plan. Raises ``InfeasibleError`` (exit 3) with a diagnosis
     when the limits make a vehicle's move impossible or no method finds a safe plan. ``workers``:
@@ -191,11 +198,12 @@ def plan_mission(
         )
         if plan is not None:
             return plan
-    if method == "auto" and len(mission.vehicles) > AUTO_JOINT_MAX_VEHICLES:
+    if method == "auto":
         from groundstation.planning.decoupled import own_trajectories
         from groundstation.planning.warmstart import meets_in_a_crowd
 
-        optima = own_trajectories(pb, settings)  # computed once: the crowd check and decoupled use it
+        # computed once (closed form where no box binds): the crowd check, decoupled and sweeps use it
+        optima = own_trajectories(pb, settings)
         crowd = meets_in_a_crowd(pb, optima)
     for name in method_chain(method, len(mission.vehicles), crowd):
         try:

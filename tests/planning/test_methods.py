@@ -105,6 +105,22 @@ def test_auto_sends_a_crowd_to_the_sweeps_and_a_scattered_fleet_to_refine_or_blo
     assert method_chain("auto", 32, crowd=True)[:2] == ["sweep", "roundabout"]
     assert method_chain("auto", 50, crowd=False)[0] == "refine"
     assert method_chain("auto", 100, crowd=False)[0] == "blocks"
+    assert method_chain("auto", 24, crowd=True)[:2] == ["sweep-scp", "scp"]
+    assert method_chain("auto", 24, crowd=False)[0] == "scp"
+
+
+def test_a_small_crowd_gets_the_joint_scp_from_the_sweeps_and_a_lower_effort():
+    """A 12-swap with the goals turned 0.05 rad is a crowd of at most 24: ``auto`` plans it with
+    ``sweep-scp``, whose plan is collision-free in continuous time and at least 5 % below the
+    joint SCP's from straight lines (10.28 against 11.63 when measured; docs/planner.md)."""
+    from groundstation.scenarios import antipodal_swap
+
+    mission = antipodal_swap(12, rotate_goals_rad=0.05)
+    auto = plan_mission(mission)
+    joint = plan_mission(mission, method="scp")
+    assert auto.stats["method"] == "sweep-scp"
+    assert verify_plan(auto).ok and verify_plan(auto).min_separation_m >= mission.radius_m
+    assert auto.effort() < 0.95 * joint.effort()
 
 
 def test_coupling_blocks_cut_the_weak_link_between_two_clusters():
