@@ -12,6 +12,8 @@ imported inside it so that ``gs --help`` and each command load only what they us
 
 from __future__ import annotations
 
+import atexit
+import gc
 import sys
 
 import click
@@ -27,6 +29,11 @@ def cli() -> None:
 
 def main() -> None:
     """Console entry point: run the click group, map our exceptions to exit codes."""
+    # At exit the interpreter's garbage collections scan every object the imports made (numpy,
+    # scipy, the solvers) only to free them anyway: 0.08-0.1 s of every `gs plan`. Frozen (at
+    # exit only), the collector skips them; every atexit handler and file close still runs
+    # (docs/performance.md, "Third pass").
+    atexit.register(gc.freeze)
     try:
         cli.main(standalone_mode=False)
     except click.exceptions.Exit as e:
