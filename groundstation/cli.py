@@ -27,13 +27,18 @@ def cli() -> None:
     """groundstation: plan collision-free fleet trajectories and fly them over MAVLink."""
 
 
+def _collect_then_freeze() -> None:
+    """At exit: collect the garbage there is (its finalisers run: a file in a reference cycle
+    is closed), then freeze the rest. The interpreter's own collections at shutdown would scan
+    every object numpy, scipy and the solvers made only to free them: 0.05-0.06 s of a `gs plan`
+    process (docs/performance.md, "Third pass"). What is alive at exit is freed as before."""
+    gc.collect()
+    gc.freeze()
+
+
 def main() -> None:
     """Console entry point: run the click group, map our exceptions to exit codes."""
-    # At exit the interpreter's garbage collections scan every object the imports made (numpy,
-    # scipy, the solvers) only to free them anyway: 0.08-0.1 s of every `gs plan`. Frozen (at
-    # exit only), the collector skips them; every atexit handler and file close still runs
-    # (docs/performance.md, "Third pass").
-    atexit.register(gc.freeze)
+    atexit.register(_collect_then_freeze)
     try:
         cli.main(standalone_mode=False)
     except click.exceptions.Exit as e:
