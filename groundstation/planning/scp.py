@@ -13,7 +13,8 @@ QP (``fleet_qp.py``). Segments the iterate violates get a slack ``s >= 0`` paid 
 QP is infeasible; the final plan must have zero violation.
 
 The loop (seed report Algorithm 1 and 2; docs/planner.md, "The loop"):
-1. solve the QP without collision rows (each vehicle's own optimum); stop if already safe;
+1. solve the QP without collision rows (each vehicle's own optimum; in closed form where no box
+   binds, ``own_optimum.py``); stop if already safe;
    where many of those conflict, start instead from a plan on a coarser grid (``_coarse_start``,
    ``coarse.py``), and where many meet at one point from the roundabout (``warmstart.py``);
 2. linearise around the iterate, keep only pair-steps that can come within reach (pruning tied to
@@ -40,6 +41,7 @@ from groundstation.planning.coarse import coarse_problem, resample_accelerations
 from groundstation.planning.dynamics import Layout
 from groundstation.planning.fleet_qp import FleetQP, WarmDuals
 from groundstation.planning.iterate import Iterate, make_iterate, pair_segments, reintegrate
+from groundstation.planning.own_optimum import own_optima_if_unconstrained
 from groundstation.planning.problem import IterationEntry, OnIteration, PlanningProblem, SCPResult, SCPSettings
 from groundstation.planning.qp import InteriorPointQP, QPProblem, QPResult, exact_solver, solve_qp
 from groundstation.planning.rows import (
@@ -200,12 +202,17 @@ def solve_scp(
     rho = settings.trust_region_m if settings.trust_region_m is not None else max(2.0 * R, 1.0)
     start_facts: dict[str, Any] = {}  # how the start was found, for the first progress entry
     if initial_a is None:
-        qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
-        res = solve_qp(qp, exact_solver(settings.solver), eps=1e-6, polish=True)
-        qp_solves += 1
-        if not res.ok:
-            raise LimitsInfeasibleError(diagnose_limits(pb, settings))
-        it = make_iterate(pb, *reintegrate(pb, L.unpack(res.solution)[2]))
+        closed = own_optima_if_unconstrained(pb)
+        if closed is not None:  # no box binds: the QP's exact optimum without a QP (own_optimum.py)
+            it = make_iterate(pb, *closed)
+            res = _given_start(L, it, 0)
+        else:
+            qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
+            res = solve_qp(qp, exact_solver(settings.solver), eps=1e-6, polish=True)
+            qp_solves += 1
+            if not res.ok:
+                raise LimitsInfeasibleError(diagnose_limits(pb, settings))
+            it = make_iterate(pb, *reintegrate(pb, L.unpack(res.solution)[2]))
         if worth_a_coarse_start(pb, settings, it):
             start = _coarse_start(pb, settings)
             if start is not None:

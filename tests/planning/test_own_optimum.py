@@ -14,7 +14,11 @@ from support.missions import limits
 
 from groundstation.mission import Mission, Vehicle
 from groundstation.planning import plan_mission, problem_from_mission
+from groundstation.planning.fleet_qp import FleetQP
+from groundstation.planning.iterate import Iterate
 from groundstation.planning.own_optimum import own_optima_if_unconstrained, unconstrained_own_optima, within_boxes
+from groundstation.planning.qp import exact_solver, solve_qp
+from groundstation.planning.rows import SegmentRows
 from groundstation.planning.scp import solve_scp
 from groundstation.planning.verify import verify_plan
 
@@ -30,16 +34,38 @@ def _apart(n: int = 3) -> list[Vehicle]:
     ]
 
 
+def _own_optimum_qp(pb) -> np.ndarray:
+    """The accelerations (N, K, 3) of the SCP's step-1 QP (no separation rows), solved."""
+    fq = FleetQP(pb)
+    N, K = pb.num_vehicles, pb.num_steps
+    zero = Iterate(np.zeros((N, K + 1, 3)), np.zeros((N, K + 1, 3)), np.zeros((N, K, 3)), 0.0, 0.0, 0.0, ())
+    qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
+    res = solve_qp(qp, exact_solver("osqp"), eps=1e-6, polish=True)
+    assert res.ok
+    a: np.ndarray = fq.layout.unpack(res.solution)[2]
+    return a
+
+
 def test_the_closed_form_is_the_qps_own_optimum_where_no_box_binds():
     pb = problem_from_mission(mission(_apart()))
     optima = own_optima_if_unconstrained(pb)
     assert optima is not None
-    qp = solve_scp(pb)  # the SCP's step 1 solves the QP without separation rows, and stops there
-    assert qp.qp_solves == 1 and len(qp.iterations) == 1
-    np.testing.assert_allclose(optima[2], qp.accelerations_mps2, atol=1e-5)
+    solved_a = _own_optimum_qp(pb)
+    np.testing.assert_allclose(optima[2], solved_a, atol=1e-5)
     closed = float(np.sum(optima[2] ** 2)) * pb.step_s
-    solved = float(np.sum(qp.accelerations_mps2**2)) * pb.step_s
+    solved = float(np.sum(solved_a**2)) * pb.step_s
     assert closed <= solved * (1 + 1e-9)  # exact, so never above the solver's
+
+
+def test_the_scp_starts_from_the_closed_form_without_a_qp():
+    """Where no box binds the SCP's step 1 takes the closed form (its own optima are safe here:
+    it stops there, having solved no QP); where one binds it solves the QP."""
+    pb = problem_from_mission(mission(_apart()))
+    res = solve_scp(pb)
+    assert res.qp_solves == 0 and len(res.iterations) == 1
+    bound = problem_from_mission(replace(mission(_apart()), limits=limits(acceleration=0.6)))
+    assert own_optima_if_unconstrained(bound) is None
+    assert solve_scp(bound).qp_solves >= 1
 
 
 @pytest.mark.parametrize(
