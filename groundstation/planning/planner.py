@@ -77,7 +77,7 @@ METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine"
 #: SCP from the sweeps' plan (``sweep-scp``): from straight lines that meet at one point its
 #: first iterations make a wide detour (16-swap, goals turned 0.05 rad: effort 13.1 -> 118 -> 44)
 #: and it polishes for up to 16 iterations into a poorer local optimum; from the sweeps it needs
-#: 4-7 and ends 0-14 % lower (docs/performance.md, "Small crowds").
+#: 4-8 and ends 0-14 % lower (docs/performance.md, "Small crowds").
 AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
 
