@@ -18,6 +18,7 @@ import sys
 
 import click
 
+from groundstation.deferred_imports import defer_unused_numpy_submodules
 from groundstation.errors import GroundstationError
 
 
@@ -39,6 +40,7 @@ def _collect_then_freeze() -> None:
 def main() -> None:
     """Console entry point: run the click group, map our exceptions to exit codes."""
     atexit.register(_collect_then_freeze)
+    defer_unused_numpy_submodules()
     try:
         cli.main(standalone_mode=False)
     except click.exceptions.Exit as e:
