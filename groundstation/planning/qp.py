@@ -269,13 +269,6 @@ def interior_point_form(pb: QPProblem) -> InteriorPointQP:
     return InteriorPointQP(P_upper, q, A[eq].tocsc(), pb.l[eq], A[ineq].tocsc(), pb.l[ineq], pb.u[ineq], x_l, x_u)
 
 
-#: PIQP's Ruiz equilibration passes in its setup (its default: 10). Our QPs are in SI units and
-#: scaled alike by construction; the default passes were half of PIQP's setup, and the setup a
-#: fifth of its time on the one-vehicle and block QPs (100-vehicle transitions: 2.3 -> 1.3 ms
-#: per QP, the same interior-point iterations; docs/performance.md, "Fourth pass").
-PIQP_PRECONDITIONER_ITERATIONS = 2
-
-
 def _solve_piqp(problem: QPProblem | InteriorPointQP, eps: float = 1e-6) -> QPResult:
     """PIQP (proximal interior point, Schwan et al. 2023): variable bounds and two-sided rows
     natively, about 20 iterations to ``eps`` whatever the conditioning (an interior-point method gains
@@ -288,7 +281,6 @@ def _solve_piqp(problem: QPProblem | InteriorPointQP, eps: float = 1e-6) -> QPRe
     solver.settings.verbose = False
     solver.settings.eps_abs = eps
     solver.settings.eps_rel = 0.1 * eps
-    solver.settings.preconditioner_iter = PIQP_PRECONDITIONER_ITERATIONS
     try:
         solver.setup(pb.P_upper, pb.q, A=pb.A_eq, b=pb.b_eq, G=pb.G, h_l=pb.h_l, h_u=pb.h_u, x_l=pb.x_l, x_u=pb.x_u)
         status = str(solver.solve())
