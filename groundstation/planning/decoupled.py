@@ -75,7 +75,7 @@ def own_trajectories(pb: PlanningProblem, settings: SCPSettings) -> FleetTraject
     free = within_boxes(pb, closed_p, closed_v, closed_a)
     a = np.zeros((N, K, 3))
     a[free] = closed_a[free]
-    zero = Iterate(np.zeros((1, K + 1, 3)), np.zeros((1, K + 1, 3)), np.zeros((1, K, 3)), 0.0, 0.0, 0.0, ())
+    zero = Iterate.zeros(1, K)
     for n in np.flatnonzero(~free):
         fq = FleetQP(
             replace(pb, starts_m=pb.starts_m[n : n + 1], goals_m=pb.goals_m[n : n + 1], ids=(), others=(), other_ids=())

@@ -60,6 +60,13 @@ class Iterate:
     #: share it
     pair_segments: PairSegments | None = None
 
+    @classmethod
+    def zeros(cls, num_vehicles: int, num_steps: int) -> Iterate:
+        """Every vehicle at the origin and at rest: the iterate that the QP without separation
+        rows (the own optima, a tracking QP) is built around (``fleet_qp.FleetQP.build``)."""
+        state = np.zeros((num_vehicles, num_steps + 1, 3))
+        return cls(state, state.copy(), np.zeros((num_vehicles, num_steps, 3)), 0.0, 0.0, 0.0, ())
+
 
 def reintegrate(pb: PlanningProblem, a: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Project accelerations onto the end conditions and integrate exactly (eqs. 1-2)."""

@@ -95,16 +95,7 @@ def diagnose_limits(pb: PlanningProblem, settings: SCPSettings) -> str:
             pb.jerk_max_mps3,
         )
         fq = FleetQP(sub)
-        it = Iterate(
-            np.zeros((1, sub.num_steps + 1, 3)),
-            np.zeros((1, sub.num_steps + 1, 3)),
-            np.zeros((1, sub.num_steps, 3)),
-            0.0,
-            0.0,
-            0.0,
-            (),
-        )
-        qp, _, _ = fq.build(SegmentRows.empty(), it, np.inf, 0.0)
+        qp, _, _ = fq.build(SegmentRows.empty(), Iterate.zeros(1, sub.num_steps), np.inf, 0.0)
         res = solve_qp(qp, settings.solver, eps=1e-6, max_iter=50000)
         if not res.ok:
             name = pb.ids[n] if pb.ids else f"vehicle {n}"
@@ -189,15 +180,7 @@ def solve_scp(
             progress(entry)
 
     # 1. each vehicle's own optimum: the QP without separation rows
-    zero = Iterate(
-        np.zeros((L.num_vehicles, pb.num_steps + 1, 3)),
-        np.zeros((L.num_vehicles, pb.num_steps + 1, 3)),
-        np.zeros((L.num_vehicles, pb.num_steps, 3)),
-        0.0,
-        0.0,
-        0.0,
-        (),
-    )
+    zero = Iterate.zeros(L.num_vehicles, pb.num_steps)
     own_optimum = initial_a is None  # the start is each vehicle's own optimum (until a warm start)
     rho = settings.trust_region_m if settings.trust_region_m is not None else max(2.0 * R, 1.0)
     start_facts: dict[str, Any] = {}  # how the start was found, for the first progress entry

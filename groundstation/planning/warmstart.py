@@ -161,7 +161,7 @@ def track(fq: FleetQP, target: FloatArray, solver: str = "osqp") -> FloatArray |
     ``fq`` (a ``fleet_qp.FleetQP``; block-diagonal over vehicles). None if the solver fails."""
     L = fq.layout
     N, K = L.num_vehicles, L.num_steps
-    zero = Iterate(np.zeros((N, K + 1, 3)), np.zeros((N, K + 1, 3)), np.zeros((N, K, 3)), 0.0, 0.0, 0.0, ())
+    zero = Iterate.zeros(N, K)
     qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
     w = TRACKING_WEIGHT * fq.pb.step_s
     diag = np.zeros(L.n_state)

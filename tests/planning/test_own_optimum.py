@@ -38,7 +38,7 @@ def _own_optimum_qp(pb) -> np.ndarray:
     """The accelerations (N, K, 3) of the SCP's step-1 QP (no separation rows), solved."""
     fq = FleetQP(pb)
     N, K = pb.num_vehicles, pb.num_steps
-    zero = Iterate(np.zeros((N, K + 1, 3)), np.zeros((N, K + 1, 3)), np.zeros((N, K, 3)), 0.0, 0.0, 0.0, ())
+    zero = Iterate.zeros(N, K)
     qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
     res = solve_qp(qp, exact_solver("osqp"), eps=1e-6, polish=True)
     assert res.ok
