@@ -51,7 +51,8 @@ class _DeferredFinder:
 
 
 def defer_unused_numpy_submodules() -> None:
-    """Install the finder (once), unless numpy is imported already (nothing left to defer)."""
+    """Install the finder (once), at the start of a `gs` process: not where numpy is imported
+    already (a program or a test calling ``cli.main``), whose imports stay as they were."""
     if "numpy" in sys.modules or any(isinstance(f, _DeferredFinder) for f in sys.meta_path):
         return
     sys.meta_path.insert(0, _DeferredFinder())
