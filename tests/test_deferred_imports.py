@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from support.cli import REPO, gs_then_print
 
 #: modules that only the deferred submodules' code imports
 LOADED_BY_DEFERRED = "('numpy.f2py.crackfortran', 'numpy.testing._private.utils', 'unittest')"
@@ -40,11 +40,6 @@ def test_with_the_finder_they_load_only_when_touched_and_then_work() -> None:
 def test_gs_plan_solves_its_qps_without_loading_them(tmp_path: Path) -> None:
     mission = REPO / "missions" / "exp1_perpendicular_3.yaml"  # three paths that cross: QPs
     out = tmp_path / "plan.mcap"
-    code = (
-        "import sys\nfrom groundstation.cli import main\n"
-        f"sys.argv = ['gs', 'plan', {str(mission)!r}, '-o', {str(out)!r}]\n"
-        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-        f"print('piqp' in sys.modules or 'osqp' in sys.modules, [m for m in {LOADED_BY_DEFERRED} if m in sys.modules])"
-    )
-    assert _python(code) == "True []"
+    probe = f"'piqp' in sys.modules or 'osqp' in sys.modules, [m for m in {LOADED_BY_DEFERRED} if m in sys.modules]"
+    assert gs_then_print(["plan", mission, "-o", out], probe) == "True []"
     assert out.stat().st_size > 0

@@ -180,7 +180,6 @@ def solve_scp(
             progress(entry)
 
     # 1. each vehicle's own optimum: the QP without separation rows
-    zero = Iterate.zeros(L.num_vehicles, pb.num_steps)
     own_optimum = initial_a is None  # the start is each vehicle's own optimum (until a warm start)
     rho = settings.trust_region_m if settings.trust_region_m is not None else max(2.0 * R, 1.0)
     start_facts: dict[str, Any] = {}  # how the start was found, for the first progress entry
@@ -190,7 +189,7 @@ def solve_scp(
             it = make_iterate(pb, *closed)
             res = _given_start(L, it, 0)
         else:
-            qp, _, _ = fq.build(SegmentRows.empty(), zero, np.inf, 0.0)
+            qp, _, _ = fq.build(SegmentRows.empty(), Iterate.zeros(L.num_vehicles, pb.num_steps), np.inf, 0.0)
             res = solve_qp(qp, exact_solver(settings.solver), eps=1e-6, polish=True)
             qp_solves += 1
             if not res.ok:

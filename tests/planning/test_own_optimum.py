@@ -3,13 +3,11 @@ box binds, the QP where one does, and a `gs plan` that needs no QP loads no solv
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from support.cli import REPO
+from support.cli import gs_then_print
 from support.missions import limits
 
 from groundstation.mission import Mission, Vehicle
@@ -105,15 +103,10 @@ def test_a_plan_that_needs_no_qp_loads_no_solver_and_no_scipy(tmp_path):
         "name: one\nduration_s: 2.0\nstep_s: 0.1\navoidance:\n  radius_m: 0.5\n"
         "vehicles:\n  - id: a\n    start_m: [0, 0, 1]\n    goal_m: [1, 0, 1]\n"
     )
-    code = (
-        "import sys\nfrom groundstation.cli import main\n"
-        f"sys.argv = ['gs', 'plan', {str(path)!r}, '-o', {str(tmp_path / 'one.mcap')!r}]\n"
-        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
-        "heavy = sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'osqp', 'qpsolvers', 'piqp', "
-        "'clarabel', 'matplotlib', 'pymavlink', 'mavsdk', 'rich'))\n"
-        "print(heavy)\n"
+    heavy = gs_then_print(
+        ["plan", path, "-o", tmp_path / "one.mcap"],
+        "sorted(m for m in sys.modules if m.split('.')[0] in ('scipy', 'osqp', 'qpsolvers', 'piqp', "
+        "'clarabel', 'matplotlib', 'pymavlink', 'mavsdk', 'rich'))",
     )
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=120)
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.strip().splitlines()[-1] == "[]", run.stdout
+    assert heavy == "[]", heavy
     assert (tmp_path / "one.mcap").stat().st_size > 0

@@ -23,3 +23,18 @@ def gs(*args, timeout: float = 300, cwd: Path = REPO, **kwargs) -> subprocess.Co
         timeout=timeout,
         **kwargs,
     )
+
+
+def gs_then_print(args: list[str], expression: str, timeout: float = 120) -> str:
+    """Run ``gs ARGS`` through ``cli.main`` in a fresh interpreter (the command must exit 0), then
+    evaluate ``expression`` there (``sys`` is imported: e.g. which modules the command loaded);
+    returns what it printed, as text."""
+    code = (
+        "import sys\nfrom groundstation.cli import main\n"
+        f"sys.argv = ['gs', *{[str(a) for a in args]!r}]\n"
+        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+        f"print({expression})\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=timeout)
+    assert run.returncode == 0, run.stderr
+    return run.stdout.strip().splitlines()[-1]
