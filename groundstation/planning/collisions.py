@@ -43,6 +43,12 @@ def bezier_points(p: FloatArray, v: FloatArray, step_s: float) -> FloatArray:
     return np.stack([b0, b1, b2], axis=2)
 
 
+def segment_bezier_points(p: FloatArray, v: FloatArray, step_s: float, n: IntArray, k: IntArray) -> FloatArray:
+    """``bezier_points(p, v, step_s)[n, k]`` for the listed vehicle-steps only: (M, 3 points, 3)."""
+    b0 = p[n, k]
+    return np.stack([b0, b0 + 0.5 * step_s * v[n, k], p[n, k + 1]], axis=1)
+
+
 def _cubic_roots(b2: FloatArray, b1: FloatArray, b0: FloatArray) -> FloatArray:
     """The roots of the monic cubics ``s^3 + b2 s^2 + b1 s + b0`` in closed form, (M, 3).
 

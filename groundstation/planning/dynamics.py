@@ -36,6 +36,7 @@ h = 0``, so the two objectives differ by a constant and have the same minimiser.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, TypeAlias
 
@@ -231,6 +232,18 @@ def effort(accelerations_mps2: FloatArray, step_s: float) -> float:
     return float(np.sum(a * a) * step_s)
 
 
+@functools.lru_cache(maxsize=16)
+def _end_condition_matrix(num_steps: int, step_s: float) -> tuple[FloatArray, FloatArray]:
+    """``M`` (2, K-1) of ``project_end_conditions`` and ``(M M^T)^{-1}``, once per grid (read-only)."""
+    K, h = num_steps, step_s
+    k = np.arange(1, K)
+    M = np.vstack([h * np.ones(K - 1), h * h * (K - k - 0.5)])  # (2, K-1)
+    MMt_inv = np.linalg.inv(M @ M.T)
+    M.flags.writeable = False
+    MMt_inv.flags.writeable = False
+    return M, MMt_inv
+
+
 def project_end_conditions(
     accelerations_mps2: FloatArray, starts_m: FloatArray, goals_m: FloatArray, step_s: float
 ) -> FloatArray:
@@ -248,10 +261,7 @@ def project_end_conditions(
     a = np.array(accelerations_mps2, dtype=float)
     a[:, 0] = 0.0
     N, K, _ = a.shape
-    h = float(step_s)
-    k = np.arange(1, K)
-    M = np.vstack([h * np.ones(K - 1), h * h * (K - k - 0.5)])  # (2, K-1)
-    MMt_inv = np.linalg.inv(M @ M.T)
+    M, MMt_inv = _end_condition_matrix(K, float(step_s))
     inner = a[:, 1:, :]  # (N, K-1, 3)
     r = np.stack([np.zeros((N, 3)), goals_m - starts_m], axis=1)  # (N, 2, 3)
     residual = r - np.einsum("ck,nkd->ncd", M, inner)

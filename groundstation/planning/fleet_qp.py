@@ -114,6 +114,52 @@ def _with_empty_columns(M: sp.csc_matrix, count: int, square: bool = False) -> s
 
 
 @dataclass
+class InteriorPointStatic:
+    """The static pieces of ``FleetQP.build_interior_point``: P's upper triangle, the equalities
+    (the dynamics rows, then the static inequality rows whose bounds are equal: a zero
+    acceleration bound) and their right-hand side, the other static inequality rows as triplets
+    numbered from 0 and which of the static inequality rows those are; and, per number of slacks
+    ``M``, P and the equalities with ``M`` empty slack columns (``with_slacks``)."""
+
+    P_upper: sp.csc_matrix
+    A_eq: sp.csc_matrix
+    b_eq: FloatArray
+    inequality_coo: Triplets
+    inequality: BoolArray
+    _with_slacks: dict[int, tuple[sp.csc_matrix, sp.csc_matrix]]
+
+    @classmethod
+    def make(
+        cls, sizes: tuple[int, int, float, bool], equal: BoolArray, equal_bounds: FloatArray
+    ) -> InteriorPointStatic:
+        """From ``_interior_point_structure(*sizes)``, ``equal`` flagging the static inequality
+        rows whose two bounds are equal (``equal_bounds``)."""
+        num_vehicles, num_steps, _, _ = sizes
+        P_upper, A_dyn, (ir, ic, iv) = _interior_point_structure(*sizes)
+        n_dyn, n_state = num_vehicles * num_steps * 3, A_dyn.shape[1]
+        A_eq = A_dyn
+        if equal.any():
+            A_eq = sp.vstack([A_dyn, _select_rows(ir, ic, iv, equal, n_state)], format="csc")
+        b_eq = np.concatenate([np.zeros(n_dyn), equal_bounds])
+        return cls(P_upper, A_eq, b_eq, _select_rows_coo(ir, ic, iv, ~equal), ~equal, {})
+
+    def with_slacks(self, num_slacks: int) -> tuple[sp.csc_matrix, sp.csc_matrix]:
+        """P's upper triangle and the equalities with ``num_slacks`` empty columns appended, made
+        once per count and shared by every QP with as many slacks (PIQP reads its matrices and
+        never writes them; they are writable because it refuses read-only ones)."""
+        if num_slacks not in self._with_slacks:
+            self._with_slacks[num_slacks] = (
+                _with_empty_columns(self.P_upper, num_slacks, square=True),
+                _with_empty_columns(self.A_eq, num_slacks),
+            )
+        return self._with_slacks[num_slacks]
+
+
+#: ``InteriorPointStatic`` by sizes and equal static bounds (``FleetQP._interior_point_static``)
+_INTERIOR_POINT_STATIC: dict[tuple[object, ...], InteriorPointStatic] = {}
+
+
+@dataclass
 class _Pieces:
     """One iteration's QP before assembly: the soft segments and the slack the iterate needs
     there, the separation rows (COO triplets, ``nrow`` rows, lower bounds ``rhs``), the static
@@ -148,7 +194,7 @@ class FleetQP:
             pb.num_vehicles, pb.num_steps, pb.step_s, with_jerk
         )
         self._sizes = (pb.num_vehicles, pb.num_steps, pb.step_s, with_jerk)
-        self._interior_point: tuple[sp.csc_matrix, sp.csc_matrix, FloatArray, Triplets, BoolArray] | None = None
+        self._interior_point: InteriorPointStatic | None = None
         self.n_dyn = pb.num_vehicles * pb.num_steps * 3
         vmax = np.where(
             velocity_limit_can_bind(pb.num_steps, pb.step_s, pb.acceleration_max_mps2, pb.velocity_max_mps),
@@ -180,8 +226,11 @@ class FleetQP:
     def _rows_matrix(self, rows: SegmentRows, slot: IntArray) -> tuple[Triplets, int, FloatArray]:
         """The separation rows as COO triplets ``(row, col, value)`` (rows numbered from 0) and
         their lower bounds; ``slot[c]`` is the slack index of segment ``c`` or -1 for a hard row
-        (no slack); slack columns follow the state columns."""
+        (no slack); slack columns follow the state columns. Row ``g . (b_m^i - b_m^j) + s >= rhs``
+        has ``+-g`` on the positions ``p_k`` (``m = 0``) or ``p_k+1`` (``m = 2``) of both vehicles,
+        and for ``b_1 = p_k + h/2 v_k`` also ``+-h/2 g`` on their velocities ``v_k``."""
         L, h = self.layout, self.pb.step_s
+        axes = np.arange(3)
         r_idx, c_idx, vals = [], [], []
         row_slack, row_rhs = [], []
         nrow = 0
@@ -191,18 +240,18 @@ class FleetQP:
                 continue
             rid = nrow + np.arange(sel.size)
             nrow += sel.size
-            kpos = rows.k[sel] + (1 if m == 2 else 0)
+            k, g = rows.k[sel], rows.g[sel]
             for who, sign in ((rows.i[sel], 1.0), (rows.j[sel], -1.0)):
                 valid = who >= 0
-                for d in range(3):
-                    coef = sign * rows.g[sel, d]
-                    r_idx.append(rid[valid])
-                    c_idx.append(L.p(who[valid], kpos[valid], d))
-                    vals.append(coef[valid])
-                    if m == 1:
-                        r_idx.append(rid[valid])
-                        c_idx.append(L.v(who[valid], rows.k[sel][valid], d))
-                        vals.append(0.5 * h * coef[valid])
+                w, kv, coef = who[valid][:, None], k[valid][:, None], sign * g[valid]
+                row_of = np.repeat(rid[valid], 3)
+                r_idx.append(row_of)
+                c_idx.append(L.p(w, kv + (1 if m == 2 else 0), axes).ravel())
+                vals.append(coef.ravel())
+                if m == 1:
+                    r_idx.append(row_of)
+                    c_idx.append(L.v(w, kv, axes).ravel())
+                    vals.append((0.5 * h * coef).ravel())
             row_slack.append(sel)
             row_rhs.append(rows.rhs[sel, m])
         slack_of_row = slot[np.concatenate(row_slack)] if row_slack else np.zeros(0, int)
@@ -279,7 +328,8 @@ class FleetQP:
         L = self.layout
         pc = self._pieces(rows, it, rho_m, acceleration_rows)
         (br, bc, bv), M = pc.separation, pc.num_slacks
-        P_upper, A_eq, b_eq, (ir, ic, iv), inequality = self._interior_point_static()
+        static = self._interior_point_static()
+        (ir, ic, iv), inequality = static.inequality_coo, static.inequality
         first = self.n_dyn + L.n_state  # the first static inequality row among the static rows
         il, iu = pc.l[first:][inequality], pc.u[first:][inequality]
         if pc.keep is not None:
@@ -295,11 +345,12 @@ class FleetQP:
             shape=(n_ineq + pc.nrow, L.n_state + M),
         )
         state = slice(self.n_dyn, first)
+        P_slacks, A_eq_slacks = static.with_slacks(M)
         qp = InteriorPointQP(
-            _with_empty_columns(P_upper, M, square=True),
+            P_slacks,
             np.concatenate([np.zeros(L.n_state), np.full(M, weight)]),
-            _with_empty_columns(A_eq, M),
-            b_eq.copy(),
+            A_eq_slacks,
+            static.b_eq.copy(),
             G,
             np.concatenate([il, pc.rhs]),
             np.concatenate([iu, np.full(pc.rhs.size, np.inf)]),
@@ -308,23 +359,20 @@ class FleetQP:
         )
         return qp, pc.soft, pc.need
 
-    def _interior_point_static(self) -> tuple[sp.csc_matrix, sp.csc_matrix, FloatArray, Triplets, BoolArray]:
-        """The static pieces of ``build_interior_point``, made at its first call: P's upper
-        triangle, the equalities (the dynamics rows, then the static inequality rows whose bounds
-        are equal: a zero acceleration bound) and their right-hand side, the other static
-        inequality rows as triplets numbered from 0, and which of the static inequality rows
-        those are."""
+    def _interior_point_static(self) -> InteriorPointStatic:
+        """The static pieces of ``build_interior_point`` (``InteriorPointStatic``), shared by every
+        ``FleetQP`` of the same sizes whose static inequality rows have the same equal bounds (the
+        one-vehicle subproblems of the decoupled pass and the sweeps: one per vehicle and sweep)."""
         if self._interior_point is None:
-            L = self.layout
-            P_upper, A_dyn, (ir, ic, iv) = _interior_point_structure(*self._sizes)
-            first = self.n_dyn + L.n_state
+            first = self.n_dyn + self.layout.n_state
             il, iu = self.static_l[first:], self.static_u[first:]
             equal = il == iu
-            A_eq = A_dyn
-            if equal.any():
-                A_eq = sp.vstack([A_dyn, _select_rows(ir, ic, iv, equal, L.n_state)], format="csc")
-            b_eq = np.concatenate([np.zeros(self.n_dyn), il[equal]])
-            self._interior_point = (P_upper, A_eq, b_eq, _select_rows_coo(ir, ic, iv, ~equal), ~equal)
+            key = (self._sizes, equal.tobytes(), il[equal].tobytes())
+            if key not in _INTERIOR_POINT_STATIC:
+                if len(_INTERIOR_POINT_STATIC) >= 8:
+                    _INTERIOR_POINT_STATIC.clear()
+                _INTERIOR_POINT_STATIC[key] = InteriorPointStatic.make(self._sizes, equal, il[equal])
+            self._interior_point = _INTERIOR_POINT_STATIC[key]
         return self._interior_point
 
     def slack_guess(self, rows: SegmentRows, it: Iterate) -> FloatArray:

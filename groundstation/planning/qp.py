@@ -49,7 +49,8 @@ class InteriorPointQP:
     ``h_l <= G x <= h_u`` and ``x_l <= x <= x_u``, with ``P_upper`` the upper triangle of ``P``
     (all CSC). ``interior_point_form`` derives it from a ``QPProblem``; a builder that knows which
     rows are which (``fleet_qp.FleetQP.build_interior_point``) makes it directly, without splitting the rows
-    again for every QP."""
+    again for every QP. Its ``P_upper`` and ``A_eq`` may be shared with the builder's other QPs:
+    read them, never write them (PIQP only reads them)."""
 
     P_upper: sp.csc_matrix
     q: FloatArray

@@ -130,6 +130,15 @@ def _relative_state(
     return d, w
 
 
+def in_sorted(values: IntArray, sorted_keys: IntArray) -> BoolArray:
+    """``np.isin(values, sorted_keys)`` for sorted keys (``SegmentRows.keys``), by binary search."""
+    if sorted_keys.size == 0 or values.size == 0:
+        return np.zeros(values.shape, dtype=bool)
+    pos = np.minimum(np.searchsorted(sorted_keys, values), sorted_keys.size - 1)
+    found: BoolArray = sorted_keys[pos] == values
+    return found
+
+
 def pair_keys(pb: PlanningProblem, i: IntArray, j: IntArray, k: IntArray) -> IntArray:
     """The key of pair-step (i, j, k), i < j: the same in every iteration."""
     return (np.asarray(i, np.int64) * pb.num_vehicles + j) * pb.num_steps + k
@@ -149,13 +158,21 @@ def row_margins(rows: SegmentRows, it: Iterate, step_s: float) -> FloatArray:
 
 
 def pair_rows(
-    pb: PlanningProblem, it: Iterate, i: IntArray, j: IntArray, k: IntArray, radius_eff_m: float
+    pb: PlanningProblem,
+    it: Iterate,
+    i: IntArray,
+    j: IntArray,
+    k: IntArray,
+    radius_eff_m: float,
+    tau_s: FloatArray | None = None,
 ) -> SegmentRows:
-    """Linearised pair rows for steps ``k`` of pairs ``(i, j)`` around the iterate ``it``."""
+    """Linearised pair rows for steps ``k`` of pairs ``(i, j)`` around the iterate ``it``;
+    ``tau_s``: the time of each pair-step's closest approach in ``it`` where the caller has it
+    (``iterate.pair_segments``), else found here (``collisions.pair_segment_distances``)."""
     if i.size == 0:
         return SegmentRows.empty()
     K, h, e = pb.num_steps, pb.step_s, pb.scale
-    _, tau = col.pair_segment_distances(it.p, it.v, it.a, h, i, j, k, e)
+    tau = col.pair_segment_distances(it.p, it.v, it.a, h, i, j, k, e)[1] if tau_s is None else tau_s
     tau = np.where(k == 1, 0.0, np.where(k == K - 1, h, tau))
     dp = it.p[i, k] - it.p[j, k]
     dv = it.v[i, k] - it.v[j, k]
@@ -230,9 +247,9 @@ def other_rows(pb: PlanningProblem, it: Iterate, margin_m: float, radius_eff_m: 
     ``g . b_m^i >= R + g . b_m^o`` per control point, ``g = E eta`` linearised as for pairs."""
     if not pb.others:
         return SegmentRows.empty()
-    i, o, k, dist, _ = other_segments_within(pb, it, radius_eff_m + margin_m)
+    i, o, k, dist, tau = other_segments_within(pb, it, radius_eff_m + margin_m)
     keep = (dist < radius_eff_m + margin_m) & (k >= 1)
-    return other_rows_for(pb, it, i[keep], o[keep], k[keep], radius_eff_m)
+    return other_rows_for(pb, it, i[keep], o[keep], k[keep], radius_eff_m, tau[keep])
 
 
 def _other_keys(pb: PlanningProblem, i: IntArray, o: IntArray, k: IntArray) -> IntArray:
@@ -243,21 +260,27 @@ def _other_keys(pb: PlanningProblem, i: IntArray, o: IntArray, k: IntArray) -> I
 
 
 def other_rows_for(
-    pb: PlanningProblem, it: Iterate, i: IntArray, o: IntArray, k: IntArray, radius_eff_m: float
+    pb: PlanningProblem,
+    it: Iterate,
+    i: IntArray,
+    o: IntArray,
+    k: IntArray,
+    radius_eff_m: float,
+    tau_s: FloatArray | None = None,
 ) -> SegmentRows:
-    """Rows for the listed (planned vehicle i, fixed vehicle o, step k), linearised around ``it``."""
+    """Rows for the listed (planned vehicle i, fixed vehicle o, step k), linearised around ``it``;
+    ``tau_s``: the time of each one's closest approach in ``it`` where the caller has it
+    (``iterate.other_segments``), else found here."""
     if i.size == 0:
         return SegmentRows.empty()
     K, h, e = pb.num_steps, pb.step_s, pb.scale
-    _, tau = col.segment_min_distance(
-        it.p[i, k] - pb.others[0][o, k], it.v[i, k] - pb.others[1][o, k], it.a[i, k] - pb.others[2][o, k], h, e
-    )
     op, ov, oa = pb.others
-    tau = np.where(k == 1, 0.0, np.where(k == K - 1, h, tau))
     dp, dv, da = it.p[i, k] - op[o, k], it.v[i, k] - ov[o, k], it.a[i, k] - oa[o, k]
+    tau = col.segment_min_distance(dp, dv, da, h, e)[1] if tau_s is None else tau_s
+    tau = np.where(k == 1, 0.0, np.where(k == K - 1, h, tau))
     d, w = _relative_state(dp, dv, da, tau, e)
     g = _separation_direction(d, w, pb.radius_m, i, o) * e
-    bo = col.bezier_points(op, ov, h)[o, k]  # (M, 3 points, 3)
+    bo = col.segment_bezier_points(op, ov, h, o, k)  # (M, 3 points, 3)
     rhs = radius_eff_m + np.einsum("md,mcd->mc", g, bo)
     keys = _other_keys(pb, i, o, k)
     order = np.argsort(keys)
@@ -308,12 +331,12 @@ def missing_rows(
     ni, nj, nk, nd = segs[:4]
     close = (nd < radius_eff_m) & (nk >= 1)
     ni, nj, nk = ni[close], nj[close], nk[close]
-    missing = ~np.isin(pair_keys(pb, ni, nj, nk), rows.keys)
+    missing = ~in_sorted(pair_keys(pb, ni, nj, nk), rows.keys)
     extra = pair_rows(pb, it, ni[missing], nj[missing], nk[missing], radius_eff_m)
     if pb.others:
         oi, oo, ok, od, _ = other_segments_within(pb, cand, radius_eff_m)
         close = (od < radius_eff_m) & (ok >= 1)
         oi, oo, ok = oi[close], oo[close], ok[close]
-        missing = ~np.isin(_other_keys(pb, oi, oo, ok), rows.keys)
+        missing = ~in_sorted(_other_keys(pb, oi, oo, ok), rows.keys)
         extra = extra.concat(other_rows_for(pb, it, oi[missing], oo[missing], ok[missing], radius_eff_m))
     return extra

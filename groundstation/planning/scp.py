@@ -46,6 +46,7 @@ from groundstation.planning.problem import IterationEntry, OnIteration, Planning
 from groundstation.planning.qp import InteriorPointQP, QPProblem, QPResult, exact_solver, solve_qp
 from groundstation.planning.rows import (
     SegmentRows,
+    in_sorted,
     missing_rows,
     obstacle_rows,
     other_rows,
@@ -250,11 +251,12 @@ def solve_scp(
             # took 4,475 ADMM iterations; at 1e-4 the whole plan took 1,425)
             eps = settings.qp_eps_final
         margin = settings.prune_margin_factor * min(rho, R)
-        ci, cj, ck, dist = pair_segments(pb, it.p, it.v, it.a, R_eff + margin)[:4]
+        ci, cj, ck, dist, ctau = pair_segments(pb, it.p, it.v, it.a, R_eff + margin)[:5]
         near = ck >= 1
         if settings.working_set_factor is not None:
-            near &= (dist < R_eff + settings.working_set_factor * R) | np.isin(pair_keys(pb, ci, cj, ck), binding_keys)
-        rows = pair_rows(pb, it, ci[near], cj[near], ck[near], R_eff)
+            was_binding = in_sorted(pair_keys(pb, ci, cj, ck), binding_keys)
+            near &= (dist < R_eff + settings.working_set_factor * R) | was_binding
+        rows = pair_rows(pb, it, ci[near], cj[near], ck[near], R_eff, ctau[near])
         rows = rows.concat(obstacle_rows(pb, it, buffer + margin))
         rows = rows.concat(other_rows(pb, it, margin, R_eff))
         # from 1e-3 on to an interior-point method when the solver is OSQP (qp.EXACT_SOLVER)
@@ -337,7 +339,7 @@ def solve_scp(
             warm_duals = WarmDuals.of(res.y, qrows, soft, fq.n_static) if res.y is not None else None
             if settings.working_set_factor is not None:
                 binding = row_margins(rows, cand, pb.step_s) < settings.working_set_factor * R
-                binding_keys = rows.keys[binding & (rows.j >= 0)]
+                binding_keys = rows.keys[binding & (rows.j >= 0)]  # sorted, as rows.keys
             if it.max_violation_m == 0.0:
                 best_feasible = it
                 if change < settings.epsilon:

@@ -1,6 +1,7 @@
 """The QP of one SCP iteration in PIQP's form (fleet_qp.FleetQP.build_interior_point): the same
 QP that qp.interior_point_form derives from the rows form, array for array, and PIQP's answer to
-it is the same."""
+it is the same, also where FleetQPs of the same sizes share its static pieces; and the rows
+built from the closest-approach times the iterate's own search found are the rows found afresh."""
 
 from __future__ import annotations
 
@@ -10,13 +11,13 @@ import numpy as np
 import pytest
 
 from groundstation.mission import load_mission
-from groundstation.planning.decoupled import own_trajectories
+from groundstation.planning.decoupled import _subproblem, own_trajectories
 from groundstation.planning.fleet_qp import FleetQP
-from groundstation.planning.iterate import make_iterate, pair_segments
+from groundstation.planning.iterate import make_iterate, other_segments, pair_segments
 from groundstation.planning.planner import problem_from_mission
 from groundstation.planning.problem import SCPSettings
 from groundstation.planning.qp import interior_point_form, solve_qp
-from groundstation.planning.rows import pair_rows
+from groundstation.planning.rows import in_sorted, other_rows_for, pair_rows
 
 DEMO = Path(__file__).resolve().parents[2] / "missions" / "demo.yaml"
 
@@ -33,6 +34,12 @@ def test_the_interior_point_form_is_the_rows_form_split_row_for_row(working_set)
     ci, cj, ck = pair_segments(pb, it.p, it.v, it.a, 1.2 * pb.radius_m)[:3]
     rows = pair_rows(pb, it, ci, cj, ck, pb.radius_m)
     acc = fq.acceleration_values(it.a) >= 0.5 * fq.acceleration_bound if working_set else None
+    assert_same_qp(fq, rows, it, acc)
+
+
+def assert_same_qp(fq, rows, it, acc=None):
+    """``build_interior_point`` is ``interior_point_form(build(...))`` array for array, and PIQP
+    solves both to the same solution."""
     direct, soft, need = fq.build_interior_point(rows, it, 0.3, 10.0, acc)
     qp, soft_rows_form, need_rows_form = fq.build(rows, it, 0.3, 10.0, acc)
     derived = interior_point_form(qp)
@@ -58,3 +65,49 @@ def test_an_interior_point_qp_is_for_piqp_only():
     direct = fq.build_interior_point(rows, it, 0.3, 10.0)[0]
     with pytest.raises(ValueError, match="solved by piqp"):
         solve_qp(direct, "osqp")
+
+
+def test_subproblems_of_the_same_sizes_share_the_static_pieces_and_still_build_their_own_qp():
+    """Two vehicles' one-vehicle subproblems (the others fixed, as in the sweeps): one set of
+    static pieces, and each QP (the second with slacks, after the first's were made) is still the
+    rows form split row for row."""
+    pb = problem_from_mission(load_mission(DEMO))
+    p, v, a = own_trajectories(pb, SCPSettings())
+    built = []
+    for n in (0, 1):
+        sub = _subproblem(pb, [n], [m for m in range(pb.num_vehicles) if m != n], a, p, v)
+        fq = FleetQP(sub)
+        it = make_iterate(sub, p[[n]], v[[n]], a[[n]])
+        i, o, k, dist, tau = other_segments(sub, it.p, it.v, it.a, 1.2 * sub.radius_m)
+        keep = k >= 1
+        rows = other_rows_for(sub, it, i[keep], o[keep], k[keep], sub.radius_m, tau[keep])
+        assert len(rows) and it.max_violation_m > 0.0
+        assert_same_qp(fq, rows, it)
+        built.append(fq._interior_point_static())
+    assert built[0] is built[1]
+
+
+def test_rows_from_the_iterates_own_closest_approach_times_are_the_rows_found_afresh():
+    pb = problem_from_mission(load_mission(DEMO))
+    it = make_iterate(pb, *own_trajectories(pb, SCPSettings()))
+    ci, cj, ck, _, ctau = pair_segments(pb, it.p, it.v, it.a, 1.2 * pb.radius_m)[:5]
+    sub = _subproblem(pb, [0], list(range(1, pb.num_vehicles)), it.a, it.p, it.v)
+    sit = make_iterate(sub, it.p[[0]], it.v[[0]], it.a[[0]])
+    oi, oo, ok, _, otau = other_segments(sub, sit.p, sit.v, sit.a, 1.2 * pb.radius_m)
+    pairs = (pair_rows(pb, it, ci, cj, ck, pb.radius_m, ctau), pair_rows(pb, it, ci, cj, ck, pb.radius_m))
+    others = (
+        other_rows_for(sub, sit, oi, oo, ok, pb.radius_m, otau),
+        other_rows_for(sub, sit, oi, oo, ok, pb.radius_m),
+    )
+    for given, afresh in (pairs, others):
+        assert len(given) > 0
+        for name in ("keys", "i", "j", "k", "g", "rhs", "mask"):
+            np.testing.assert_array_equal(getattr(given, name), getattr(afresh, name), err_msg=name)
+
+
+def test_in_sorted_is_isin_for_sorted_keys():
+    rng = np.random.default_rng(3)
+    keys = np.unique(rng.integers(0, 200, 60))
+    values = rng.integers(-5, 210, 300)
+    np.testing.assert_array_equal(in_sorted(values, keys), np.isin(values, keys))
+    assert not in_sorted(values, keys[:0]).any() and in_sorted(values[:0], keys).size == 0
