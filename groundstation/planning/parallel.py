@@ -18,8 +18,10 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 from collections.abc import Callable
-from concurrent.futures import Executor, ProcessPoolExecutor
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
+
+if TYPE_CHECKING:
+    from concurrent.futures import Executor
 
 #: What the two calls of ``Pair.run`` return.
 R = TypeVar("R")
@@ -40,7 +42,10 @@ class Pair:
         self._pool: Executor | None = None
         # a daemonic process (a multiprocessing.Pool's worker) may not start processes of its own
         if workers >= 2 and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon:
-            # forked: the worker starts with the modules (numpy, the solvers) already imported
+            # forked: the worker starts with the modules (numpy, the solvers) already imported;
+            # concurrent.futures only here: a plan that never pairs (the joint SCP) needs none of it
+            from concurrent.futures import ProcessPoolExecutor
+
             self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
 
     def run(self, fn: Callable[..., R], first_args: tuple[object, ...], second_args: tuple[object, ...]) -> tuple[R, R]:
