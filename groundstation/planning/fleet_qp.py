@@ -20,7 +20,7 @@ next with other separation rows, mapped by row key and control point.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TypeAlias
 
 import numpy as np
@@ -126,7 +126,7 @@ class InteriorPointStatic:
     b_eq: FloatArray
     inequality_coo: Triplets
     inequality: BoolArray
-    _with_slacks: dict[int, tuple[sp.csc_matrix, sp.csc_matrix]]
+    _with_slacks: dict[int, tuple[sp.csc_matrix, sp.csc_matrix]] = field(default_factory=dict, repr=False)
 
     @classmethod
     def make(
@@ -141,7 +141,7 @@ class InteriorPointStatic:
         if equal.any():
             A_eq = sp.vstack([A_dyn, _select_rows(ir, ic, iv, equal, n_state)], format="csc")
         b_eq = np.concatenate([np.zeros(n_dyn), equal_bounds])
-        return cls(P_upper, A_eq, b_eq, _select_rows_coo(ir, ic, iv, ~equal), ~equal, {})
+        return cls(P_upper, A_eq, b_eq, _select_rows_coo(ir, ic, iv, ~equal), ~equal)
 
     def with_slacks(self, num_slacks: int) -> tuple[sp.csc_matrix, sp.csc_matrix]:
         """P's upper triangle and the equalities with ``num_slacks`` empty columns appended, made
@@ -155,8 +155,13 @@ class InteriorPointStatic:
         return self._with_slacks[num_slacks]
 
 
-#: ``InteriorPointStatic`` by sizes and equal static bounds (``FleetQP._interior_point_static``)
-_INTERIOR_POINT_STATIC: dict[tuple[object, ...], InteriorPointStatic] = {}
+@functools.lru_cache(maxsize=8)
+def _shared_interior_point_static(
+    sizes: tuple[int, int, float, bool], equal: bytes, equal_bounds: bytes
+) -> InteriorPointStatic:
+    """``InteriorPointStatic.make`` once per sizes and equal static bounds (the mask and the
+    bounds as bytes, to be hashable): shared by every ``FleetQP`` that has them."""
+    return InteriorPointStatic.make(sizes, np.frombuffer(equal, dtype=bool), np.frombuffer(equal_bounds))
 
 
 @dataclass
@@ -367,12 +372,7 @@ class FleetQP:
             first = self.n_dyn + self.layout.n_state
             il, iu = self.static_l[first:], self.static_u[first:]
             equal = il == iu
-            key = (self._sizes, equal.tobytes(), il[equal].tobytes())
-            if key not in _INTERIOR_POINT_STATIC:
-                if len(_INTERIOR_POINT_STATIC) >= 8:
-                    _INTERIOR_POINT_STATIC.clear()
-                _INTERIOR_POINT_STATIC[key] = InteriorPointStatic.make(self._sizes, equal, il[equal])
-            self._interior_point = _INTERIOR_POINT_STATIC[key]
+            self._interior_point = _shared_interior_point_static(self._sizes, equal.tobytes(), il[equal].tobytes())
         return self._interior_point
 
     def slack_guess(self, rows: SegmentRows, it: Iterate) -> FloatArray:

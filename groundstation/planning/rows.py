@@ -149,9 +149,9 @@ def row_margins(rows: SegmentRows, it: Iterate, step_s: float) -> FloatArray:
     how far the iterate is inside the row's half-space (negative: violated)."""
     if len(rows) == 0:
         return np.zeros(0)
-    b = col.bezier_points(it.p, it.v, step_s)  # (N, K, 3, 3)
-    bi = b[rows.i, rows.k]
-    bj = np.where((rows.j >= 0)[:, None, None], b[np.maximum(rows.j, 0), rows.k], 0.0)
+    bi = col.segment_bezier_points(it.p, it.v, step_s, rows.i, rows.k)  # (M, 3 points, 3)
+    bj_any = col.segment_bezier_points(it.p, it.v, step_s, np.maximum(rows.j, 0), rows.k)
+    bj = np.where((rows.j >= 0)[:, None, None], bj_any, 0.0)
     val = np.einsum("md,mcd->mc", rows.g, bi - bj)
     margins: FloatArray = np.where(rows.mask, val - rows.rhs, np.inf).min(axis=1)
     return margins
@@ -303,10 +303,9 @@ def split_pair_rows(rows: SegmentRows, it: Iterate, step_s: float) -> SegmentRow
     pair = rows.j >= 0
     if not np.any(pair):
         return rows
-    b = col.bezier_points(it.p, it.v, step_s)
     i, j, k, g = rows.i[pair], rows.j[pair], rows.k[pair], rows.g[pair]
-    gbi = np.einsum("md,mcd->mc", g, b[i, k])
-    gbj = np.einsum("md,mcd->mc", g, b[j, k])
+    gbi = np.einsum("md,mcd->mc", g, col.segment_bezier_points(it.p, it.v, step_s, i, k))
+    gbj = np.einsum("md,mcd->mc", g, col.segment_bezier_points(it.p, it.v, step_s, j, k))
     half = 0.5 * (rows.rhs[pair] - (gbi - gbj))
     offset = np.int64(1) << np.int64(62)
     keys = offset + 2 * rows.keys[pair]
