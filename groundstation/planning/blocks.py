@@ -34,7 +34,6 @@ from dataclasses import replace
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, laplacian
 
 from groundstation.arrays import FloatArray, IntArray
 from groundstation.errors import InfeasibleError
@@ -46,6 +45,7 @@ from groundstation.planning.decoupled import (
     own_trajectories,
     solve_decoupled,
 )
+from groundstation.planning.graphs import connected_components, normalized_laplacian
 from groundstation.planning.iterate import make_iterate, pair_segments
 from groundstation.planning.parallel import Pair
 from groundstation.planning.problem import (
@@ -93,8 +93,7 @@ def _fiedler_halves(nodes: IntArray, weights: sp.csr_matrix) -> tuple[IntArray, 
     eigenvector of the second-smallest eigenvalue of the normalised graph Laplacian), which
     approximately minimises the weight of the cut edges relative to the halves' sizes
     (spectral bisection; Fiedler 1973, Shi & Malik 2000)."""
-    lap = laplacian(weights[nodes][:, nodes].toarray(), normed=True)
-    vec = np.linalg.eigh(lap)[1][:, 1]
+    vec = np.linalg.eigh(normalized_laplacian(weights[nodes][:, nodes].toarray()))[1][:, 1]
     order = np.argsort(vec, kind="stable")
     half = len(nodes) // 2
     return nodes[np.sort(order[:half])], nodes[np.sort(order[half:])]
@@ -123,7 +122,7 @@ def coupling_blocks(
     placed[i] = placed[j] = True
     if extra is not None:
         placed[extra] = True
-    _, label = connected_components(w, directed=False)
+    label = connected_components(num_vehicles, i, j)
     pending = [np.flatnonzero((label == c) & placed) for c in np.unique(label[placed])]
     pieces = []
     while pending:

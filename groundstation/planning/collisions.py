@@ -15,6 +15,7 @@ whole path, not about samples.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -145,6 +146,30 @@ def segment_min_distance(
     return np.sqrt(dist2[rows, best]), s[rows, best] * step_s
 
 
+def segment_distance_lower_bound(
+    d0: FloatArray, dv: FloatArray, da: FloatArray, step_s: float, scale: FloatArray | None = None
+) -> FloatArray:
+    """A lower bound on ``segment_min_distance(d0, dv, da, step_s, scale)[0]``, for M relative
+    segments at a fraction of its cost.
+
+    The relative segment ``d(s) = A + B s + C s^2`` (``segment_min_distance``) is the quadratic
+    Bezier curve with control points ``q0 = A``, ``q1 = A + B / 2``, ``q2 = A + B + C`` and lies in
+    their convex hull, so for any unit vector ``u``, ``||d(s)|| >= u . d(s) >= min_c u . q_c``.
+    Taken for ``u`` along ``q0`` and along ``q2``, the larger of the two bounds.
+    """
+    e = np.ones(3) if scale is None else scale
+    q0 = d0 * e
+    q1 = q0 + dv * e * (0.5 * step_s)
+    q2 = q0 + (dv * step_s + da * (0.5 * step_s * step_s)) * e
+    n0 = np.sqrt(np.einsum("md,md->m", q0, q0))
+    n2 = np.sqrt(np.einsum("md,md->m", q2, q2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lb0 = np.minimum(n0, np.minimum(np.einsum("md,md->m", q1, q0), np.einsum("md,md->m", q2, q0)) / n0)
+        lb2 = np.minimum(n2, np.minimum(np.einsum("md,md->m", q0, q2), np.einsum("md,md->m", q1, q2)) / n2)
+    bound: FloatArray = np.fmax(np.nan_to_num(lb0, nan=0.0), np.nan_to_num(lb2, nan=0.0))
+    return bound
+
+
 def segment_motion_bound(p: FloatArray, v: FloatArray, step_s: float, scale: FloatArray) -> FloatArray:
     """Per vehicle and segment, a radius around ``p_k`` (in the metric ``E``) containing the segment.
 
@@ -158,9 +183,19 @@ def segment_motion_bound(p: FloatArray, v: FloatArray, step_s: float, scale: Flo
     return bound
 
 
-#: Up to this many vehicles ``candidate_pair_segments`` computes all N^2 K pair distances at
-#: once; above, a KD-tree per step (its cost grows with the pairs actually near each other).
-DENSE_PAIR_SEARCH_MAX_N = 48
+#: Up to this many vehicles ``candidate_pair_segments`` computes all N (N - 1) K / 2 pair
+#: distances at once; above, a KD-tree per step (its cost grows with the pairs actually near each
+#: other). Measured on straight-line moves: 4.6 against 11.2 ms at N = 64, K = 60 (the 64-swap),
+#: 17 against 18 ms at N = 100, K = 100, 85 against 31 ms at N = 200, K = 100; and below the
+#: threshold a plan never imports scipy.spatial (0.1-0.25 s of a process).
+DENSE_PAIR_SEARCH_MAX_N = 100
+
+
+@lru_cache(maxsize=8)
+def _upper_pairs(num_vehicles: int) -> tuple[IntArray, IntArray]:
+    """Every pair ``i < j`` of ``num_vehicles``, i-major (``numpy.triu_indices``)."""
+    i, j = np.triu_indices(num_vehicles, 1)
+    return i, j
 
 
 def candidate_pair_segments(
@@ -183,13 +218,14 @@ def candidate_pair_segments(
         motion = segment_motion_bound(p, v, step_s, scale)
     ps = p * scale
     if N <= DENSE_PAIR_SEARCH_MAX_N:
-        # every pair at every step at once (N^2 K distances: 0.2 ms instead of 3.5 ms for a loop
-        # over 49 steps at N = 20), in the loop's order (k, i, j)
-        d = ps[None, :, :-1, :] - ps[:, None, :-1, :]  # (N, N, K, 3): [i, j] = p_j - p_i
-        dist = np.sqrt(np.einsum("ijkd,ijkd->kij", d, d))
-        reach = radius_m + motion.T[:, :, None] + motion.T[:, None, :]  # (K, N, N)
-        kk, i, j = np.nonzero((dist <= reach) & np.triu(np.ones((N, N), dtype=bool), 1)[None])
-        return i, j, kk
+        # every pair at every step at once (0.2 ms instead of 3.5 ms for a loop over 49 steps at
+        # N = 20), in the loop's order (k, i, j)
+        i, j = _upper_pairs(N)
+        d = ps[j, :-1] - ps[i, :-1]  # (pairs, K, 3)
+        dist = np.sqrt(np.einsum("pkd,pkd->kp", d, d))
+        reach = radius_m + motion.T[:, i] + motion.T[:, j]  # (K, pairs)
+        kk, pair = np.nonzero(dist <= reach)
+        return i[pair], j[pair], kk
     out_i, out_j, out_k = [], [], []
     for k in range(K):
         r = radius_m + 2.0 * float(motion[:, k].max())

@@ -79,6 +79,11 @@ def reintegrate(pb: PlanningProblem, a: FloatArray) -> tuple[FloatArray, FloatAr
 #: violations need R, the add-back check R plus the separation buffer (1e-3 R by default).
 PAIR_SEARCH_FACTOR = 1.01
 
+#: Segments whose cheap lower bound (``collisions.segment_distance_lower_bound``) exceeds the
+#: radius searched by more than rounding cannot come within it: their exact distance (the cubic
+#: roots, most of a search's cost) is not computed, and they are not returned.
+BOUND_SLACK = 1.0 + 1e-9
+
 #: ``make_iterate`` finds the segments near fixed vehicles out to this multiple of R, once per
 #: iterate, so that the rows around it (``other_rows``: R_eff plus a margin of at most 0.2 R)
 #: and the add-back check (``rows.missing_rows``: R_eff) reuse them.
@@ -97,9 +102,15 @@ def other_segments_within(pb: PlanningProblem, it: Iterate, radius_m: float) -> 
 
 def pair_segments(pb: PlanningProblem, p: FloatArray, v: FloatArray, a: FloatArray, radius_m: float) -> PairSegments:
     """Pair-steps (i, j, k) that come within ``radius_m``, their exact distances and times within
-    the step, and the radius."""
+    the step, and the radius (the exact distance only where a cheap lower bound does not rule
+    it out: ``BOUND_SLACK``)."""
     i, j, k = col.candidate_pair_segments(p, v, pb.step_s, radius_m, pb.scale)
-    dist, tau = col.pair_segment_distances(p, v, a, pb.step_s, i, j, k, pb.scale)
+    if i.size == 0:
+        return i, j, k, np.zeros(0), np.zeros(0), radius_m
+    d0, dv, da = p[i, k] - p[j, k], v[i, k] - v[j, k], a[i, k] - a[j, k]
+    near = col.segment_distance_lower_bound(d0, dv, da, pb.step_s, pb.scale) <= radius_m * BOUND_SLACK
+    i, j, k = i[near], j[near], k[near]
+    dist, tau = col.segment_min_distance(d0[near], dv[near], da[near], pb.step_s, pb.scale)
     close = dist < radius_m
     return i[close], j[close], k[close], dist[close], tau[close], radius_m
 
@@ -139,7 +150,8 @@ def _violations(
 
 def other_segments(pb: PlanningProblem, p: FloatArray, v: FloatArray, a: FloatArray, radius_m: float) -> OtherSegments:
     """Segments (i, o, k) of planned vehicle i that may come within ``radius_m`` of fixed vehicle o,
-    with their exact continuous-time distances and times within the step."""
+    with their exact continuous-time distances and times within the step (those that a cheap
+    lower bound keeps out of ``radius_m`` are not returned: ``BOUND_SLACK``)."""
     op, ov, oa = pb.others
     e, h = pb.scale, pb.step_s
     motion = col.segment_motion_bound(p, v, h, e)  # (N, K)
@@ -148,10 +160,13 @@ def other_segments(pb: PlanningProblem, p: FloatArray, v: FloatArray, a: FloatAr
     dist2 = np.einsum("nmkd,nmkd->nmk", d, d)
     reach = radius_m + motion[:, None, :] + omotion[None, :, :]
     i, o, k = np.nonzero(dist2 <= reach * reach)
+    d0, dv, da = p[i, k] - op[o, k], v[i, k] - ov[o, k], a[i, k] - oa[o, k]
+    near = col.segment_distance_lower_bound(d0, dv, da, h, e) <= radius_m * BOUND_SLACK
+    i, o, k, d0, dv, da = i[near], o[near], k[near], d0[near], dv[near], da[near]
     if i.size == 0:
         z = np.zeros(0, dtype=int)
         return z, z, z, np.zeros(0), np.zeros(0)
-    dist, tau = col.segment_min_distance(p[i, k] - op[o, k], v[i, k] - ov[o, k], a[i, k] - oa[o, k], h, e)
+    dist, tau = col.segment_min_distance(d0, dv, da, h, e)
     return i, o, k, dist, tau
 
 

@@ -33,9 +33,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from groundstation.arrays import FloatArray, IntArray
+from groundstation.arrays import FloatArray
 from groundstation.planning import collisions as col
 from groundstation.planning.fleet_qp import FleetQP
+from groundstation.planning.graphs import connected_components
 from groundstation.planning.iterate import Iterate
 from groundstation.planning.problem import FleetTrajectories, PlanningProblem
 from groundstation.planning.qp import QPProblem, solve_qp
@@ -48,27 +49,6 @@ MIN_CLUSTER = 3
 SPACING = 1.15
 #: Weight of the position tracking term relative to the effort (per m^2 and sample).
 TRACKING_WEIGHT = 50.0
-
-
-def _components(n: int, i: IntArray, j: IntArray) -> IntArray:
-    """Connected components of the graph with edges (i, j) on n nodes: each node's label, the
-    components numbered in the order of their lowest node (as scipy's ``connected_components``
-    numbers them; a union-find here, because importing scipy.sparse.csgraph costs 0.1 s)."""
-    parent = list(range(n))
-
-    def root(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for a, b in zip(i.tolist(), j.tolist()):
-        ra, rb = root(a), root(b)
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)  # the root is the component's lowest node
-    roots = np.array([root(x) for x in range(n)], dtype=np.int64)
-    _, labels = np.unique(roots, return_inverse=True)  # roots in increasing order: lowest node first
-    return np.asarray(labels, dtype=np.int64)
 
 
 def roundabout_targets(
@@ -97,7 +77,7 @@ def roundabout_targets(
     pi = p[i, k] + v[i, k] * t + 0.5 * a[i, k] * t * t
     pj = p[j, k] + v[j, k] * t + 0.5 * a[j, k] * t * t
     mid = 0.5 * (pi + pj)
-    labels = _components(N, i, j)
+    labels = connected_components(N, i, j)
     target = p.copy()
     changed = False
     for lab in np.unique(labels[i]):

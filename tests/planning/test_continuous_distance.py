@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from groundstation.planning import collisions as col
 from groundstation.planning.collisions import closest_approach, metric_scale, segment_min_distance
 from groundstation.trajectory import integrate
 
@@ -19,6 +20,42 @@ def test_exact_segment_minimum_matches_dense_sampling():
     brute = np.linalg.norm(curve, axis=2).min(axis=1)
     assert np.all(dist <= brute + 1e-12)
     assert np.all(brute - dist < 1e-6)
+
+
+def test_lower_bound_never_exceeds_the_exact_minimum_and_is_tight_for_far_segments():
+    """The cheap bound that lets the searches skip the exact minimum: never above it (so no
+    segment within a radius is skipped), zero where the segment passes through the origin, and
+    close to it for segments that stay far away (the ones it is there to skip)."""
+    rng = np.random.default_rng(3)
+    scale = metric_scale(2.0)
+    d0, dv, da = rng.normal(size=(20000, 3)), 3 * rng.normal(size=(20000, 3)), 10 * rng.normal(size=(20000, 3))
+    d0[:50] = 0.0  # starting at the other vehicle
+    exact = segment_min_distance(d0, dv, da, 0.2, scale)[0]
+    bound = col.segment_distance_lower_bound(d0, dv, da, 0.2, scale)
+    assert np.all(bound <= exact + 1e-12)
+    assert np.all(bound[:50] == 0.0)
+    far = exact > 2.0
+    assert far.sum() > 1000 and np.all(bound[far] > 0.75 * exact[far])
+
+
+@pytest.mark.parametrize("num_vehicles", [30, 101, 140])
+def test_dense_and_tree_pair_searches_find_the_same_pair_steps(num_vehicles, monkeypatch):
+    """``candidate_pair_segments`` computes every pair at once up to ``DENSE_PAIR_SEARCH_MAX_N``
+    vehicles and uses a KD-tree above: both give the same set of (i, j, k)."""
+    rng = np.random.default_rng(num_vehicles)
+    K, h = 20, 0.2
+    a = rng.normal(scale=1.5, size=(num_vehicles, K, 3))
+    p, v = np.empty((num_vehicles, K + 1, 3)), np.empty((num_vehicles, K + 1, 3))
+    for n in range(num_vehicles):
+        p[n], v[n] = integrate(rng.uniform(-4, 4, size=3), np.zeros(3), a[n], h)
+    scale = metric_scale(2.0)
+    found = {}
+    for limit in (0, 1000):
+        monkeypatch.setattr(col, "DENSE_PAIR_SEARCH_MAX_N", limit)
+        i, j, k = col.candidate_pair_segments(p, v, h, 0.6, scale)
+        assert np.all(i < j)
+        found[limit] = set(zip(i.tolist(), j.tolist(), k.tolist()))
+    assert len(found[0]) > 50 and found[0] == found[1000]
 
 
 def test_exact_segment_minimum_in_degenerate_cases():
