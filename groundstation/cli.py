@@ -28,6 +28,17 @@ def cli() -> None:
     """groundstation: plan collision-free fleet trajectories and fly them over MAVLink."""
 
 
+#: ``main``'s click context object: the command runs in a `gs` process of its own, not inside a
+#: program that imports groundstation, so it may tune the process (``plan_command``'s ``freeze``).
+OWN_PROCESS = {"own_process": True}
+
+
+def _own_process() -> bool:
+    """Whether this command runs in a `gs` process of its own (``main``), not through ``cli``
+    called from another program."""
+    return click.get_current_context().find_root().obj is OWN_PROCESS
+
+
 def _collect_then_freeze() -> None:
     """At exit: collect the garbage there is (its finalisers run: a file in a reference cycle
     is closed), then freeze the rest. The interpreter's own collections at shutdown would scan
@@ -42,7 +53,7 @@ def main() -> None:
     atexit.register(_collect_then_freeze)
     defer_unused_numpy_submodules()
     try:
-        cli.main(standalone_mode=False)
+        cli.main(standalone_mode=False, obj=OWN_PROCESS)
     except click.exceptions.Exit as e:
         sys.exit(e.exit_code)
     except click.Abort:
@@ -134,6 +145,7 @@ def plan(
             auto_duration=auto_duration,
             workers=workers,
             ray_address=ray_address,
+            freeze=_own_process(),
         )
     )
 

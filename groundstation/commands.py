@@ -44,12 +44,16 @@ def plan_command(
     auto_duration: bool = False,
     workers: int | None = None,
     ray_address: str | None = None,
+    freeze: bool = False,
 ) -> int:
     """``gs plan``: load and validate every input (a mission or a show), plan them on one
     executor (this process, ``--workers`` processes, or ``--ray``), verify, write the plan MCAP
     files, print the summary. One input raises its error (exit 2 or 3); with several, every
     input is validated first (exit 2 before anything is planned), the plans that succeed are
-    written, and the summary table says what became of each (exit 3 if any has no safe plan)."""
+    written, and the summary table says what became of each (exit 3 if any has no safe plan).
+    ``freeze``: this is a `gs` process of its own (``cli.main``), whose objects alive once the
+    inputs are loaded live until it ends: ``gc.freeze()`` them (below)."""
+    import gc
     import sys
     import time
     from pathlib import Path
@@ -89,6 +93,11 @@ def plan_command(
         targets = [Path(output) if output else Path(f"{items[0].name}.mcap")]
 
     options = PlanOptions(method=method, solver=solver, auto_duration=auto_duration)
+    if freeze:
+        # what is alive now (the modules imported, the inputs loaded) lives until the process
+        # ends: frozen, the collections while planning and the one at exit (cli.main) no longer
+        # scan it (0.01-0.016 s of a twisted-swap process; docs/performance.md, "Sixth pass")
+        gc.freeze()
     t_loaded = time.perf_counter()
     executor = open_executor(workers, ray_address)
     try:

@@ -163,10 +163,14 @@ def segment_distance_lower_bound(
     q2 = q0 + (dv * step_s + da * (0.5 * step_s * step_s)) * e
     n0 = np.sqrt(np.einsum("md,md->m", q0, q0))
     n2 = np.sqrt(np.einsum("md,md->m", q2, q2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lb0 = np.minimum(n0, np.minimum(np.einsum("md,md->m", q1, q0), np.einsum("md,md->m", q2, q0)) / n0)
-        lb2 = np.minimum(n2, np.minimum(np.einsum("md,md->m", q0, q2), np.einsum("md,md->m", q1, q2)) / n2)
-    bound: FloatArray = np.fmax(np.nan_to_num(lb0, nan=0.0), np.nan_to_num(lb2, nan=0.0))
+    # u . q = (q . q0) / |q0|; where q0 = 0 the products are 0 too, and so is the bound
+    lb0 = np.minimum(
+        n0, np.minimum(np.einsum("md,md->m", q1, q0), np.einsum("md,md->m", q2, q0)) / np.maximum(n0, 1e-300)
+    )
+    lb2 = np.minimum(
+        n2, np.minimum(np.einsum("md,md->m", q0, q2), np.einsum("md,md->m", q1, q2)) / np.maximum(n2, 1e-300)
+    )
+    bound: FloatArray = np.maximum(lb0, lb2)
     return bound
 
 
