@@ -38,7 +38,7 @@ import numpy as np
 from groundstation.arrays import BoolArray, FloatArray
 from groundstation.errors import InfeasibleError, LimitsInfeasibleError
 from groundstation.planning.coarse import coarse_problem, resample_accelerations, worth_a_coarse_start
-from groundstation.planning.dynamics import Layout
+from groundstation.planning.dynamics import Layout, effort
 from groundstation.planning.fleet_qp import FleetQP, WarmDuals
 from groundstation.planning.iterate import Iterate, make_iterate, pair_segments, reintegrate
 from groundstation.planning.own_optimum import own_optima_if_unconstrained
@@ -284,7 +284,13 @@ def solve_scp(
             if not res.ok:
                 break
             a_qp = L.unpack(res.solution[:n_state])[2]
-            cand = make_iterate(pb, *reintegrate(pb, a_qp))
+            fine = reintegrate(pb, a_qp)
+            predicted = effort(fine[2], pb.step_s) + weight * float(np.sum(res.solution[n_state:]))
+            if it.max_violation_m == 0.0 and _merit(it, weight) - predicted <= settings.epsilon * max(it.effort, 1e-9):
+                # converged (below): the rows and slacks a later round would add can only raise
+                # the QP's optimum, so they cannot predict a worthwhile decrease either
+                break
+            cand = make_iterate(pb, *fine)
             # pairs the pruning left out but the new iterate brings close: add and re-solve
             extra = missing_rows(pb, it, cand, rows, R_eff)
             if add_back_round == settings.max_add_back_rounds:
@@ -308,16 +314,15 @@ def solve_scp(
             if rho < settings.min_trust_region_m:
                 break
             continue
-        slack = res.solution[L.n_state :]
-        prev_violation = it.violation
-        predicted = cand.effort + weight * float(np.sum(slack))
-        actual_decrease = _merit(it, weight) - _merit(cand, weight)
+        # ``predicted``: the QP's own value of the candidate, cand.effort + weight * sum(slack)
         predicted_decrease = _merit(it, weight) - predicted
         if it.max_violation_m == 0.0 and predicted_decrease <= settings.epsilon * max(it.effort, 1e-9):
             # the model predicts no worthwhile decrease from a collision-free iterate: converged
             converged = True
             report(iteration, it, rho, False, len(rows), res.iterations, eps)
             break
+        prev_violation = it.violation
+        actual_decrease = _merit(it, weight) - _merit(cand, weight)
         accepted = (
             actual_decrease >= settings.alpha * predicted_decrease
             or (cand.violation <= it.violation and cand.effort <= it.effort * (1 + 1e-9))
