@@ -206,7 +206,9 @@ def test_duplicated_and_reordered_datagrams_reach_the_ground_station_over_udp():
         counts = dict(f.faults.counts)
     seqs = [s for _, s, _ in got]
     assert len(seqs) > 100
-    repeats = sum(1 for a, b in zip(seqs, seqs[1:]) if a == b)
+    # a copy arrives one physics step after its original, so other messages may come between:
+    # count a sequence number seen again among the last 64 arrivals (a wrap needs 256 new ones)
+    repeats = sum(1 for i, s in enumerate(seqs) if s in seqs[max(0, i - 64) : i])
     backwards = sum(1 for a, b in zip(seqs, seqs[1:]) if 0 < (a - b) % 256 < 128)
     assert repeats > 0.05 * len(seqs) and backwards > 0.05 * len(seqs)
     assert counts["duplicated"] > 0 and counts["reordered"] > 0
