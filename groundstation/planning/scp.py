@@ -285,10 +285,14 @@ def solve_scp(
                 break
             a_qp = L.unpack(res.solution[:n_state])[2]
             fine = reintegrate(pb, a_qp)
+            # the QP's own value of the candidate: its effort plus the weighted slack
             predicted = effort(fine[2], pb.step_s) + weight * float(np.sum(res.solution[n_state:]))
-            if it.max_violation_m == 0.0 and _merit(it, weight) - predicted <= settings.epsilon * max(it.effort, 1e-9):
-                # converged (below): the rows and slacks a later round would add can only raise
-                # the QP's optimum, so they cannot predict a worthwhile decrease either
+            predicted_decrease = _merit(it, weight) - predicted
+            if it.max_violation_m == 0.0 and predicted_decrease <= settings.epsilon * max(it.effort, 1e-9):
+                # the model predicts no worthwhile decrease from a collision-free iterate:
+                # converged; the rows and slacks a later round would add can only raise the QP's
+                # optimum, so they cannot predict a worthwhile decrease either
+                converged = True
                 break
             cand = make_iterate(pb, *fine)
             # pairs the pruning left out but the new iterate brings close: add and re-solve
@@ -314,11 +318,7 @@ def solve_scp(
             if rho < settings.min_trust_region_m:
                 break
             continue
-        # ``predicted``: the QP's own value of the candidate, cand.effort + weight * sum(slack)
-        predicted_decrease = _merit(it, weight) - predicted
-        if it.max_violation_m == 0.0 and predicted_decrease <= settings.epsilon * max(it.effort, 1e-9):
-            # the model predicts no worthwhile decrease from a collision-free iterate: converged
-            converged = True
+        if converged:
             report(iteration, it, rho, False, len(rows), res.iterations, eps)
             break
         prev_violation = it.violation
