@@ -71,9 +71,10 @@ def _cubic_roots(b2: FloatArray, b1: FloatArray, b0: FloatArray) -> FloatArray:
     phi = np.arccos(np.clip(arg, -1.0, 1.0)) / 3.0
     mag = 2.0 * np.sqrt(np.where(p < 0, neg_p / 3.0, 0.0))
     out = np.empty((b2.size, 3))
+    real = -0.5 * t1  # the complex pair's real part
     for m in range(3):
         three = mag * np.cos(phi - (2.0 * np.pi / 3.0) * m)
-        out[:, m] = np.where(one, t1 if m == 0 else -0.5 * t1, three) - shift
+        out[:, m] = np.where(one, t1 if m == 0 else real, three) - shift
     return out
 
 
@@ -88,12 +89,14 @@ def _critical_points_unit(c3: FloatArray, c2: FloatArray, c1: FloatArray, c0: Fl
     steps on the full cubic to restore the digits the closed form loses.
     """
     M = c3.shape[0]
-    scale = np.maximum.reduce([np.abs(c3), np.abs(c2), np.abs(c1), np.abs(c0), np.full(M, 1e-300)])
-    s = np.zeros((M, 3))
+    scale = np.maximum(np.maximum(np.maximum(np.abs(c3), np.abs(c2)), np.maximum(np.abs(c1), np.abs(c0))), 1e-300)
     with np.errstate(all="ignore"):
         cubic = np.abs(c3) > 1e-6 * scale
-        ci = np.nonzero(cubic)[0]
-        if ci.size:
+        if cubic.all():  # the usual case: no gather and scatter
+            s = _cubic_roots(c2 / c3, c1 / c3, c0 / c3)
+        else:
+            s = np.zeros((M, 3))
+            ci = np.nonzero(cubic)[0]
             s[ci] = _cubic_roots(c2[ci] / c3[ci], c1[ci] / c3[ci], c0[ci] / c3[ci])
         li = np.nonzero(~cubic)[0]
         if li.size:
@@ -107,14 +110,16 @@ def _critical_points_unit(c3: FloatArray, c2: FloatArray, c1: FloatArray, c0: Fl
                 np.stack([(-b + sq) / (2 * a_), (-b - sq) / (2 * a_), -b / (2 * a_)], axis=1),
                 line[:, None],
             )
-        s = np.clip(np.where(np.isfinite(s), s, 0.0), -0.5, 1.5)
+        # np.minimum(np.maximum()) is np.clip without its wrapper's cost
+        s = np.minimum(np.maximum(np.where(np.isfinite(s), s, 0.0), -0.5), 1.5)
         c3, c2, c1, c0, tiny = c3[:, None], c2[:, None], c1[:, None], c0[:, None], 1e-12 * scale[:, None]
         for _ in range(2):
             g = ((c3 * s + c2) * s + c1) * s + c0
             dg = (3.0 * c3 * s + 2.0 * c2) * s + c1
-            step = np.where(np.abs(dg) > tiny, g / np.where(np.abs(dg) > tiny, dg, 1.0), 0.0)
-            s = np.clip(s - np.where(np.isfinite(step), step, 0.0), -0.5, 1.5)
-    return np.clip(s, 0.0, 1.0)
+            steep = np.abs(dg) > tiny
+            step = np.where(steep, g / np.where(steep, dg, 1.0), 0.0)
+            s = np.minimum(np.maximum(s - np.where(np.isfinite(step), step, 0.0), -0.5), 1.5)
+    return np.minimum(np.maximum(s, 0.0), 1.0)
 
 
 def segment_min_distance(
@@ -136,9 +141,8 @@ def segment_min_distance(
     c2 = 3.0 * np.einsum("md,md->m", B, C)
     c1 = np.einsum("md,md->m", B, B) + 2.0 * np.einsum("md,md->m", A, C)
     c0 = np.einsum("md,md->m", A, B)
-    s = np.concatenate(
-        [np.zeros((A.shape[0], 1)), np.ones((A.shape[0], 1)), _critical_points_unit(c3, c2, c1, c0)], axis=1
-    )
+    s = np.empty((A.shape[0], 5))  # the ends s = 0 and 1, then the critical points
+    s[:, 0], s[:, 1], s[:, 2:] = 0.0, 1.0, _critical_points_unit(c3, c2, c1, c0)
     pts = A[:, None, :] + B[:, None, :] * s[..., None] + C[:, None, :] * (s * s)[..., None]
     dist2 = np.einsum("mcd,mcd->mc", pts, pts)
     best = np.argmin(dist2, axis=1)

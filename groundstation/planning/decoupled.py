@@ -120,12 +120,24 @@ def _subproblem_settings(settings: SCPSettings, iterations: int) -> SCPSettings:
 
 
 def _subproblem(
-    pb: PlanningProblem, group: Sequence[int], others: Sequence[int], a: FloatArray, p: FloatArray, v: FloatArray
+    pb: PlanningProblem,
+    group: Sequence[int],
+    others: Sequence[int],
+    a: FloatArray,
+    p: FloatArray,
+    v: FloatArray,
+    motion_m: FloatArray | None = None,
 ) -> PlanningProblem:
-    """The vehicles ``group`` to plan, with ``others`` as fixed moving obstacles."""
+    """The vehicles ``group`` to plan, with ``others`` as fixed moving obstacles; ``motion_m``: the
+    fleet's ``collisions.segment_motion_bound`` (N, K) where the caller keeps it (the sweeps),
+    else computed here for ``others``."""
     g, idx = np.asarray(group, dtype=int), np.asarray(others, dtype=int)
     fixed: tuple[FloatArray, ...] = (p[idx], v[idx], a[idx]) if idx.size else ()
-    motion = col.segment_motion_bound(p[idx], v[idx], pb.step_s, pb.scale) if idx.size else None
+    motion = None
+    if idx.size:
+        motion = (
+            motion_m[idx] if motion_m is not None else col.segment_motion_bound(p[idx], v[idx], pb.step_s, pb.scale)
+        )
     return replace(
         pb,
         starts_m=pb.starts_m[g],
@@ -338,12 +350,18 @@ def gauss_seidel_sweep(
 
 
 def replan_vehicle(
-    pb: PlanningProblem, n: int, a: FloatArray, p: FloatArray, v: FloatArray, sub_settings: SCPSettings
+    pb: PlanningProblem,
+    n: int,
+    a: FloatArray,
+    p: FloatArray,
+    v: FloatArray,
+    sub_settings: SCPSettings,
+    motion_m: FloatArray | None = None,
 ) -> SCPResult | None:
     """Vehicle ``n`` re-planned from its current plan against everyone else's current plans (a
-    sweep's step); None if the SCP finds no safe plan."""
+    sweep's step); None if the SCP finds no safe plan. ``motion_m``: as for ``_subproblem``."""
     others = [j for j in range(pb.num_vehicles) if j != n]
     try:
-        return solve_scp(_subproblem(pb, [n], others, a, p, v), sub_settings, initial_a=a[n : n + 1])
+        return solve_scp(_subproblem(pb, [n], others, a, p, v, motion_m), sub_settings, initial_a=a[n : n + 1])
     except InfeasibleError:
         return None

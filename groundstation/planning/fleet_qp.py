@@ -104,6 +104,17 @@ def _select_rows(r: IntArray, c: IntArray, v: FloatArray, rows: BoolArray, num_c
     return sp.csc_matrix((sv, (sr, sc)), shape=(int(np.count_nonzero(rows)), num_columns))
 
 
+def _csc_matrix(r: IntArray, c: IntArray, v: FloatArray, shape: tuple[int, int]) -> sp.csc_matrix:
+    """``sp.csc_matrix((v, (r, c)), shape=shape)`` for triplets that never share a place: the same
+    matrix (column by column, rows ascending), sorted here in one ``argsort`` instead of through
+    scipy's COO matrix, whose checks cost more than the sort for a QP's few hundred entries
+    (docs/performance.md, "Ninth pass")."""
+    order = np.argsort(c * shape[0] + r)  # unique keys: column-major, rows ascending
+    indptr = np.zeros(shape[1] + 1, dtype=np.int32)  # int32, as scipy stores a small matrix's
+    np.cumsum(np.bincount(c, minlength=shape[1]), out=indptr[1:])
+    return sp.csc_matrix((v[order], r[order].astype(np.int32), indptr), shape=shape)
+
+
 def _with_empty_columns(M: sp.csc_matrix, count: int, square: bool = False) -> sp.csc_matrix:
     """``M`` (CSC) with ``count`` empty columns appended (the slacks' columns), and as many empty
     rows if ``square`` (a Hessian: the slacks have no quadratic term). New arrays: ``M`` may be
@@ -236,39 +247,34 @@ class FleetQP:
         and for ``b_1 = p_k + h/2 v_k`` also ``+-h/2 g`` on their velocities ``v_k``."""
         L, h = self.layout, self.pb.step_s
         axes = np.arange(3)
+        # one row per (control point m, segment), m-major: the rows of m = 0, then 1, then 2
+        m, seg = np.nonzero(rows.mask.T)
+        nrow = seg.size
+        row = np.arange(nrow)
+        k, g = rows.k[seg], rows.g[seg]
         r_idx, c_idx, vals = [], [], []
-        row_slack, row_rhs = [], []
-        nrow = 0
-        for m in range(3):
-            sel = np.nonzero(rows.mask[:, m])[0]
-            if sel.size == 0:
+        for who, sign in ((rows.i[seg], 1.0), (rows.j[seg], -1.0)):
+            valid = who >= 0
+            if not valid.any():
                 continue
-            rid = nrow + np.arange(sel.size)
-            nrow += sel.size
-            k, g = rows.k[sel], rows.g[sel]
-            for who, sign in ((rows.i[sel], 1.0), (rows.j[sel], -1.0)):
-                valid = who >= 0
-                w, kv, coef = who[valid][:, None], k[valid][:, None], sign * g[valid]
-                row_of = np.repeat(rid[valid], 3)
-                r_idx.append(row_of)
-                c_idx.append(L.p(w, kv + (1 if m == 2 else 0), axes).ravel())
-                vals.append(coef.ravel())
-                if m == 1:
-                    r_idx.append(row_of)
-                    c_idx.append(L.v(w, kv, axes).ravel())
-                    vals.append((0.5 * h * coef).ravel())
-            row_slack.append(sel)
-            row_rhs.append(rows.rhs[sel, m])
-        slack_of_row = slot[np.concatenate(row_slack)] if row_slack else np.zeros(0, int)
+            w, coef = who[valid][:, None], sign * g[valid]
+            kv, mv, rv = k[valid][:, None], m[valid], row[valid]
+            r_idx.append(np.repeat(rv, 3))
+            c_idx.append(L.p(w, kv + (mv == 2)[:, None], axes).ravel())
+            vals.append(coef.ravel())
+            mid = mv == 1  # b_1 = p_k + h/2 v_k: the velocity's terms too
+            r_idx.append(np.repeat(rv[mid], 3))
+            c_idx.append(L.v(w[mid], kv[mid], axes).ravel())
+            vals.append((0.5 * h * coef[mid]).ravel())
+        slack_of_row = slot[seg]
         soft_rows = np.nonzero(slack_of_row >= 0)[0]
         r_idx.append(soft_rows)
         c_idx.append(L.n_state + slack_of_row[soft_rows])
         vals.append(np.ones(soft_rows.size))
-        rhs = np.concatenate(row_rhs) if row_rhs else np.zeros(0)
         return (
             (np.concatenate(r_idx).astype(np.int64), np.concatenate(c_idx).astype(np.int64), np.concatenate(vals)),
             nrow,
-            rhs,
+            rows.rhs[seg, m],
         )
 
     def _pieces(self, rows: SegmentRows, it: Iterate, rho_m: float, acceleration_rows: BoolArray | None) -> _Pieces:
@@ -345,9 +351,11 @@ class FleetQP:
             ir, ic, iv = _select_rows_coo(ir, ic, iv, kept)
             il, iu = il[kept], iu[kept]
         n_ineq = il.size
-        G = sp.csc_matrix(
-            (np.concatenate([iv, bv]), (np.concatenate([ir, n_ineq + br]), np.concatenate([ic, bc]))),
-            shape=(n_ineq + pc.nrow, L.n_state + M),
+        G = _csc_matrix(
+            np.concatenate([ir, n_ineq + br]),
+            np.concatenate([ic, bc]),
+            np.concatenate([iv, bv]),
+            (n_ineq + pc.nrow, L.n_state + M),
         )
         state = slice(self.n_dyn, first)
         P_slacks, A_eq_slacks = static.with_slacks(M)

@@ -33,6 +33,7 @@ from collections.abc import Iterable
 import numpy as np
 
 from groundstation.arrays import FloatArray
+from groundstation.planning.collisions import segment_motion_bound
 from groundstation.planning.decoupled import (
     _plan_of,
     _subproblem_settings,
@@ -100,6 +101,8 @@ def paired_sweep(
     (QPs solved, vehicles that kept their old plan)."""
     queue = [int(n) for n in order]
     qp_solves, failed = 0, []
+    # every vehicle's segment motion bound, kept up to date: each re-plan takes the others' from it
+    motion_m = segment_motion_bound(p, v, pb.step_s, pb.scale)
 
     def apply(n: int, res: SCPResult | None) -> None:
         nonlocal qp_solves
@@ -108,19 +111,22 @@ def paired_sweep(
             return
         qp_solves += res.qp_solves
         a[n], p[n], v[n] = res.accelerations_mps2[0], res.positions_m[0], res.velocities_mps[0]
+        motion_m[n] = segment_motion_bound(p[n : n + 1], v[n : n + 1], pb.step_s, pb.scale)[0]
 
     while queue:
         n = queue.pop(0)
         m = sweep_partner(pb, p, n, queue)
         if m is None:
-            apply(n, replan_vehicle(pb, n, a, p, v, sub_settings))
+            apply(n, replan_vehicle(pb, n, a, p, v, sub_settings, motion_m))
             continue
         queue.remove(m)
-        res_n, res_m = pair.run(replan_vehicle, (pb, n, a, p, v, sub_settings), (pb, m, a, p, v, sub_settings))
+        res_n, res_m = pair.run(
+            replan_vehicle, (pb, n, a, p, v, sub_settings, motion_m), (pb, m, a, p, v, sub_settings, motion_m)
+        )
         apply(n, res_n)  # res_m was planned against n's old plan: check it against the new one
         if res_n is not None and res_m is not None and cross_collisions(pb, _plan_of(res_n), _plan_of(res_m)).size:
             qp_solves += res_m.qp_solves
-            res_m = replan_vehicle(pb, m, a, p, v, sub_settings)
+            res_m = replan_vehicle(pb, m, a, p, v, sub_settings, motion_m)
         apply(m, res_m)
     return qp_solves, failed
 

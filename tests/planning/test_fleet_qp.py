@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from groundstation.mission import load_mission
 from groundstation.planning.decoupled import _subproblem, own_trajectories
-from groundstation.planning.fleet_qp import FleetQP
+from groundstation.planning.fleet_qp import FleetQP, _csc_matrix
 from groundstation.planning.iterate import make_iterate, other_segments, pair_segments
 from groundstation.planning.planner import problem_from_mission
 from groundstation.planning.problem import SCPSettings
@@ -111,3 +112,24 @@ def test_in_sorted_is_isin_for_sorted_keys():
     values = rng.integers(-5, 210, 300)
     np.testing.assert_array_equal(in_sorted(values, keys), np.isin(values, keys))
     assert not in_sorted(values, keys[:0]).any() and in_sorted(values[:0], keys).size == 0
+
+
+def test_the_direct_csc_matrix_is_scipys_from_the_same_triplets():
+    """``_csc_matrix`` sorts the triplets itself: the same data, row indices and column pointers as
+    scipy's COO route, here for the pair rows of demo.yaml's colliding own optima (rows of both
+    vehicles of a pair, so a column's entries do not come in row order) and their slacks."""
+    pb = problem_from_mission(load_mission(DEMO))
+    fq = FleetQP(pb)
+    it = make_iterate(pb, *own_trajectories(pb, SCPSettings()))
+    ci, cj, ck = pair_segments(pb, it.p, it.v, it.a, 1.2 * pb.radius_m)[:3]
+    rows = pair_rows(pb, it, ci, cj, ck, pb.radius_m)
+    slot = np.where(np.arange(len(rows)) % 2 == 0, np.arange(len(rows)) // 2, -1)
+    (r, c, v), nrow, _ = fq._rows_matrix(rows, slot)
+    by_column = np.argsort(c, kind="stable")
+    same_column = np.diff(c[by_column]) == 0
+    assert nrow > 10 and np.any(np.diff(r[by_column])[same_column] < 0)  # some column out of row order
+    shape = (nrow, fq.layout.n_state + int((slot >= 0).sum()))
+    mine, scipys = _csc_matrix(r, c, v, shape), sp.csc_matrix((v, (r, c)), shape=shape)
+    assert mine.shape == scipys.shape
+    for name in ("data", "indices", "indptr"):
+        assert np.array_equal(getattr(mine, name), getattr(scipys, name)), name

@@ -8,7 +8,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from groundstation.planning.decoupled import _plan_of, _subproblem_settings, cross_collisions, replan_vehicle
+from groundstation.planning.collisions import segment_motion_bound
+from groundstation.planning.decoupled import (
+    _plan_of,
+    _subproblem,
+    _subproblem_settings,
+    cross_collisions,
+    replan_vehicle,
+)
 from groundstation.planning.iterate import make_iterate, reintegrate
 from groundstation.planning.parallel import Pair
 from groundstation.planning.planner import problem_from_mission
@@ -57,3 +64,22 @@ def test_the_sweeps_plan_the_same_on_one_core_and_on_two():
     two = solve_sweeps(pb, workers=2)
     np.testing.assert_array_equal(one.accelerations_mps2, two.accelerations_mps2)
     assert make_iterate(pb, one.positions_m, one.velocities_mps, one.accelerations_mps2).max_violation_m == 0.0
+
+
+def test_a_replan_against_the_sweeps_kept_motion_bounds_is_the_replan_that_computes_them():
+    """The sweep keeps every vehicle's segment motion bound and updates it as plans change: a
+    subproblem given those bounds carries the others' rows of them, which are the bounds it
+    would compute afresh, bit for bit, and so is its re-plan."""
+    pb = problem_from_mission(antipodal_swap(6))
+    wide = solve_scp(replace(pb, radius_m=2.0 * pb.radius_m))
+    p, v, a = (x.copy() for x in reintegrate(pb, wide.accelerations_mps2))
+    settings = _subproblem_settings(SCPSettings(), 4)
+    motion = segment_motion_bound(p, v, pb.step_s, pb.scale)
+    others = [1, 2, 3, 4, 5]
+    kept, fresh = _subproblem(pb, [0], others, a, p, v, motion), _subproblem(pb, [0], others, a, p, v)
+    assert kept.others_motion is not None and fresh.others_motion is not None
+    np.testing.assert_array_equal(kept.others_motion, motion[others])
+    np.testing.assert_array_equal(kept.others_motion, fresh.others_motion)
+    first, second = replan_vehicle(pb, 0, a, p, v, settings), replan_vehicle(pb, 0, a, p, v, settings, motion)
+    assert first is not None and second is not None and first.qp_solves > 0
+    np.testing.assert_array_equal(first.accelerations_mps2, second.accelerations_mps2)
