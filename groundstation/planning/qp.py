@@ -282,6 +282,9 @@ def _solve_piqp(problem: QPProblem | InteriorPointQP, eps: float = 1e-6) -> QPRe
     solver.settings.verbose = False
     solver.settings.eps_abs = eps
     solver.settings.eps_rel = 0.1 * eps
+    # no Ruiz equilibration: the rows are scaled already (dynamics.ROW_SCALE), and without it a
+    # QP of the sweeps takes 12.1 iterations instead of 13.7 and 12 % less time (performance.md)
+    solver.settings.preconditioner_iter = 0
     try:
         solver.setup(pb.P_upper, pb.q, A=pb.A_eq, b=pb.b_eq, G=pb.G, h_l=pb.h_l, h_u=pb.h_u, x_l=pb.x_l, x_u=pb.x_u)
         status = str(solver.solve())
