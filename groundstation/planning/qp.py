@@ -117,18 +117,20 @@ def solve_qp(
     eps: float = 1e-4,
     polish: bool = False,
     max_iter: int = 20000,
+    piqp_preconditioner_iter: int = 10,
 ) -> QPResult:
     """Solve ``problem`` with ``solver``; ``x0``/``y0``/``rho`` warm-start it when the solver can
     (OSQP). ``piqp`` and ``clarabel`` (interior point) are called directly and solve to at least
-    1e-6 whatever ``eps`` asks. An ``InteriorPointQP`` is for ``piqp`` only."""
+    1e-6 whatever ``eps`` asks. An ``InteriorPointQP`` is for ``piqp`` only.
+    ``piqp_preconditioner_iter``: PIQP's equilibration passes (``SCPSettings``)."""
     if isinstance(problem, InteriorPointQP):
         if solver != "piqp":
             raise ValueError(f"an InteriorPointQP is solved by piqp, not {solver!r}")
-        return _solve_piqp(problem, min(eps, 1e-6))
+        return _solve_piqp(problem, min(eps, 1e-6), piqp_preconditioner_iter)
     if solver == "osqp":
         return _solve_osqp(problem, x0, y0, rho, eps, polish, max_iter)
     if solver == "piqp":
-        return _solve_piqp(problem, min(eps, 1e-6))
+        return _solve_piqp(problem, min(eps, 1e-6), piqp_preconditioner_iter)
     if solver == "clarabel":
         return _solve_clarabel(problem)
     name = solver.split(":", 1)[1] if solver.startswith("qpsolvers:") else solver
@@ -270,10 +272,11 @@ def interior_point_form(pb: QPProblem) -> InteriorPointQP:
     return InteriorPointQP(P_upper, q, A[eq].tocsc(), pb.l[eq], A[ineq].tocsc(), pb.l[ineq], pb.u[ineq], x_l, x_u)
 
 
-def _solve_piqp(problem: QPProblem | InteriorPointQP, eps: float = 1e-6) -> QPResult:
+def _solve_piqp(problem: QPProblem | InteriorPointQP, eps: float = 1e-6, preconditioner_iter: int = 10) -> QPResult:
     """PIQP (proximal interior point, Schwan et al. 2023): variable bounds and two-sided rows
     natively, about 20 iterations to ``eps`` whatever the conditioning (an interior-point method gains
-    nothing from a warm start, so none is taken and no duals are returned)."""
+    nothing from a warm start, so none is taken and no duals are returned); ``preconditioner_iter``:
+    its Ruiz equilibration passes (``SCPSettings.piqp_preconditioner_iter``)."""
     import piqp
 
     t0 = time.perf_counter()
@@ -282,9 +285,7 @@ def _solve_piqp(problem: QPProblem | InteriorPointQP, eps: float = 1e-6) -> QPRe
     solver.settings.verbose = False
     solver.settings.eps_abs = eps
     solver.settings.eps_rel = 0.1 * eps
-    # no Ruiz equilibration: the rows are scaled already (dynamics.ROW_SCALE), and without it a
-    # QP of the sweeps takes 12.1 iterations instead of 13.7 and 12 % less time (performance.md)
-    solver.settings.preconditioner_iter = 0
+    solver.settings.preconditioner_iter = preconditioner_iter
     try:
         solver.setup(pb.P_upper, pb.q, A=pb.A_eq, b=pb.b_eq, G=pb.G, h_l=pb.h_l, h_u=pb.h_u, x_l=pb.x_l, x_u=pb.x_u)
         status = str(solver.solve())

@@ -279,7 +279,16 @@ def solve_scp(
             n_state = L.n_state
             x0 = np.concatenate([x_warm[:n_state], need])
             y0: FloatArray | None = duals.for_rows(qrows, soft) if duals is not None else None
-            res = solve_qp(step_qp, solver, x0=x0, y0=y0, rho=rho_osqp, eps=eps, polish=eps <= 1e-5)
+            res = solve_qp(
+                step_qp,
+                solver,
+                x0=x0,
+                y0=y0,
+                rho=rho_osqp,
+                eps=eps,
+                polish=eps <= 1e-5,
+                piqp_preconditioner_iter=settings.piqp_preconditioner_iter,
+            )
             qp_solves += 1
             if not res.ok:
                 break

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Iterable
+from dataclasses import replace
 
 import numpy as np
 
@@ -66,6 +67,10 @@ MAX_SWEEPS = 8
 #: converging each subproblem is wasted work (64-swap: 11.1 s with up to 25, 10.2 s with 4 for
 #: the same effort, 163-168; 2 iterations need six sweeps).
 SWEEP_ITERATIONS = 4
+#: PIQP's equilibration passes in the re-plans (``SCPSettings.piqp_preconditioner_iter``): none.
+#: Their rows are scaled already; on 360 of the 64-swap's QPs 12.1 interior-point iterations
+#: instead of 13.7 and 12 % less time, the 64-swaps' efforts +0.1-0.3 %.
+SWEEP_PIQP_PRECONDITIONER_ITER = 0
 
 
 def remaining_gain(gain: float, last_gain: float) -> float:
@@ -152,7 +157,9 @@ def solve_sweeps(
     if a_w is not None:
         p, v, a = (x.copy() for x in reintegrate(pb, a_w))
     order = priority_order(pb)
-    sub_settings = _subproblem_settings(settings, SWEEP_ITERATIONS)
+    sub_settings = replace(
+        _subproblem_settings(settings, SWEEP_ITERATIONS), piqp_preconditioner_iter=SWEEP_PIQP_PRECONDITIONER_ITER
+    )
     history: list[IterationEntry] = []
     qp_solves = 2
     it = make_iterate(pb, p, v, a)
