@@ -107,8 +107,9 @@ def _select_rows(r: IntArray, c: IntArray, v: FloatArray, rows: BoolArray, num_c
 def _csc_matrix(r: IntArray, c: IntArray, v: FloatArray, shape: tuple[int, int]) -> sp.csc_matrix:
     """``sp.csc_matrix((v, (r, c)), shape=shape)`` for triplets that never share a place: the same
     matrix (column by column, rows ascending), sorted here in one ``argsort`` instead of through
-    scipy's COO matrix, whose checks cost more than the sort for a QP's few hundred entries
-    (docs/performance.md, "Ninth pass")."""
+    scipy's COO matrix, whose checks cost more than the sort for a one-vehicle QP's few hundred
+    entries: 41 against 96 us at 700, even at 20,000, 4.8 against 4.1 ms at 100,000, where the
+    solve takes far longer than either (docs/performance.md, "Seventh pass")."""
     order = np.argsort(c * shape[0] + r)  # unique keys: column-major, rows ascending
     indptr = np.zeros(shape[1] + 1, dtype=np.int32)  # int32, as scipy stores a small matrix's
     np.cumsum(np.bincount(c, minlength=shape[1]), out=indptr[1:])
