@@ -17,11 +17,10 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Callable
-from typing import TYPE_CHECKING, TypeVar
-
-if TYPE_CHECKING:
-    from concurrent.futures import Executor
+from multiprocessing.connection import Connection
+from typing import TypeVar
 
 #: What the two calls of ``Pair.run`` return.
 R = TypeVar("R")
@@ -33,35 +32,73 @@ def default_workers() -> int:
     return min(2, cores)
 
 
+def _serve(conn: Connection) -> None:
+    """The worker's loop: call each ``(fn, args)`` that arrives and send back ``(True, result)``
+    or ``(False, exception)``, until ``None`` arrives or the pipe closes. Ctrl-C is the parent's
+    to handle (it waits for the call in hand, then stops the worker): ignored here, so the worker
+    prints no traceback of its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while True:
+        try:
+            job = conn.recv()
+        except EOFError:
+            return
+        if job is None:
+            return
+        fn, args = job
+        try:
+            reply = (True, fn(*args))
+        except Exception as error:  # noqa: BLE001 - raised again in the parent, by Pair.run
+            reply = (False, error)
+        conn.send(reply)
+
+
 class Pair:
     """``Pair(workers)``: ``run(fn, a, b)`` returns ``(fn(*a), fn(*b))``, the first in a worker
-    process when ``workers >= 2``; use as a context manager (the worker exits at the end)."""
+    process when ``workers >= 2``; use as a context manager (the worker exits at the end).
+
+    The worker is forked once, with the modules (numpy, the solvers) already imported, and takes
+    its calls through a pipe. ``run`` writes the call to the pipe itself before it starts the
+    second: the worker starts 0.3-0.5 ms later. Through a ``ProcessPoolExecutor`` the call was
+    pickled and sent by the executor's threads, which wait for this thread's solver calls to let
+    go of the GIL: 2.0-2.2 ms a call on the 64-swap's sweeps (docs/performance.md, "Seventh pass")."""
 
     def __init__(self, workers: int | None = None) -> None:
         workers = default_workers() if workers is None else workers
-        self._pool: Executor | None = None
+        self._conn: Connection | None = None
+        self._process: mp.process.BaseProcess | None = None
         # a daemonic process (a multiprocessing.Pool's worker) may not start processes of its own
         if workers >= 2 and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon:
-            # forked: the worker starts with the modules (numpy, the solvers) already imported;
-            # concurrent.futures only here: a plan that never pairs (the joint SCP) needs none of it
-            from concurrent.futures import ProcessPoolExecutor
-
-            self._pool = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
+            context = mp.get_context("fork")
+            self._conn, child = context.Pipe()
+            self._process = context.Process(target=_serve, args=(child,), daemon=True)
+            self._process.start()
+            child.close()
 
     def run(self, fn: Callable[..., R], first_args: tuple[object, ...], second_args: tuple[object, ...]) -> tuple[R, R]:
         """Both calls' results; an exception in either is raised here, after both have ended."""
-        if self._pool is None:
+        if self._conn is None:
             return fn(*first_args), fn(*second_args)
-        future = self._pool.submit(fn, *first_args)
+        self._conn.send((fn, first_args))
         try:
             second = fn(*second_args)
         finally:
-            first = future.result()
+            try:
+                ok, first = self._conn.recv()
+            except EOFError:
+                raise RuntimeError("the planning worker process ended without an answer") from None
+        if not ok:
+            raise first
         return first, second
 
     def __enter__(self) -> Pair:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        if self._pool is not None:
-            self._pool.shutdown()
+        if self._conn is not None and self._process is not None:
+            try:
+                self._conn.send(None)
+            except OSError:  # the worker is gone already
+                pass
+            self._process.join()
+            self._conn.close()
