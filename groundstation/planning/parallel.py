@@ -32,11 +32,14 @@ def default_workers() -> int:
     return min(2, cores)
 
 
-def _serve(conn: Connection) -> None:
+def _serve(conn: Connection, parent_end: Connection) -> None:
     """The worker's loop: call each ``(fn, args)`` that arrives and send back ``(True, result)``
-    or ``(False, exception)``, until ``None`` arrives or the pipe closes. Ctrl-C is the parent's
-    to handle (it waits for the call in hand, then stops the worker): ignored here, so the worker
-    prints no traceback of its own."""
+    or ``(False, exception)``, until ``None`` arrives or the pipe closes. ``parent_end``, the
+    pipe's other end, came with the fork and is closed first: otherwise this process would hold it
+    open itself and never see the pipe close when the parent dies (killed, say), and would wait
+    forever. Ctrl-C is the parent's to handle (it waits for the call in hand, then stops the
+    worker): ignored here, so the worker prints no traceback of its own."""
+    parent_end.close()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     while True:
         try:
@@ -71,7 +74,7 @@ class Pair:
         if workers >= 2 and "fork" in mp.get_all_start_methods() and not mp.current_process().daemon:
             context = mp.get_context("fork")
             self._conn, child = context.Pipe()
-            self._process = context.Process(target=_serve, args=(child,), daemon=True)
+            self._process = context.Process(target=_serve, args=(child, self._conn), daemon=True)
             self._process.start()
             child.close()
 

@@ -118,10 +118,8 @@ class SCPSettings:
     #: it: where the coarse plan is far from the fine optimum (antipodal swaps) the small trust
     #: region would otherwise make every step short
     coarse_trust_region_growth: float = 2.0
-    #: PIQP's Ruiz equilibration passes (its default 10). The sweeps' one-vehicle QPs take none
-    #: (``sweeps.SWEEP_PIQP_PRECONDITIONER_ITER``): their rows are scaled already, and without
-    #: them a QP takes 12 % less time; in the random fleets' subproblems it moved efforts by up to
-    #: 1 % either way (docs/performance.md, "Seventh pass"), so they keep it.
+    #: PIQP's Ruiz equilibration passes (its default 10); the sweeps' re-plans take none
+    #: (``sweeps.SWEEP_PIQP_PRECONDITIONER_ITER``, which says why; docs/planner.md, "QP solver")
     piqp_preconditioner_iter: int = 10
 
 

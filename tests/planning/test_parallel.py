@@ -5,6 +5,8 @@ worker exits with the pair; with one worker both calls run here."""
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import time
 
 import pytest
@@ -49,3 +51,29 @@ def test_with_one_worker_both_calls_run_here():
     with Pair(1) as pair:
         first, second = pair.run(whose, ("a",), ("b",))
     assert first == ("a", os.getpid()) and second == ("b", os.getpid())
+
+
+def test_the_worker_ends_when_its_parent_dies_without_a_word():
+    """A parent killed mid-plan sends no ``None``: the worker sees its pipe close and ends."""
+    code = (
+        "import os, sys\n"
+        "from groundstation.planning.parallel import Pair\n"
+        "pair = Pair(2)\n"
+        "print(pair._process.pid, flush=True)\n"
+        "os._exit(0)  # no __exit__, no atexit: as if killed\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30, check=True)
+    worker = int(out.stdout.split()[0])
+    deadline = time.monotonic() + 10.0
+    while _alive(worker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not _alive(worker)
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie counts as ended)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().split(") ")[-1][0] != "Z"
+    except FileNotFoundError:
+        return False
