@@ -80,6 +80,10 @@ METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine"
 #: 4-8 and ends 0-14 % lower (docs/performance.md, "Small crowds").
 AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
+#: A crowd of up to this many gets ``sweep-scp`` too: from the arc-timed roundabout start the 32-swap's
+#: sweeps end at 32.37 where the joint SCP takes them on to 30.58 (1.0 s more of one core;
+#: docs/performance.md, "Eighth pass").
+AUTO_CROWD_JOINT_MAX_VEHICLES = 32
 
 
 def _run(
@@ -96,7 +100,7 @@ def _run(
 
     from groundstation.planning.decoupled import solve_decoupled
     from groundstation.planning.scp import solve_scp
-    from groundstation.planning.sweeps import solve_sweeps
+    from groundstation.planning.sweeps import POLISHED_SWEEP_TOLERANCE, solve_sweeps
 
     if method == "scp":
         return solve_scp(pb, replace(settings, coupling="joint"), progress=progress)
@@ -115,8 +119,10 @@ def _run(
     if method == "sweep":  # Gauss-Seidel from the roundabout start: crowds
         return solve_sweeps(pb, settings, progress=progress, optima=optima, workers=workers)
     if method in ("refine", "sweep-scp"):  # the joint SCP from a collision-free plan
-        first = solve_decoupled if method == "refine" else solve_sweeps
-        start = first(pb, settings, progress=progress, optima=optima, workers=workers)
+        if method == "refine":
+            start = solve_decoupled(pb, settings, progress=progress, optima=optima, workers=workers)
+        else:  # the joint SCP polishes what the sweeps leave: they may stop sooner
+            start = solve_sweeps(pb, settings, progress, optima, tolerance=POLISHED_SWEEP_TOLERANCE, workers=workers)
         res = solve_scp(pb, replace(settings, coupling="joint"), progress=progress, initial_a=start.accelerations_mps2)
         return replace(
             res,
@@ -137,6 +143,8 @@ def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[st
         return [method]
     if num_vehicles <= AUTO_JOINT_MAX_VEHICLES:
         return (["sweep-scp"] if crowd else []) + ["scp", "hybrid", "split", "decoupled"]
+    if crowd and num_vehicles <= AUTO_CROWD_JOINT_MAX_VEHICLES:
+        return ["sweep-scp", "sweep", "roundabout", "hybrid", "split", "decoupled"]
     if crowd:
         return ["sweep", "roundabout", "hybrid", "split", "decoupled"]
     if num_vehicles <= AUTO_REFINE_MAX_VEHICLES:

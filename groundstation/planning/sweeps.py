@@ -22,7 +22,9 @@ The result does not depend on the cores: on one, ``Pair`` runs the two re-plans 
 other on the same inputs.
 
 Sweeps go on while the fleet still collides or the effort still to gain (``remaining_gain``) is
-at least ``SWEEP_TOLERANCE`` of the effort, at most ``MAX_SWEEPS`` times.
+at least ``SWEEP_TOLERANCE`` of the effort, at most ``MAX_SWEEPS`` times. The first sweep's gain
+measures how far the start was from the sweeps' course, not their rate: the first extrapolation
+is from the third sweep's gain to the second's (until then the last gain itself counts).
 """
 
 from __future__ import annotations
@@ -59,8 +61,10 @@ from groundstation.planning.scp import no_safe_plan
 from groundstation.planning.warmstart import roundabout_targets, track
 
 #: ``solve_sweeps`` stops once the sweeps stand to lower the effort by less than this fraction
-#: (extrapolated from the last two sweeps) ...
-SWEEP_TOLERANCE = 0.05
+#: (extrapolated from the last two sweeps: ``remaining_gain``) ...
+SWEEP_TOLERANCE = 0.02
+#: ... or, where the joint SCP polishes the sweeps' plan (``sweep-scp``), this one.
+POLISHED_SWEEP_TOLERANCE = 0.1
 #: ... or after this many sweeps.
 MAX_SWEEPS = 8
 #: SCP iterations per vehicle and sweep: the next sweep goes on where this one stopped, so
@@ -179,7 +183,9 @@ def solve_sweeps(
             gain = before - it.effort
             if it.max_violation_m == 0.0 and remaining_gain(gain, last_gain) < tolerance * it.effort:
                 break
-            last_gain = gain
+            # the first sweep's gain is the start's distance from the sweeps' course (no sweep made
+            # the start), so the first ratio is the third sweep's gain to the second's
+            last_gain = gain if sweep > 1 else np.inf
     if it.max_violation_m > 0.0:
         raise no_safe_plan(pb, it, len(history))
     return SCPResult(

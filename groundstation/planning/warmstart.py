@@ -18,9 +18,15 @@ closest-approach points lie within ``rho_c`` of their centroid ``c``, at least 3
   with ``e(sigma) = rho_c sqrt(1 - sigma^2 / sigma_1^2)`` (``sigma_1``: the nearer of start and
   goal along the track), so ``sigma^2 + lambda^2 >= rho_c^2`` where the vehicle needs it and the
   ends stay put. ``s = +1`` (centre on the left: everyone veers right) unless the lines already
-  pass the centre mostly the other way (``sum beta < 0``). When all ``sigma(t)`` profiles agree
-  (a symmetric swap) the vehicles form a rotating, scaled copy of a circle of radius
-  ``>= rho_c``: separated at every instant, not only at the samples;
+  pass the centre mostly the other way (``sum beta < 0``);
+- the path ``(sigma, lambda(sigma))`` is timed by its arc length like the straight path
+  (``along_the_arc``): at every step the target has covered the fraction of the path that the
+  straight path has of its line, so it starts and ends at rest along the path. (Timed by
+  ``sigma(t)`` alone, the lateral target jumps to a finite speed at once where the ellipse's ends
+  are steep; tracking that doubled the 64-swaps' start effort, and their sweeps needed four
+  instead of three.) When all ``sigma(t)`` profiles agree (a symmetric swap) the vehicles form a
+  rotating, scaled copy of a circle of radius ``>= rho_c``: separated at every instant, not only
+  at the samples;
 - the fleet then tracks these desired positions in one block-diagonal QP with the exact
   dynamics and every limit (``min h sum ||a||^2 + w sum ||p - p_des||^2``), so the start is a
   trajectory the SCP's trust region can move from (it meets all limits).
@@ -29,6 +35,9 @@ The SCP loop decides: the start is used only if it violates less than the straig
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from functools import partial
 
 import numpy as np
 import scipy.sparse as sp
@@ -49,6 +58,8 @@ MIN_CLUSTER = 3
 SPACING = 1.15
 #: Weight of the position tracking term relative to the effort (per m^2 and sample).
 TRACKING_WEIGHT = 50.0
+#: Points on a roundabout path for its arc length (``along_the_arc``).
+ARC_SAMPLES = 2001
 
 
 def roundabout_targets(
@@ -110,14 +121,39 @@ def roundabout_targets(
             continue
         total = sum(mv[4] for mv in moves)
         s = -1.0 if total < -1e-6 * R else 1.0
-        for m, _u, nr, sigma, beta, sigma1 in moves:
-            env = rho * np.sqrt(np.clip(1.0 - (sigma / sigma1) ** 2, 0.0, None))
-            lam = beta + s * np.maximum(0.0, env - max(0.0, s * beta))
-            q = p[m, :, :2] - c[:2]
-            along = q - np.outer(q @ nr, nr)  # c-relative position without the lateral part
-            target[m, :, :2] = c[:2] + along + np.outer(lam, nr)
+        for m, u, nr, sigma, beta, sigma1 in moves:
+            offset = partial(lateral_offset, rho_m=rho, sigma1_m=sigma1, beta_m=beta, side=s)
+            sig, lam = along_the_arc(sigma, offset)
+            target[m, :, :2] = c[:2] + np.outer(sig, u) + np.outer(lam, nr)
         changed = True
     return target if changed else None
+
+
+def lateral_offset(x_m: FloatArray, rho_m: float, sigma1_m: float, beta_m: float, side: float) -> FloatArray:
+    """The roundabout's lateral offset at progress ``x`` along the track (module docstring):
+    ``lambda = beta + s max(0, e(x) - max(0, s beta))``, ``e(x) = rho sqrt(1 - x^2 / sigma_1^2)``."""
+    env = rho_m * np.sqrt(np.clip(1.0 - (x_m / sigma1_m) ** 2, 0.0, None))
+    lam: FloatArray = beta_m + side * np.maximum(0.0, env - max(0.0, side * beta_m))
+    return lam
+
+
+def along_the_arc(
+    sigma: FloatArray, offset: Callable[[FloatArray], FloatArray], samples: int = ARC_SAMPLES
+) -> tuple[FloatArray, FloatArray]:
+    """The roundabout path ``(x, offset(x))`` for ``x`` from ``sigma[0]`` to ``sigma[-1]``, timed
+    like the straight path: at step ``k`` the target has covered the same fraction of the path's
+    arc length as ``sigma_k`` of the straight track, ``S(x_k) = S_total (sigma_k - sigma_0) /
+    (sigma_K - sigma_0)``. ``S`` is measured on a polyline of ``samples`` points, spaced as
+    ``cos`` is (dense at the ends, where an ellipse's offset is steep), and the targets
+    ``(x_k, y_k)`` are read off that polyline. They start and end at rest along the path, as the
+    straight path does; ``(sigma_k, offset(sigma_k))``, the path timed by ``sigma`` alone, jumps to
+    a lateral speed at once where the offset is steep (the ellipse's ends), and tracking that cost
+    the 64-swaps 2x the effort (docs/performance.md, "Eighth pass")."""
+    x = 0.5 * (sigma[0] + sigma[-1]) + 0.5 * (sigma[0] - sigma[-1]) * np.cos(np.linspace(0.0, np.pi, samples))
+    y = offset(x)
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    covered = arc[-1] * (sigma - sigma[0]) / (sigma[-1] - sigma[0])
+    return np.interp(covered, arc, x), np.interp(covered, arc, y)
 
 
 #: Smallest meeting that makes ``auto`` start large fleets with the roundabout: in a dense random

@@ -102,7 +102,8 @@ def test_auto_sends_a_crowd_to_the_sweeps_and_a_scattered_fleet_to_refine_or_blo
     scattered = problem_from_mission(transition_mission(50, 0, duration_s=20.0, density_per_m3=1.0))
     assert meets_in_a_crowd(swap, own_trajectories(swap, SCPSettings()))
     assert not meets_in_a_crowd(scattered, own_trajectories(scattered, SCPSettings()))
-    assert method_chain("auto", 32, crowd=True)[:2] == ["sweep", "roundabout"]
+    assert method_chain("auto", 33, crowd=True)[:2] == ["sweep", "roundabout"]
+    assert method_chain("auto", 32, crowd=True)[:2] == ["sweep-scp", "sweep"]
     assert method_chain("auto", 50, crowd=False)[0] == "refine"
     assert method_chain("auto", 100, crowd=False)[0] == "blocks"
     assert method_chain("auto", 24, crowd=True)[:2] == ["sweep-scp", "scp"]
