@@ -23,10 +23,10 @@ closest-approach points lie within ``rho_c`` of their centroid ``c``, at least 3
   (``along_the_arc``): at every step the target has covered the fraction of the path that the
   straight path has of its line, so it starts and ends at rest along the path. (Timed by
   ``sigma(t)`` alone, the lateral target jumps to a finite speed at once where the ellipse's ends
-  are steep; tracking that doubled the 64-swaps' start effort, and their sweeps needed four
-  instead of three.) When all ``sigma(t)`` profiles agree (a symmetric swap) the vehicles form a
-  rotating, scaled copy of a circle of radius ``>= rho_c``: separated at every instant, not only
-  at the samples;
+  are steep; tracking that gave the bench 64-swap twice the start effort, 1,673 against 775, and
+  its sweeps needed four instead of three.) When all ``sigma(t)`` profiles agree (a symmetric
+  swap) the vehicles form a rotating, scaled copy of a circle of radius ``>= rho_c``: separated at
+  every instant, not only at the samples;
 - the fleet then tracks these desired positions in one block-diagonal QP with the exact
   dynamics and every limit (``min h sum ||a||^2 + w sum ||p - p_des||^2``), so the start is a
   trajectory the SCP's trust region can move from (it meets all limits).
@@ -147,8 +147,8 @@ def along_the_arc(
     ``cos`` is (dense at the ends, where an ellipse's offset is steep), and the targets
     ``(x_k, y_k)`` are read off that polyline. They start and end at rest along the path, as the
     straight path does; ``(sigma_k, offset(sigma_k))``, the path timed by ``sigma`` alone, jumps to
-    a lateral speed at once where the offset is steep (the ellipse's ends), and tracking that cost
-    the 64-swaps 2x the effort (docs/performance.md, "Eighth pass")."""
+    a lateral speed at once where the offset is steep (the ellipse's ends), and tracking that gave
+    the 64-swaps twice the start effort (docs/performance.md, "Eighth pass")."""
     x = 0.5 * (sigma[0] + sigma[-1]) + 0.5 * (sigma[0] - sigma[-1]) * np.cos(np.linspace(0.0, np.pi, samples))
     y = offset(x)
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
