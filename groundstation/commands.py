@@ -230,7 +230,7 @@ def _print_one(plan, out, solver: str, as_json: bool) -> int:
     sep = totals["min_separation_m"]
     what = f"{len(plan.formations)} legs" if plan.formations is not None else totals["method"]
     print(
-        f"\nsolve time {totals['solve_time_s']:.2f} s, {totals['iterations']} SCP iterations "
+        f"\nsolve time {totals['solve_time_s']:.2f} s, {iteration_phrase(stats)} "
         f"({what}), effort {totals['effort']:.4f} m^2/s^3, min separation in continuous "
         f"time {'n/a' if sep is None else f'{sep:.4f} m'} (R = {mission.radius_m:g} m)"
     )
@@ -242,6 +242,34 @@ def _iterations(stats: dict) -> int:
     if "legs" in stats:
         return sum(max(len(leg.get("iterations", [])) - 1, 0) for leg in stats["legs"])
     return len(stats.get("iterations", [])) - 1
+
+
+#: How the summary names a pass of a method that works in passes (the ``stage`` of its entries).
+_PASS_NAMES = {
+    "sweep": ("sweep", "sweeps"),
+    "priority": ("priority pass", "priority passes"),
+    "blocks": ("block round", "block rounds"),
+}
+
+
+def iteration_phrase(stats: dict) -> str:
+    """What the planner did, for the summary line: the passes of the methods that work in passes
+    (sweeps, priority passes, block rounds: entries with a ``stage``), then the SCP iterations
+    (entries without one, but for each SCP's iteration 0, its start), e.g. "3 sweeps" or "2
+    sweeps, 9 SCP iterations"; a show's legs are added up."""
+    entries = [e for leg in stats.get("legs", [stats]) for e in leg.get("iterations", [])]
+    counts: dict[str, int] = {}
+    for e in entries:
+        if e.get("stage"):
+            counts[e["stage"]] = counts.get(e["stage"], 0) + 1
+    scp = sum(1 for e in entries if not e.get("stage") and e.get("iteration", 0) > 0)
+    parts = []
+    for stage, n in counts.items():
+        one, many = _PASS_NAMES.get(stage, (f"{stage} pass", f"{stage} passes"))
+        parts.append(f"{n} {one if n == 1 else many}")
+    if scp or not parts:
+        parts.append(f"{scp} SCP iteration{'' if scp == 1 else 's'}")
+    return ", ".join(parts)
 
 
 def _formation_rows(plan) -> list[dict]:

@@ -77,3 +77,20 @@ def test_gs_check_finds_a_tampered_plan(tmp_path):
     )
     assert c.returncode == 1
     assert "FAILED" in c.stdout and "apart" in c.stdout
+
+
+def test_the_summary_counts_sweeps_and_scp_iterations_apart():
+    """The summary line names what the planner did: a sweep plan's passes are sweeps (its history
+    has no SCP start entry), sweep-scp's are sweeps then SCP iterations (each SCP's iteration 0 is
+    its start, not an iteration), and a show's legs add up."""
+    from groundstation.commands import iteration_phrase
+
+    sweeps = {"iterations": [{"iteration": k, "stage": "sweep"} for k in (1, 2, 3)]}
+    assert iteration_phrase(sweeps) == "3 sweeps"
+    scp = [{"iteration": k} for k in range(5)]
+    assert iteration_phrase({"iterations": sweeps["iterations"][:2] + scp}) == "2 sweeps, 4 SCP iterations"
+    assert iteration_phrase({"iterations": [{"iteration": 0}]}) == "0 SCP iterations"
+    blocks = [{"iteration": 0, "stage": "priority"}, {"iteration": 1, "stage": "blocks"}]
+    assert iteration_phrase({"iterations": blocks}) == "1 priority pass, 1 block round"
+    legs = {"legs": [{"iterations": scp[:2]}, {"iterations": scp}]}
+    assert iteration_phrase(legs) == "5 SCP iterations"
