@@ -80,9 +80,9 @@ METHODS = ("auto", "scp", "hybrid", "roundabout", "split", "decoupled", "refine"
 #: 4-8 and ends 0-14 % lower (docs/performance.md, "Small crowds").
 AUTO_JOINT_MAX_VEHICLES = 24
 AUTO_REFINE_MAX_VEHICLES = 64
-#: A crowd of up to this many gets ``sweep-scp`` too: from the arc-timed roundabout start the 32-swap's
-#: sweeps end at 32.37 where the joint SCP takes them on to 30.58 (1.0 s more of one core;
-#: docs/performance.md, "Eighth pass").
+#: A crowd of up to this many gets ``sweep-scp`` too: from the arc-timed roundabout start the
+#: 32-swap's sweeps end at 32.59 (more sweeps: 32.34) where the joint SCP takes them on to 30.46
+#: (1-2 s more of one core; docs/performance.md, "Eighth pass").
 AUTO_CROWD_JOINT_MAX_VEHICLES = 32
 
 
@@ -138,15 +138,14 @@ def method_chain(method: str, num_vehicles: int, crowd: bool = False) -> list[st
     ``crowd``: ``warmstart.CROWD`` or more straight paths meet at one point (``meets_in_a_crowd``),
     where the decoupled plan fails (after 2-4 s on 32- and 64-swaps) and the roundabout start
     is the one that works (``sweep`` from it, then ``roundabout``; up to
-    ``AUTO_JOINT_MAX_VEHICLES``, ``sweep-scp``: the joint SCP from the sweeps' plan)."""
+    ``AUTO_CROWD_JOINT_MAX_VEHICLES``, ``sweep-scp`` first: the joint SCP from the sweeps' plan)."""
     if method != "auto":
         return [method]
     if num_vehicles <= AUTO_JOINT_MAX_VEHICLES:
         return (["sweep-scp"] if crowd else []) + ["scp", "hybrid", "split", "decoupled"]
-    if crowd and num_vehicles <= AUTO_CROWD_JOINT_MAX_VEHICLES:
-        return ["sweep-scp", "sweep", "roundabout", "hybrid", "split", "decoupled"]
     if crowd:
-        return ["sweep", "roundabout", "hybrid", "split", "decoupled"]
+        polished = ["sweep-scp"] if num_vehicles <= AUTO_CROWD_JOINT_MAX_VEHICLES else []
+        return polished + ["sweep", "roundabout", "hybrid", "split", "decoupled"]
     if num_vehicles <= AUTO_REFINE_MAX_VEHICLES:
         return ["refine", "roundabout", "hybrid", "split"]
     return ["blocks", "roundabout", "hybrid", "split"]
